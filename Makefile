@@ -1,0 +1,32 @@
+# One command each: the first run creates .venv and installs the pinned requirements.
+VENV := .venv
+PY := $(VENV)/bin/python
+STAMP := $(VENV)/.installed
+
+.PHONY: setup run test lint bench bench-accuracy clean
+
+$(STAMP): requirements.txt
+	test -x $(PY) || python3.11 -m venv $(VENV) || python3 -m venv $(VENV)
+	$(PY) -m pip install --quiet --disable-pip-version-check -r requirements.txt
+	touch $(STAMP)
+
+setup: $(STAMP)
+
+run: $(STAMP)
+	$(PY) -m launch full_body.yaml $(ARGS)
+
+test: $(STAMP)
+	$(PY) -m ruff check .
+	$(PY) -m pytest $(PYTEST_ARGS)
+
+lint: $(STAMP)
+	$(PY) -m ruff check .
+
+bench: $(STAMP)
+	$(PY) -m bench $(ARGS)
+
+bench-accuracy: $(STAMP)
+	$(PY) -m bench accuracy $(ARGS)
+
+clean:
+	rm -rf runs .pytest_cache

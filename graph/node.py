@@ -1,0 +1,355 @@
+"""The node runtime: the one base class every process of the graph runs on.
+
+A node declares its ports as class attributes and gets one loop:
+
+    class Segment(Node):
+        Params = SegmentParams                      # pydantic, extra="forbid"
+        inputs = {"frame": Port("/camera/image", Image)}
+        outputs = {"labels": Port("/segment/labels", LabelImage)}
+
+        def on_frame(self, msg: Image) -> None:     # one handler per input
+            self.publish("labels", ...)
+
+A source node has no inputs and implements `step()` (produce one sample,
+return False at the end of the stream). The runtime owns everything else:
+sockets, the readiness barrier, SIGINT/SIGTERM, end-of-stream propagation,
+and `/stats`. `self.now` is the stamp of the input being handled: node logic
+never reads the wall clock.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import resource
+import signal
+import sys
+import time
+from dataclasses import dataclass
+from typing import Any, ClassVar
+
+import numpy as np
+import zmq
+from pydantic import BaseModel, ConfigDict
+
+from graph.transport import Publisher, Stopped, Subscriber
+from messages import Header, InputStats, Message, NodeStats
+
+STATS_TOPIC = "/stats"
+STATS_PERIOD_S = 1.0
+DRAIN_TIMEOUT_S = 3.0
+READY_TIMEOUT_S = 30.0
+
+
+class NodeError(Exception):
+    """A problem the user can fix (bad file, missing camera): one line, exit code 2."""
+
+
+class NodeParams(BaseModel):
+    """Base of every node's parameters: unknown keys are errors, as in the launch file."""
+
+    model_config = ConfigDict(extra="forbid")
+
+
+@dataclass(frozen=True)
+class Port:
+    topic: str
+    type: type[Message]
+    optional: bool = False  # a launch without a publisher leaves it unconnected
+
+
+class Node:
+    Params: ClassVar[type[NodeParams]] = NodeParams
+    inputs: ClassVar[dict[str, Port]] = {}
+    outputs: ClassVar[dict[str, Port]] = {}
+    subscribes_all: ClassVar[bool] = False  # the recorder: every topic of the graph
+
+    def __init__(self, config: dict[str, Any]) -> None:
+        self.name: str = config["name"]
+        self.params = self.Params.model_validate(config.get("params", {}))
+        self.config = config
+        self.now: int = 0  # stamp_ns of the sample being handled
+        self.live = False  # whether the stream being handled is a paced live stream
+        self._origin_ns = 0
+        self._stopping = False
+        self._stop_at = 0.0
+        self._latencies: list[float] = []
+        self._cpu_s = 0.0
+        self._handled = 0
+        self._first_wall = 0.0
+        self._last_wall = 0.0
+        self._extra_stats: dict[str, float | int | str] = {}
+
+    # -- overridable hooks ---------------------------------------------------------
+    @classmethod
+    def ports(cls, params: NodeParams) -> tuple[dict[str, Port], dict[str, Port]]:
+        """Ports for these parameters; override when they depend on params."""
+        return dict(cls.inputs), dict(cls.outputs)
+
+    def setup(self) -> None:
+        """Open files and devices; raise NodeError for a user-fixable problem."""
+
+    def step(self) -> bool:
+        """Sources only: produce one sample; False = end of stream."""
+        raise NotImplementedError
+
+    def on_end(self) -> None:
+        """All inputs ended (or the node was stopped): flush and close outputs."""
+
+    # -- API for subclasses --------------------------------------------------------
+    def publish(self, output: str, msg: Message) -> None:
+        origin = self._origin_ns or time.time_ns()
+        self._pubs[output].publish(msg, origin, self.live)
+
+    def begin_sample(self, header: Header, live: bool = False) -> None:
+        """Sources: mark the start of a new sample (the source is the only clock reader)."""
+        self.now = header.stamp_ns
+        self._origin_ns = time.time_ns()
+        self.live = live
+
+    def set_stat(self, key: str, value: float | int | str) -> None:
+        self._extra_stats[key] = value
+
+    @property
+    def stopping(self) -> bool:
+        return self._stopping
+
+    def log(self, text: str) -> None:
+        print(text, flush=True)
+
+    # -- runtime -------------------------------------------------------------------
+    def _open(self) -> None:
+        self._ctx = zmq.Context.instance()
+        self._pubs: dict[str, Publisher] = {}
+        self._subs: dict[str, Subscriber] = {}
+        _, outputs = self.ports(self.params)
+        for name, spec in self.config.get("outputs", {}).items():
+            self._pubs[name] = Publisher(spec["topic"], spec["endpoints"], self._ctx, lambda: self._stopping)
+        inputs, _ = self.ports(self.params)
+        for name, spec in self.config.get("inputs", {}).items():
+            port = inputs.get(name)
+            handler = getattr(self, f"on_{name}", None) or getattr(self, "on_message", None)
+            if handler is None:
+                raise NodeError(f"node {self.name}: input {name!r} has no handler on_{name}()")
+            self._subs[name] = Subscriber(
+                name, spec["topic"], spec["endpoints"], spec.get("delivery", "reliable"),
+                self._ctx, port.type if port else None,
+            )
+        self._control = self._ctx.socket(zmq.SUB)
+        self._control.setsockopt(zmq.SUBSCRIBE, b"")
+        self._report = self._ctx.socket(zmq.PUSH)
+        self._report.setsockopt(zmq.LINGER, 3000)
+        if "control" in self.config:
+            self._control.connect(self.config["control"])
+            self._report.connect(self.config["report"])
+        self._started = "control" not in self.config
+
+    def _report_event(self, event: str, **data: Any) -> None:
+        if "report" in self.config:
+            self._report.send_json({"node": self.name, "event": event, **data})
+
+    def _install_signals(self) -> None:
+        def on_signal(signum: int, _frame: Any) -> None:
+            if self._stopping and signum == signal.SIGTERM:
+                raise SystemExit(128 + signum)
+            self._stopping = True
+            self._stop_at = time.monotonic()
+
+        signal.signal(signal.SIGINT, on_signal)
+        signal.signal(signal.SIGTERM, on_signal)
+
+    def _poll_control(self, timeout_ms: int = 0) -> None:
+        if not self._control.poll(timeout_ms, zmq.POLLIN):
+            return
+        while True:
+            try:
+                cmd = self._control.recv_string(zmq.NOBLOCK)
+            except zmq.Again:
+                return
+            if cmd == "start":
+                self._started = True
+            elif cmd == "stop" and not self._stopping:
+                self._stopping = True
+                self._stop_at = time.monotonic()
+            elif cmd.startswith("gone "):
+                self._peer_gone(cmd[5:])
+
+    def _peer_gone(self, node: str) -> None:
+        """A publisher died for good: count its streams as ended so we do not wait forever."""
+        for name, spec in self.config.get("inputs", {}).items():
+            lost = spec.get("publishers", {}).get(node, 0)
+            if lost and name in self._subs:
+                self._subs[name].open_streams -= lost
+
+    def _handle(self, name: str, handler: Any, msg: Message, origin_ns: int, live: bool) -> None:
+        self.topic = self._subs[name].topic
+        self.now = msg.header.stamp_ns
+        self._origin_ns = origin_ns
+        self.live = live
+        cpu0 = time.thread_time()
+        handler(msg)
+        self._cpu_s += time.thread_time() - cpu0
+        wall = time.time_ns()
+        if origin_ns:
+            self._latencies.append((wall - origin_ns) / 1e6)
+        self._handled += 1
+        now = time.monotonic()
+        self._first_wall = self._first_wall or now
+        self._last_wall = now
+
+    def _stats(self, final: bool = False) -> NodeStats:
+        lat = np.array(self._latencies[-5000:]) if self._latencies else None
+        span = self._last_wall - self._first_wall
+        usage = resource.getrusage(resource.RUSAGE_SELF)
+        n = self._handled or sum(p.sent for p in self._pubs.values())
+        return NodeStats(
+            header=Header(seq=0, stamp_ns=self.now, frame_id=self.name),
+            node=self.name,
+            final=final,
+            inputs={
+                k: InputStats(received=s.received, dropped=s.dropped, rejected=s.rejected)
+                for k, s in self._subs.items()
+            },
+            published={k: p.sent for k, p in self._pubs.items()},
+            handled=self._handled,
+            rate_hz=(self._handled - 1) / span if span > 0 else 0.0,
+            latency_ms_p50=float(np.percentile(lat, 50)) if lat is not None else None,
+            latency_ms_p99=float(np.percentile(lat, 99)) if lat is not None else None,
+            cpu_ms_per_msg=(usage.ru_utime + usage.ru_stime) * 1e3 / n if n else None,
+            rss_mb=usage.ru_maxrss / 1024,
+            extra={**self._extra_stats, "handler_cpu_ms": self._cpu_s * 1e3 / max(self._handled, 1)},
+        )
+
+    def _publish_stats(self, final: bool = False) -> NodeStats:
+        stats = self._stats(final)
+        if STATS_TOPIC in {p.topic for p in self._pubs.values()}:
+            for pub in self._pubs.values():
+                if pub.topic == STATS_TOPIC:
+                    pub.publish(stats)
+        return stats
+
+    def _wait_ready(self) -> None:
+        expected = self.config.get("outputs", {})
+        for name, pub in self._pubs.items():
+            want = expected[name].get("subscribers", {})
+            if not pub.wait_for_subscribers(want, READY_TIMEOUT_S):
+                if self._stopping:
+                    return
+                raise NodeError(
+                    f"node {self.name}: output {pub.topic} got {pub.subscribers} subscribers, "
+                    f"expected {want} within {READY_TIMEOUT_S:.0f} s"
+                )
+        self._report_event("ready")
+        while not self._started and not self._stopping:
+            self._poll_control(50)
+
+    def run(self) -> int:
+        self._install_signals()
+        self._open()
+        try:
+            self.setup()
+            self._wait_ready()
+            if self._subs:
+                self._loop_inputs()
+            else:
+                self._loop_source()
+            self.on_end()
+        except Stopped:
+            self.on_end()
+        finally:
+            for pub in self._pubs.values():
+                if pub.topic != STATS_TOPIC:
+                    pub.end_of_stream()
+            final = self._publish_stats(final=True)
+            for pub in self._pubs.values():
+                if pub.topic == STATS_TOPIC:
+                    pub.end_of_stream()
+            self._report_event("final", stats=final.model_dump(mode="json"))
+            for s in self._subs.values():
+                if s.rejected:
+                    self.log(f"{s.name}: rejected {s.rejected} malformed message(s); last: {s.last_error}")
+            self._close()
+        return 0
+
+    def _close(self) -> None:
+        """Flush queued sends before the interpreter frees the buffers they point into."""
+        for sub in self._subs.values():
+            sub.close()
+        for pub in self._pubs.values():
+            pub.close()
+        self._control.close(linger=0)
+        self._report.close()
+        self._ctx.term()
+
+    def _loop_source(self) -> None:
+        next_stats = time.monotonic() + STATS_PERIOD_S
+        while not self._stopping:
+            if not self.step():
+                break
+            self._handled += 1
+            now = time.monotonic()
+            self._first_wall = self._first_wall or now
+            self._last_wall = now
+            self._poll_control()
+            if time.monotonic() > next_stats:
+                self._publish_stats()
+                next_stats = time.monotonic() + STATS_PERIOD_S
+
+    def _loop_inputs(self) -> None:
+        poller = zmq.Poller()
+        by_socket = {}
+        for name, sub in self._subs.items():
+            poller.register(sub.socket, zmq.POLLIN)
+            handler = getattr(self, f"on_{name}", None) or self.on_message
+            by_socket[sub.socket] = (name, sub, handler)
+        poller.register(self._control, zmq.POLLIN)
+        next_stats = time.monotonic() + STATS_PERIOD_S
+        while not all(s.ended for s in self._subs.values()):
+            if self._stopping and time.monotonic() - self._stop_at > DRAIN_TIMEOUT_S:
+                break
+            events = dict(poller.poll(100))
+            if self._control in events:
+                self._poll_control()
+            for sock in events:
+                if sock is self._control:
+                    continue
+                name, sub, handler = by_socket[sock]
+                try:
+                    envelopes = sub.receive()
+                except zmq.Again:
+                    continue
+                for env in envelopes:
+                    if env.message is not None:
+                        self._handle(name, handler, env.message, env.origin_ns, env.live)
+            if time.monotonic() > next_stats:
+                self._publish_stats()
+                next_stats = time.monotonic() + STATS_PERIOD_S
+
+    def on_message(self, msg: Message) -> None:  # pragma: no cover - replaced by on_<input>
+        raise NotImplementedError
+
+
+def run_node(cls: type[Node], config: dict[str, Any]) -> int:
+    """Process entry: run the node, turning user-fixable problems into one line + exit 2."""
+    try:
+        node = cls(config)
+        return node.run()
+    except NodeError as exc:
+        print(f"error: {exc}", file=sys.stderr, flush=True)
+        return 2
+
+
+def load_config(path: str) -> dict[str, Any]:
+    with open(path) as fh:
+        return json.load(fh)
+
+
+def stop_parent_death() -> None:
+    """Ask Linux to SIGKILL this process when its parent (the launcher) dies."""
+    if sys.platform.startswith("linux"):
+        import ctypes
+
+        libc = ctypes.CDLL("libc.so.6", use_errno=True)
+        libc.prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
+        if os.getppid() == 1:
+            os._exit(1)

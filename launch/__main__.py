@@ -1,0 +1,159 @@
+"""`python -m launch FILE.yaml [name:=value ...]`: describe, validate, then run a graph.
+
+Examples:
+    python -m launch full_body.yaml                      # fake camera, all outputs in runs/<stamp>
+    python -m launch full_body.yaml source:=clip.mp4 out:=out/clip
+    python -m launch --show-args full_body.yaml          # what can be set with name:=value
+    python -m launch --print full_body.yaml frames:=10   # the resolved graph, nothing started
+
+Exit status: 0 when the source ended and every node drained; 1 when a
+required node died; 2 for a bad launch file, argument or input (one line
+naming the file, line and key); 130 on Ctrl-C.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import shutil
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+from launch.plan import Plan, plan
+from launch.spec import LaunchDescription, LaunchError, parse
+from launch.supervisor import Supervisor
+
+
+def _split_args(items: list[str]) -> tuple[list[str], dict[str, str]]:
+    files, values = [], {}
+    for item in items:
+        if ":=" in item:
+            k, v = item.split(":=", 1)
+            values[k] = v
+        else:
+            files.append(item)
+    return files, values
+
+
+def summary_table(stats: dict[str, dict[str, Any]]) -> str:
+    rows = [f"{'node':<12} {'in':>6} {'out':>6} {'drop':>5} {'rej':>4} {'rate/s':>8} {'lat p50':>8} {'lat p99':>8} {'cpu ms':>7} {'rss MB':>7}"]
+    for name, s in stats.items():
+        recv = sum(i["received"] for i in s["inputs"].values())
+        drop = sum(i["dropped"] for i in s["inputs"].values())
+        rej = sum(i["rejected"] for i in s["inputs"].values())
+        out = sum(v for k, v in s["published"].items() if k != "stats")
+
+        def ms(v: float | None) -> str:
+            return f"{v:8.2f}" if v is not None else f"{'-':>8}"
+
+        cpu = s.get("cpu_ms_per_msg")
+        rows.append(
+            f"{name:<12} {recv:>6} {out:>6} {drop:>5} {rej:>4} {s['rate_hz']:>8.1f} {ms(s['latency_ms_p50'])} "
+            f"{ms(s['latency_ms_p99'])} {cpu if cpu is None else round(cpu, 2):>7} {s['rss_mb']:>7.0f}"
+        )
+    return "\n".join(rows)
+
+
+def build_summary(stats: dict[str, dict[str, Any]], wall_s: float, code: int) -> dict[str, Any]:
+    nodes = {}
+    for name, s in stats.items():
+        nodes[name] = {
+            "frames_in": sum(i["received"] for i in s["inputs"].values()),
+            "frames_out": sum(v for k, v in s["published"].items() if k != "stats"),
+            "dropped": sum(i["dropped"] for i in s["inputs"].values()),
+            "rejected": sum(i["rejected"] for i in s["inputs"].values()),
+            "fps": s["rate_hz"],
+            "latency_ms_p50": s["latency_ms_p50"],
+            "latency_ms_p99": s["latency_ms_p99"],
+            "cpu_ms_per_frame": s["cpu_ms_per_msg"],
+            "rss_mb": s["rss_mb"],
+            **{k: v for k, v in s.get("extra", {}).items()},
+        }
+    out: dict[str, Any] = {"exit_code": code, "wall_s": round(wall_s, 3), "nodes": nodes}
+    accuracy = {n: json.loads(v) for n, s in stats.items() for k, v in s.get("extra", {}).items() if k == "accuracy_json"}
+    if accuracy:
+        out["accuracy"] = next(iter(accuracy.values()))
+        for n in nodes.values():
+            n.pop("accuracy_json", None)
+    return out
+
+
+def write_json_atomic(path: Path, data: Any) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(path.suffix + ".tmp")
+    tmp.write_text(json.dumps(data, indent=2))
+    os.replace(tmp, path)
+
+
+def _show_args(desc: LaunchDescription) -> str:
+    lines = [f"arguments of {desc.file.name} (set with name:=value):"]
+    for name, arg in desc.args.items():
+        lines.append(f"  {name:<10} default {arg.default!r:<14} {arg.description}")
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(
+        prog="python -m launch", description=__doc__.split("\n\n")[0],
+        epilog=__doc__.split("\n\n", 1)[1], formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    parser.add_argument("items", nargs="*", metavar="FILE.yaml | name:=value", help="launch file and arguments")
+    parser.add_argument("--print", dest="print_", action="store_true", help="print the resolved graph and exit")
+    parser.add_argument("--show-args", action="store_true", help="list the launch arguments and exit")
+    parser.add_argument("--graph", choices=["mermaid"], help="print the graph as Mermaid text and exit")
+    parser.add_argument("--quiet", action="store_true", help="do not echo node output (it is still logged)")
+    parser.add_argument("--log-dir", type=Path, default=None, help="node logs (default runs/logs/<stamp>)")
+    ns = parser.parse_args(argv)
+    files, values = _split_args(ns.items)
+    if len(files) != 1:
+        parser.print_usage(sys.stderr)
+        print("error: give exactly one launch file", file=sys.stderr)
+        return 2
+    run_dir = Path(tempfile.mkdtemp(prefix="emc-"))  # mode 0700: private ipc endpoints
+    try:
+        try:
+            desc = parse(files[0], values if not ns.show_args else {})
+            if ns.show_args:
+                print(_show_args(desc))
+                return 0
+            graph: Plan = plan(desc, run_dir)
+        except LaunchError as exc:
+            print(f"error: {exc}", file=sys.stderr)
+            return 2
+        if ns.print_:
+            print(f"launch file {desc.file}\nargs: " + ", ".join(f"{k}={v!r}" for k, v in desc.values.items()))
+            print(graph.describe())
+            return 0
+        if ns.graph:
+            print(graph.mermaid())
+            return 0
+        return _run(desc, graph, run_dir, ns)
+    finally:
+        shutil.rmtree(run_dir, ignore_errors=True)
+
+
+def _run(desc: LaunchDescription, graph: Plan, run_dir: Path, ns: argparse.Namespace) -> int:
+    stamp = time.strftime("%Y%m%d-%H%M%S")
+    log_dir = ns.log_dir or Path("runs") / "logs" / stamp
+    sup = Supervisor(graph, run_dir, log_dir, quiet=ns.quiet)
+    sup.say(f"logs in {log_dir}")
+    started = time.monotonic()
+    try:
+        code = sup.run()
+    finally:
+        sup.close()
+    stats = {n: c.final_stats for n, c in sup.children.items() if c.final_stats}
+    if stats:
+        print(summary_table(stats), flush=True)
+    if desc.summary:
+        write_json_atomic(Path(desc.summary), build_summary(stats, time.monotonic() - started, code))
+        print(f"summary: {desc.summary}")
+    return code
+
+
+if __name__ == "__main__":
+    sys.exit(main())

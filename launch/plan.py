@@ -1,0 +1,173 @@
+"""Wire a launch description into a graph: ports, links, types, endpoints.
+
+Everything here is checked before any process starts: unknown modules,
+invalid params, inputs nobody publishes, type mismatches on a link, and
+handlers missing for declared inputs. The result is printable (`--print`).
+"""
+
+from __future__ import annotations
+
+import socket
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from pydantic import ValidationError
+
+from graph.node import STATS_TOPIC, Node, Port
+from graph.run import node_class
+from launch.spec import LaunchDescription, LaunchError, ResolvedNode
+from messages import NodeStats
+
+STATS_PORT = Port(STATS_TOPIC, NodeStats)
+
+
+@dataclass
+class PlannedNode:
+    name: str
+    module: str
+    cls: type[Node]
+    params: dict[str, Any]
+    inputs: dict[str, dict[str, Any]] = field(default_factory=dict)
+    outputs: dict[str, dict[str, Any]] = field(default_factory=dict)
+    source: ResolvedNode | None = None
+
+    def config(self, control: str, report: str, run_dir: str) -> dict[str, Any]:
+        return {
+            "name": self.name, "module": self.module, "params": self.params,
+            "inputs": self.inputs, "outputs": self.outputs,
+            "control": control, "report": report, "run_dir": run_dir,
+        }
+
+
+@dataclass
+class Plan:
+    nodes: list[PlannedNode]
+    topics: dict[str, dict[str, Any]]  # topic -> {type, publishers: [node], subscribers: [(node, delivery)]}
+
+    def describe(self) -> str:
+        out = ["nodes:"]
+        for n in self.nodes:
+            out.append(f"  {n.name}  ({n.module})")
+            for k, v in n.params.items():
+                out.append(f"      param {k} = {v!r}")
+            for k, v in n.inputs.items():
+                out.append(f"      in  {k:<8} <- {v['topic']}  [{v['delivery']}]")
+            for k, v in n.outputs.items():
+                out.append(f"      out {k:<8} -> {v['topic']}  ({v['type']})")
+        out.append("topics:")
+        for t, info in sorted(self.topics.items()):
+            subs = ", ".join(f"{n}[{d}]" for n, d in info["subscribers"]) or "-"
+            out.append(f"  {t}  {info['type']}  from {', '.join(info['publishers'])}  to {subs}")
+        return "\n".join(out)
+
+    def mermaid(self) -> str:
+        lines = ["graph LR"]
+        for t, info in sorted(self.topics.items()):
+            if t == STATS_TOPIC:
+                continue
+            for p in info["publishers"]:
+                for s, d in info["subscribers"]:
+                    lines.append(f"  {p} -->|{t} {d}| {s}")
+        return "\n".join(lines)
+
+
+def _free_tcp_port(host: str) -> int:
+    with socket.socket() as s:
+        s.bind((host, 0))
+        return s.getsockname()[1]
+
+
+def plan(desc: LaunchDescription, run_dir: Path) -> Plan:
+    planned: list[PlannedNode] = []
+    publishers: dict[str, list[tuple[PlannedNode, str, Port]]] = {}
+    declared: dict[str, tuple[dict[str, Port], dict[str, Port]]] = {}
+    for rn in desc.nodes:
+        spec = rn.spec
+        try:
+            cls = node_class(spec.module)
+        except ImportError as exc:
+            raise LaunchError(f"{rn.where}: node {spec.name!r}: unknown node module {spec.module!r} ({exc})") from None
+        try:
+            params = cls.Params.model_validate(spec.params)
+        except ValidationError as exc:
+            err = exc.errors()[0]
+            key = ".".join(str(p) for p in err["loc"])
+            line = rn.lines.get(f"params.{key}") or rn.lines.get("params") or rn.where.rsplit(":", 1)[1]
+            what = "unknown parameter" if err["type"] == "extra_forbidden" else err["msg"]
+            raise LaunchError(f"{rn.file}:{line}: node {spec.name!r}: params.{key}: {what}") from None
+        inputs, outputs = cls.ports(params)
+        outputs.setdefault("stats", STATS_PORT)
+        for name in spec.qos:
+            if name not in inputs and not cls.subscribes_all:
+                raise LaunchError(f"{rn.where}: node {spec.name!r}: qos names unknown input {name!r}")
+        for name in inputs:
+            if not hasattr(cls, f"on_{name}"):
+                raise LaunchError(f"{rn.where}: node {spec.name!r}: input {name!r} has no handler on_{name}()")
+        pn = PlannedNode(spec.name, spec.module, cls, params.model_dump(mode="json"), source=rn)
+        for name, port in outputs.items():
+            topic = spec.remap.get(port.topic, port.topic)
+            publishers.setdefault(topic, []).append((pn, name, port))
+        declared[spec.name] = (inputs, outputs)
+        planned.append(pn)
+
+    topics: dict[str, dict[str, Any]] = {}
+    for topic, pubs in publishers.items():
+        if len(pubs) > 1 and topic != STATS_TOPIC:
+            names = ", ".join(p[0].name for p in pubs)
+            raise LaunchError(f"{pubs[1][0].source.where}: topic {topic} is published by several nodes ({names})")
+        topics[topic] = {"type": pubs[0][2].type.__name__, "publishers": [p[0].name for p in pubs], "subscribers": []}
+
+    endpoint_id = 0
+    for pn in planned:
+        spec = pn.source.spec
+        inputs, outputs = declared[pn.name]
+        if pn.cls.subscribes_all:
+            inputs = {
+                _port_name(t): Port(t, pubs[0][2].type)
+                for t, pubs in publishers.items() if pn.name not in {p[0].name for p in pubs}
+            }
+        for name, port in inputs.items():
+            topic = port.topic if pn.cls.subscribes_all else spec.remap.get(port.topic, port.topic)
+            pubs = publishers.get(topic, [])
+            if not pubs:
+                if getattr(port, "optional", False):
+                    continue
+                known = ", ".join(sorted(publishers)) or "none"
+                raise LaunchError(
+                    f"{pn.source.where}: node {pn.name!r} input {name!r} subscribes to {topic}, which no node publishes (published: {known})"
+                )
+            ptype = pubs[0][2].type
+            if not issubclass(ptype, port.type):
+                raise LaunchError(
+                    f"{pn.source.where}: node {pn.name!r} input {name!r} expects {port.type.__name__} but {topic} carries {ptype.__name__}"
+                )
+            delivery = spec.qos.get(name, spec.delivery)
+            pn.inputs[name] = {"topic": topic, "delivery": delivery, "type": ptype.__name__,
+                               "publishers": {}, "endpoints": []}
+            topics[topic]["subscribers"].append((pn.name, delivery))
+        for name, port in outputs.items():
+            topic = spec.remap.get(port.topic, port.topic)
+            endpoints = {}
+            for mode in ("reliable", "latest"):
+                endpoint_id += 1
+                if desc.network.transport == "ipc":
+                    endpoints[mode] = f"ipc://{run_dir}/{endpoint_id}.{mode[0]}"
+                else:
+                    endpoints[mode] = f"tcp://{desc.network.host}:{_free_tcp_port(desc.network.host)}"
+            pn.outputs[name] = {"topic": topic, "type": port.type.__name__, "endpoints": endpoints,
+                                "subscribers": {"reliable": 0, "latest": 0}}
+    by_name = {pn.name: pn for pn in planned}
+    for pn in planned:
+        for name, inp in pn.inputs.items():
+            for pub_name in topics[inp["topic"]]["publishers"]:
+                pub = by_name[pub_name]
+                out = next(o for o in pub.outputs.values() if o["topic"] == inp["topic"])
+                inp["endpoints"].append(out["endpoints"][inp["delivery"]])
+                inp["publishers"][pub_name] = inp["publishers"].get(pub_name, 0) + 1
+                out["subscribers"][inp["delivery"]] += 1
+    return Plan(planned, topics)
+
+
+def _port_name(topic: str) -> str:
+    return topic.strip("/").replace("/", "_") or "root"

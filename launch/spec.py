@@ -1,0 +1,323 @@
+"""Launch description: YAML -> validated, fully substituted data. No side effects.
+
+Format (modelled on ROS 2's YAML launch files):
+
+    network: {transport: ipc}          # or tcp on 127.0.0.1; another host only if set
+    launch:
+      - arg: {name: source, default: synthetic, description: what to capture}
+      - node:
+          name: capture
+          module: nodes.capture
+          params: {source: $(var source)}
+          remap: {/camera/image: /cam/image}
+          delivery: reliable           # default for inputs; per input: qos: {frame: latest}
+          required: true
+          respawn: false
+          if: $(var capture)           # or unless:
+      - include: {file: other.yaml, args: {x: "1"}}
+      - group: {if: $(var record), launch: [...]}
+
+Substitutions `$(var NAME)`, `$(env NAME [DEFAULT])` and `$(if COND THEN ELSE)`
+are resolved eagerly, innermost first; a value that is one whole substitution
+is re-read as YAML so `30` becomes an int and `true` a bool. Every error is a
+`LaunchError` naming the file, the line and the key.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal
+
+import yaml
+from pydantic import BaseModel, ConfigDict, Field, ValidationError
+
+LAUNCH_DIR = Path(__file__).resolve().parent
+SUBST = re.compile(r"\$\(([^()$]*)\)")
+
+
+class LaunchError(Exception):
+    """One line: `FILE:LINE: what is wrong`."""
+
+
+class Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid", populate_by_name=True)
+
+
+class ArgSpec(Strict):
+    name: str = Field(pattern=r"^[A-Za-z_][A-Za-z0-9_]*$")
+    default: Any = None
+    description: str = ""
+
+
+class Conditional(Strict):
+    if_: bool = Field(True, alias="if")
+    unless: bool = False
+
+    @property
+    def active(self) -> bool:
+        return self.if_ and not self.unless
+
+
+class NodeSpec(Conditional):
+    name: str = Field(pattern=r"^[A-Za-z_][A-Za-z0-9_\-]*$")
+    module: str = Field(pattern=r"^[A-Za-z_][A-Za-z0-9_.]*$")
+    params: dict[str, Any] = Field(default_factory=dict)
+    remap: dict[str, str] = Field(default_factory=dict)
+    delivery: Literal["reliable", "latest"] = "reliable"
+    qos: dict[str, Literal["reliable", "latest"]] = Field(default_factory=dict)
+    respawn: bool = False
+    respawn_delay: float = Field(1.0, ge=0)
+    max_respawns: int = Field(3, ge=0)
+    required: bool = False
+
+
+class IncludeSpec(Conditional):
+    file: str
+    args: dict[str, Any] = Field(default_factory=dict)
+
+
+class GroupSpec(Conditional):
+    launch: list[Any]
+
+
+class NetworkSpec(Strict):
+    transport: Literal["ipc", "tcp"] = "ipc"
+    host: str = "127.0.0.1"
+
+
+class FileSpec(Strict):
+    network: NetworkSpec = Field(default_factory=NetworkSpec)
+    summary: str | None = None
+    launch: list[Any]
+
+
+@dataclass
+class ResolvedNode:
+    spec: NodeSpec
+    where: str  # "file:line" of the node entry
+    lines: dict[str, int]  # "params.filters" -> line
+    file: str
+
+
+@dataclass
+class LaunchDescription:
+    file: Path
+    args: dict[str, ArgSpec] = field(default_factory=dict)
+    values: dict[str, Any] = field(default_factory=dict)
+    nodes: list[ResolvedNode] = field(default_factory=list)
+    network: NetworkSpec = field(default_factory=NetworkSpec)
+    summary: str | None = None
+
+
+# -- YAML with line numbers -------------------------------------------------------
+def _load_with_lines(path: Path) -> tuple[Any, dict[tuple, int]]:
+    try:
+        text = path.read_text()
+    except OSError as exc:
+        raise LaunchError(f"{path}: cannot read launch file: {exc.strerror}") from None
+    try:
+        root = yaml.compose(text, Loader=yaml.SafeLoader)
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        line = mark.line + 1 if mark else 0
+        problem = getattr(exc, "problem", None) or str(exc)
+        raise LaunchError(f"{path}:{line}: YAML syntax error: {problem}") from None
+    lines: dict[tuple, int] = {}
+
+    def build(node: yaml.Node, at: tuple) -> Any:
+        lines[at] = node.start_mark.line + 1
+        if isinstance(node, yaml.MappingNode):
+            out = {}
+            for k, v in node.value:
+                key = k.value
+                lines[(*at, key)] = k.start_mark.line + 1
+                out[key] = build(v, (*at, key))
+            return out
+        if isinstance(node, yaml.SequenceNode):
+            return [build(v, (*at, i)) for i, v in enumerate(node.value)]
+        loader = yaml.SafeLoader("")
+        return loader.construct_object(node, deep=True)
+
+    data = build(root, ()) if root is not None else None
+    return data, lines
+
+
+def find_launch_file(name: str) -> Path:
+    """A launch file by path, or by name (with or without .yaml) in launch/."""
+    for cand in (Path(name), LAUNCH_DIR / name, LAUNCH_DIR / f"{name}.yaml"):
+        if cand.is_file():
+            return cand.resolve()
+    raise LaunchError(f"{name}: no such launch file (looked in . and {LAUNCH_DIR})")
+
+
+# -- substitutions ----------------------------------------------------------------
+def _truthy(text: str) -> bool:
+    return text.strip().lower() in ("1", "true", "yes", "on")
+
+
+def substitute(value: Any, args: dict[str, Any], where: str) -> Any:
+    if isinstance(value, dict):
+        return {k: substitute(v, args, where) for k, v in value.items()}
+    if isinstance(value, list):
+        return [substitute(v, args, where) for v in value]
+    if not isinstance(value, str) or "$(" not in value:
+        return value
+    text = value
+    while True:
+        m = SUBST.search(text)
+        if m is None:
+            break
+        text = text[: m.start()] + _one(m.group(1), args, where) + text[m.end():]
+    if "$(" in text:
+        raise LaunchError(f"{where}: unbalanced substitution in {value!r}")
+    return _typed(text) if _whole_substitution(value.strip()) else text
+
+
+def _whole_substitution(text: str) -> bool:
+    if not text.startswith("$("):
+        return False
+    depth = 0
+    for i, ch in enumerate(text):
+        depth += {"(": 1, ")": -1}.get(ch, 0)
+        if depth == 0 and i > 1:
+            return i == len(text) - 1
+    return False
+
+
+def _one(body: str, args: dict[str, Any], where: str) -> str:
+    parts = body.split()
+    if not parts:
+        raise LaunchError(f"{where}: empty substitution $()")
+    kind, rest = parts[0], parts[1:]
+    if kind == "var" and len(rest) == 1:
+        if rest[0] not in args:
+            raise LaunchError(f"{where}: $(var {rest[0]}) names no declared arg (declared: {', '.join(args) or 'none'})")
+        return _text(args[rest[0]])
+    if kind == "env" and len(rest) in (1, 2):
+        if rest[0] in os.environ:
+            return os.environ[rest[0]]
+        if len(rest) == 2:
+            return rest[1]
+        raise LaunchError(f"{where}: environment variable {rest[0]} is not set")
+    if kind == "if" and len(rest) == 3:
+        return rest[1] if _truthy(rest[0]) else rest[2]
+    raise LaunchError(f"{where}: unknown substitution $({body}) (use var NAME, env NAME [DEFAULT], if COND A B)")
+
+
+def _text(v: Any) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    return "" if v is None else str(v)
+
+
+# -- parsing ----------------------------------------------------------------------
+def _validation_error(exc: ValidationError, path: Path, lines: dict[tuple, int], at: tuple, what: str) -> LaunchError:
+    err = exc.errors()[0]
+    loc = tuple("if" if p == "if_" else p for p in err["loc"])
+    line = lines.get((*at, *loc)) or lines.get((*at, *loc[:-1])) or lines.get(at, 0)
+    key = ".".join(str(p) for p in loc) or what
+    msg = err["msg"]
+    if err["type"] == "extra_forbidden":
+        msg = "unknown key"
+    elif err["type"] == "missing":
+        msg = "missing required key"
+    return LaunchError(f"{path}:{line}: {what}: {key}: {msg}")
+
+
+def parse(file: str | Path, cli_args: dict[str, str] | None = None) -> LaunchDescription:
+    path = find_launch_file(str(file))
+    desc = LaunchDescription(file=path)
+    given = dict(cli_args or {})
+    _parse_file(path, given, desc, top=True)
+    return desc
+
+
+def _typed(value: Any) -> Any:
+    """`frames:=30` is an int and `render:=false` a bool, as if written in the YAML."""
+    if not isinstance(value, str):
+        return value
+    try:
+        return yaml.safe_load(value) if value.strip() else ""
+    except yaml.YAMLError:
+        return value
+
+
+def _parse_file(path: Path, given: dict[str, Any], desc: LaunchDescription, top: bool) -> None:
+    data, lines = _load_with_lines(path)
+    if not isinstance(data, dict):
+        raise LaunchError(f"{path}:1: a launch file is a mapping with a 'launch:' list")
+    try:
+        spec = FileSpec.model_validate(data)
+    except ValidationError as exc:
+        raise _validation_error(exc, path, lines, (), "launch file") from None
+    if top:
+        desc.network = spec.network
+    values: dict[str, Any] = {}
+    _parse_list(spec.launch, ("launch",), path, lines, given, values, desc)
+    unknown = sorted(set(given) - set(desc.args))
+    if unknown:
+        raise LaunchError(
+            f"{path}: unknown argument {unknown[0]!r} (declared: {', '.join(desc.args) or 'none'}; see --show-args)"
+        )
+    if top:
+        desc.values = values
+        desc.summary = substitute(spec.summary, values, f"{path}:{lines.get(('summary',), 0)}")
+
+
+def _parse_list(items: list[Any], at: tuple, path: Path, lines: dict[tuple, int],
+                given: dict[str, Any], values: dict[str, Any], desc: LaunchDescription) -> None:
+    for i, item in enumerate(items):
+        here = (*at, i)
+        where = f"{path}:{lines.get(here, 0)}"
+        if not isinstance(item, dict) or len(item) != 1:
+            raise LaunchError(f"{where}: each launch entry is one of arg:, node:, include:, group:")
+        (kind, body), = item.items()
+        body_at = (*here, kind)
+        if kind == "arg":
+            arg = _validate(ArgSpec, body, path, lines, body_at, "arg")
+            if arg.name in given:
+                values[arg.name] = _typed(given[arg.name])
+            elif arg.default is not None:
+                values[arg.name] = substitute(arg.default, values, where)
+            else:
+                raise LaunchError(f"{where}: arg {arg.name!r} is required: pass {arg.name}:=VALUE")
+            desc.args.setdefault(arg.name, arg)
+            continue
+        body = substitute(body, values, where)
+        if kind == "node":
+            node = _validate(NodeSpec, body, path, lines, body_at, "node")
+            if node.active:
+                flat = {".".join(str(p) for p in k[len(body_at):]): v for k, v in lines.items() if k[: len(body_at)] == body_at}
+                if any(n.spec.name == node.name for n in desc.nodes):
+                    raise LaunchError(f"{where}: node name {node.name!r} is used twice")
+                desc.nodes.append(ResolvedNode(node, where, flat, str(path)))
+        elif kind == "include":
+            inc = _validate(IncludeSpec, body, path, lines, body_at, "include")
+            if inc.active:
+                target = (path.parent / inc.file) if not Path(inc.file).is_absolute() else Path(inc.file)
+                if not target.is_file():
+                    raise LaunchError(f"{where}: include: no such file {inc.file}")
+                sub = LaunchDescription(file=target)
+                _parse_file(target, {k: v for k, v in inc.args.items()}, sub, top=False)
+                for n in sub.nodes:
+                    if any(m.spec.name == n.spec.name for m in desc.nodes):
+                        raise LaunchError(f"{n.where}: node name {n.spec.name!r} is used twice")
+                desc.nodes.extend(sub.nodes)
+        elif kind == "group":
+            grp = _validate(GroupSpec, body, path, lines, body_at, "group")
+            if grp.active:
+                _parse_list(grp.launch, (*body_at, "launch"), path, lines, given, values, desc)
+        else:
+            raise LaunchError(f"{where}: unknown launch entry {kind!r} (use arg, node, include, group)")
+
+
+def _validate(model: type[Strict], body: Any, path: Path, lines: dict[tuple, int], at: tuple, what: str) -> Any:
+    if not isinstance(body, dict):
+        raise LaunchError(f"{path}:{lines.get(at, 0)}: {what}: expected a mapping")
+    try:
+        return model.model_validate(body)
+    except ValidationError as exc:
+        raise _validation_error(exc, path, lines, at, what) from None

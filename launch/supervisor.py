@@ -1,0 +1,263 @@
+"""Process supervision: the only place that starts, watches and stops node processes.
+
+Life of a launch: start every node (each its own process, killed by the
+kernel if the launcher dies), wait until all report ready and listen on the
+control topic, broadcast `start`, then watch: restart a node with `respawn`,
+shut everything down when a `required` node dies, and finish when every node
+has exited after end of stream. Shutdown is `stop` + SIGINT, then SIGTERM
+after `sigterm_timeout`, then SIGKILL after `sigkill_timeout`.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import IO, Any
+
+import zmq
+
+from launch.plan import Plan, PlannedNode
+
+READY_TIMEOUT_S = 60.0
+
+
+def _die_with_parent() -> None:
+    import ctypes
+
+    ctypes.CDLL("libc.so.6").prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
+
+
+@dataclass
+class Child:
+    node: PlannedNode
+    config_path: Path
+    log: IO[str]
+    proc: subprocess.Popen | None = None
+    respawns: int = 0
+    ready: bool = False
+    exit_code: int | None = None
+    restart_at: float = 0.0
+    final_stats: dict[str, Any] | None = None
+    reader: threading.Thread | None = None
+
+    @property
+    def spec(self) -> Any:
+        return self.node.source.spec
+
+
+@dataclass
+class Supervisor:
+    plan: Plan
+    run_dir: Path
+    log_dir: Path
+    sigterm_timeout: float = 8.0
+    sigkill_timeout: float = 3.0
+    quiet: bool = False
+    children: dict[str, Child] = field(default_factory=dict)
+    _print_lock: threading.Lock = field(default_factory=threading.Lock)
+    _signalled: int = 0
+
+    def __post_init__(self) -> None:
+        self.ctx = zmq.Context.instance()
+        self.control = self.ctx.socket(zmq.XPUB)
+        self.control.setsockopt(zmq.XPUB_VERBOSE, 1)
+        self.control_endpoint = f"ipc://{self.run_dir}/control"
+        self.control.bind(self.control_endpoint)
+        self.report = self.ctx.socket(zmq.PULL)
+        self.report_endpoint = f"ipc://{self.run_dir}/report"
+        self.report.bind(self.report_endpoint)
+        self.control_subscribers = 0
+        self.log_dir.mkdir(parents=True, exist_ok=True)
+        width = max(len(n.name) for n in self.plan.nodes) if self.plan.nodes else 4
+        self._width = width
+        for node in self.plan.nodes:
+            cfg = self.run_dir / f"{node.name}.json"
+            cfg.write_text(json.dumps(node.config(self.control_endpoint, self.report_endpoint, str(self.run_dir))))
+            log = open(self.log_dir / f"{node.name}.log", "a", buffering=1)
+            self.children[node.name] = Child(node, cfg, log)
+
+    # -- output --------------------------------------------------------------------
+    def say(self, text: str, name: str = "launch") -> None:
+        with self._print_lock:
+            if not self.quiet or name == "launch":
+                print(f"[{name:<{self._width}}] {text}", flush=True)
+
+    def _pump(self, child: Child, stream: IO[bytes]) -> None:
+        for raw in iter(stream.readline, b""):
+            line = raw.decode(errors="replace").rstrip("\n")
+            child.log.write(line + "\n")
+            if line.startswith("error:"):
+                with self._print_lock:
+                    print(f"[{child.node.name:<{self._width}}] {line}", flush=True)
+            else:
+                self.say(line, child.node.name)
+        stream.close()
+
+    # -- processes -----------------------------------------------------------------
+    def _spawn(self, child: Child) -> None:
+        env = dict(os.environ, PYTHONUNBUFFERED="1")
+        child.proc = subprocess.Popen(
+            [sys.executable, "-u", "-m", "graph.run", str(child.config_path)],
+            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
+            env=env, preexec_fn=_die_with_parent, process_group=0,
+        )
+        child.ready = False
+        child.exit_code = None
+        child.reader = threading.Thread(target=self._pump, args=(child, child.proc.stdout), daemon=True)
+        child.reader.start()
+
+    def _alive(self) -> list[Child]:
+        return [c for c in self.children.values() if c.proc is not None and c.proc.poll() is None]
+
+    def _drain_reports(self, timeout_ms: int) -> None:
+        if self.control.poll(0, zmq.POLLIN):
+            while True:
+                try:
+                    note = self.control.recv(zmq.NOBLOCK)
+                except zmq.Again:
+                    break
+                self.control_subscribers += 1 if note[:1] == b"\x01" else -1
+        if not self.report.poll(timeout_ms, zmq.POLLIN):
+            return
+        while True:
+            try:
+                rep = self.report.recv_json(zmq.NOBLOCK)
+            except zmq.Again:
+                return
+            child = self.children.get(rep.get("node"))
+            if child is None:
+                continue
+            if rep["event"] == "ready":
+                child.ready = True
+            elif rep["event"] == "final":
+                child.final_stats = rep["stats"]
+
+    def _signal_all(self, sig: int) -> None:
+        for c in self._alive():
+            try:
+                c.proc.send_signal(sig)
+            except ProcessLookupError:
+                pass
+
+    def _wait_all(self, timeout: float) -> bool:
+        deadline = time.monotonic() + timeout
+        while self._alive() and time.monotonic() < deadline:
+            self._drain_reports(50)
+        return not self._alive()
+
+    def shutdown(self, reason: str) -> None:
+        if not self._alive():
+            return
+        self.say(f"shutting down: {reason}")
+        self.control.send_string("stop")
+        self._signal_all(signal.SIGINT)
+        if self._wait_all(self.sigterm_timeout):
+            return
+        self.say(f"still running after {self.sigterm_timeout:.0f} s: SIGTERM to {', '.join(c.node.name for c in self._alive())}")
+        self._signal_all(signal.SIGTERM)
+        if self._wait_all(self.sigkill_timeout):
+            return
+        self.say(f"still running: SIGKILL to {', '.join(c.node.name for c in self._alive())}")
+        self._signal_all(signal.SIGKILL)
+        self._wait_all(2.0)
+
+    def _on_signal(self, signum: int, _frame: Any) -> None:
+        self._signalled = signum
+
+    # -- main ----------------------------------------------------------------------
+    def run(self) -> int:
+        signal.signal(signal.SIGINT, self._on_signal)
+        signal.signal(signal.SIGTERM, self._on_signal)
+        for child in self.children.values():
+            self._spawn(child)
+        code = self._wait_ready()
+        if code is not None:
+            return code
+        self.control.send_string("start")
+        self.say(f"graph started: {len(self.children)} nodes")
+        return self._watch()
+
+    def _wait_ready(self) -> int | None:
+        deadline = time.monotonic() + READY_TIMEOUT_S
+        while True:
+            self._drain_reports(50)
+            if self._signalled:
+                self.shutdown("interrupted before start")
+                return 130
+            dead = [c for c in self.children.values() if c.proc.poll() is not None]
+            if dead:
+                c = dead[0]
+                code = c.proc.returncode
+                self.shutdown(f"node {c.node.name!r} exited with status {code} before the graph started")
+                return 2 if code == 2 else 1
+            if all(c.ready for c in self.children.values()) and self.control_subscribers >= len(self.children):
+                return None
+            if time.monotonic() > deadline:
+                waiting = ", ".join(c.node.name for c in self.children.values() if not c.ready)
+                self.shutdown(f"nodes not ready after {READY_TIMEOUT_S:.0f} s: {waiting}")
+                return 1
+
+    def _watch(self) -> int:
+        failure = 0
+        while True:
+            was_ready = {n: c.ready for n, c in self.children.items()}
+            self._drain_reports(50)
+            for n, c in self.children.items():
+                if c.ready and not was_ready[n] and c.respawns:
+                    self.control.send_string("start")
+            if self._signalled:
+                self.shutdown("interrupted (signal %d)" % self._signalled)
+                return 130 if self._signalled == signal.SIGINT else 143
+            now = time.monotonic()
+            for child in self.children.values():
+                if child.restart_at and now >= child.restart_at:
+                    child.restart_at = 0.0
+                    child.respawns += 1
+                    self.say(f"respawning {child.node.name} ({child.respawns}/{child.spec.max_respawns})")
+                    self._spawn(child)
+                    continue
+                if child.proc is None or child.exit_code is not None or child.restart_at:
+                    continue
+                code = child.proc.poll()
+                if code is None:
+                    continue
+                child.exit_code = code
+                if code == 0:
+                    continue
+                name = child.node.name
+                if code == 2:
+                    self.shutdown(f"node {name!r} stopped on an input error (status 2)")
+                    return 2
+                if child.spec.respawn and child.respawns < child.spec.max_respawns:
+                    self.say(f"node {name!r} exited with status {code}; respawn in {child.spec.respawn_delay:g} s")
+                    child.restart_at = now + child.spec.respawn_delay
+                    child.exit_code = None
+                    continue
+                if child.spec.required:
+                    self.say(f"error: required node {name!r} exited with status {code}")
+                    self.shutdown(f"required node {name!r} died")
+                    return 1
+                self.say(f"node {name!r} exited with status {code}; the graph goes on without it")
+                failure = 1
+                self.control.send_string(f"gone {name}")
+            pending = any(c.restart_at for c in self.children.values())
+            if not self._alive() and not pending:
+                break
+        for c in self.children.values():
+            if c.reader:
+                c.reader.join(timeout=2)
+        self._drain_reports(100)
+        return failure
+
+    def close(self) -> None:
+        for c in self.children.values():
+            c.log.close()
+        self.control.close(linger=0)
+        self.report.close(linger=0)

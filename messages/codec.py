@@ -1,0 +1,114 @@
+"""Wire codec: one multipart message per sample, `[topic, envelope JSON, *array buffers]`.
+
+The envelope carries the type name and schema version (checked on receive),
+the message's scalar fields, and for each array its field, dtype and shape.
+Array buffers go out as their own frames straight from numpy memory, and come
+back as numpy views over the received frames: no copy, no base64.
+
+`origin_ns` is transport metadata, not message content: the wall-clock time
+the source published the sample, carried along the graph so every node can
+measure latency without putting non-deterministic data into its outputs.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from pydantic import ValidationError
+
+from messages.schemas import MESSAGE_TYPES, Message
+
+MAX_MESSAGE_BYTES = 64 * 1024 * 1024
+EOS_MARK = "eos"
+
+
+class CodecError(ValueError):
+    """A message that cannot be decoded; the reason is safe to log and count."""
+
+
+@dataclass(slots=True)
+class Envelope:
+    topic: str
+    message: Message | None  # None for end of stream
+    origin_ns: int
+    live: bool
+
+    @property
+    def eos(self) -> bool:
+        return self.message is None
+
+
+def encode(topic: str, msg: Message, origin_ns: int = 0, live: bool = False) -> list[Any]:
+    arrays = msg.array_fields()
+    fields = msg.model_dump(mode="json", exclude=set(arrays)) if arrays else msg.model_dump(mode="json")
+    buffers: list[Any] = []
+    spec = []
+    for name in arrays:
+        a = np.ascontiguousarray(getattr(msg, name))
+        spec.append([name, a.dtype.str, list(a.shape)])
+        buffers.append(memoryview(a).cast("B") if a.size else b"")
+    env = {"t": type(msg).__name__, "v": msg.version, "o": origin_ns, "m": fields, "a": spec}
+    if live:
+        env["l"] = 1
+    return [topic.encode(), json.dumps(env, separators=(",", ":")).encode(), *buffers]
+
+
+def encode_eos(topic: str) -> list[bytes]:
+    return [topic.encode(), json.dumps({EOS_MARK: 1}).encode()]
+
+
+def _buffer(frame: Any) -> memoryview:
+    return frame.buffer if hasattr(frame, "buffer") else memoryview(frame)
+
+
+def decode(frames: list[Any], expected: type[Message] | None = None) -> Envelope:
+    """Decode a received multipart message; raise CodecError with a reason on any defect."""
+    if len(frames) < 2:
+        raise CodecError(f"expected at least 2 frames, got {len(frames)}")
+    size = sum(len(_buffer(f)) for f in frames)
+    if size > MAX_MESSAGE_BYTES:
+        raise CodecError(f"message of {size} bytes exceeds the {MAX_MESSAGE_BYTES} byte limit")
+    try:
+        topic = bytes(_buffer(frames[0])).decode()
+        env = json.loads(bytes(_buffer(frames[1])))
+    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise CodecError(f"unreadable envelope: {exc}") from None
+    if not isinstance(env, dict):
+        raise CodecError("envelope is not a JSON object")
+    if env.get(EOS_MARK):
+        return Envelope(topic, None, 0, False)
+    type_name = env.get("t")
+    cls = MESSAGE_TYPES.get(type_name) if isinstance(type_name, str) else None
+    if cls is None:
+        raise CodecError(f"unknown message type {type_name!r}")
+    if expected is not None and not issubclass(cls, expected):
+        raise CodecError(f"expected {expected.__name__}, got {type_name}")
+    if env.get("v") != cls.version:
+        raise CodecError(f"{type_name} schema version {env.get('v')!r}, expected {cls.version}")
+    fields = env.get("m")
+    spec = env.get("a", [])
+    if not isinstance(fields, dict) or not isinstance(spec, list) or len(spec) != len(frames) - 2:
+        raise CodecError("envelope fields or array list malformed")
+    for (name, dtype, shape), frame in zip(spec, frames[2:], strict=True):
+        try:
+            dt = np.dtype(dtype)
+            count = int(np.prod(shape, dtype=np.int64))
+        except (TypeError, ValueError) as exc:
+            raise CodecError(f"bad array spec for {name!r}: {exc}") from None
+        buf = _buffer(frame)
+        if count * dt.itemsize != len(buf):
+            raise CodecError(
+                f"array {name!r} {dtype}{shape} needs {count * dt.itemsize} bytes, got {len(buf)}"
+            )
+        fields[name] = np.frombuffer(buf, dtype=dt).reshape(shape) if count else np.zeros(shape, dt)
+    try:
+        msg = cls.model_validate(fields)
+    except ValidationError as exc:
+        first = exc.errors()[0]
+        where = ".".join(str(p) for p in first["loc"])
+        raise CodecError(f"invalid {type_name}: {where}: {first['msg']}") from None
+    origin = env.get("o", 0)
+    return Envelope(topic, msg, origin if isinstance(origin, int) else 0, bool(env.get("l")))

@@ -1,0 +1,5 @@
+"""Test node module for the launcher."""
+
+from tests.graphnodes import Ticker as NODE
+
+__all__ = ["NODE"]
