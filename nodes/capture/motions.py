@@ -1,0 +1,140 @@
+"""Motions for the fake camera: time -> absolute member angles and root position.
+
+Scripted motions are written as absolute angles (what a viewer sees), mild
+enough that the body stays in a VGA frame. `motion:=FILE.bvh` plays a BVH
+file instead (body.bvh does the forward kinematics and the projection).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from body.bvh import BvhError, bvh_member_angles, read_bvh
+from body.model import BodyModel, forward_kinematics
+
+TAU = 2 * math.pi
+
+
+@dataclass
+class Pose:
+    abs_deg: dict[str, float]
+    root: tuple[float, float]
+    turn: float = 0.0  # sideways turn in degrees: widths shrink by cos(turn)
+    length_factor: dict[str, float] = field(default_factory=dict)
+
+
+def _s(t: float, hz: float, phase: float = 0.0) -> float:
+    return math.sin(TAU * hz * t + phase)
+
+
+def _rest(body: BodyModel) -> dict[str, float]:
+    return {n: s.abs_deg for n, s in forward_kinematics(body, {}).items()}
+
+
+def wave(t: float, rest: dict[str, float]) -> dict[str, float]:
+    up = min(1.0, t / 1.0)
+    return {
+        "upper_arm_left": -160 + up * (70 + 8 * _s(t, 0.4)),
+        "forearm_left": -160 + up * (130 + 35 * _s(t, 1.2)),
+    }
+
+
+def arms_up_down(t: float, rest: dict[str, float]) -> dict[str, float]:
+    k = 0.5 - 0.5 * math.cos(TAU * 0.35 * t)  # 0 = down, 1 = up
+    return {
+        "upper_arm_left": -160 + 135 * k, "forearm_left": -168 + 148 * k,
+        "upper_arm_right": 160 - 135 * k, "forearm_right": 168 - 148 * k,
+    }
+
+
+def jumping_jack(t: float, rest: dict[str, float]) -> dict[str, float]:
+    k = 0.5 - 0.5 * math.cos(TAU * 0.6 * t)
+    return {
+        "upper_arm_left": -160 + 115 * k, "forearm_left": -168 + 130 * k,
+        "upper_arm_right": 160 - 115 * k, "forearm_right": 168 - 130 * k,
+        "thigh_left": -174 + 20 * k, "shin_left": -172 + 22 * k,
+        "thigh_right": 174 - 20 * k, "shin_right": 172 - 22 * k,
+    }
+
+
+def walk(t: float, rest: dict[str, float]) -> dict[str, float]:
+    a = _s(t, 0.8)
+    return {
+        "thigh_left": -174 + 16 * max(a, 0), "shin_left": -172 - 10 * max(a, 0),
+        "thigh_right": 174 - 16 * max(-a, 0), "shin_right": 172 + 10 * max(-a, 0),
+        "upper_arm_left": -160 - 8 * a, "forearm_left": -168 - 14 * a,
+        "upper_arm_right": 160 - 8 * a, "forearm_right": 168 - 14 * a,
+    }
+
+
+def cross_arms(t: float, rest: dict[str, float]) -> dict[str, float]:
+    k = 0.5 - 0.5 * math.cos(TAU * 0.3 * t)
+    return {
+        "upper_arm_left": -160 + 12 * k, "forearm_left": -168 - 98 * k,
+        "upper_arm_right": 160 - 12 * k, "forearm_right": 168 + 98 * k,
+    }
+
+
+def squat(t: float, rest: dict[str, float]) -> dict[str, float]:
+    k = 0.5 - 0.5 * math.cos(TAU * 0.35 * t)
+    return {
+        "thigh_left": -174 + 60 * k, "shin_left": -172 - 14 * k,
+        "thigh_right": 174 - 60 * k, "shin_right": 172 + 14 * k,
+        "upper_arm_left": -160 + 70 * k, "forearm_left": -168 + 80 * k,
+        "upper_arm_right": 160 - 70 * k, "forearm_right": 168 - 80 * k,
+    }
+
+
+def turn(t: float, rest: dict[str, float]) -> dict[str, float]:
+    return {"upper_arm_left": -150 + 10 * _s(t, 0.5), "upper_arm_right": 150 - 10 * _s(t, 0.5)}
+
+
+SCRIPTED: dict[str, Callable[[float, dict[str, float]], dict[str, float]]] = {
+    "wave": wave, "arms_up_down": arms_up_down, "jumping_jack": jumping_jack, "walk": walk,
+    "cross_arms": cross_arms, "squat": squat, "turn": turn, "still": lambda t, r: {},
+}
+
+
+class Motion:
+    """A motion for one body: `pose(t)` in seconds; `duration` in seconds (None = endless)."""
+
+    def __init__(self, name: str, body: BodyModel, fps: float = 30.0) -> None:
+        self.name = name
+        self.body = body
+        self.rest = _rest(body)
+        self.bvh = None
+        if name.lower().endswith(".bvh"):
+            try:
+                self.bvh = bvh_member_angles(read_bvh(Path(name)), body)
+            except (OSError, BvhError) as exc:
+                raise ValueError(f"motion {name}: {exc}") from None
+            self.duration: float | None = len(self.bvh.frames) * self.bvh.frame_time
+        elif name in SCRIPTED:
+            self.fn = SCRIPTED[name]
+            self.duration = None
+        else:
+            raise ValueError(f"unknown motion {name!r} (built-in: {', '.join(SCRIPTED)}, or a .bvh file)")
+
+    def pose(self, t: float) -> Pose:
+        x0, y0 = self.body.position
+        if self.bvh is not None:
+            i = min(int(round(t / self.bvh.frame_time)), len(self.bvh.frames) - 1)
+            angles, root = self.bvh.frames[i]
+            absd = {**self.rest, **{k: v for k, v in angles.items() if v is not None}}
+            return Pose(absd, (x0 + root[0], y0 + root[1]))
+        absd = {**self.rest, **{k: v for k, v in self.fn(t, self.rest).items() if k in self.rest}}
+        root = (x0, y0)
+        pose = Pose(absd, root)
+        if self.name == "jumping_jack":
+            pose.root = (x0, y0 - 12 * abs(_s(t, 0.6)))
+        elif self.name == "squat":
+            k = 0.5 - 0.5 * math.cos(TAU * 0.35 * t)
+            pose.root = (x0, y0 + 32 * k)
+        elif self.name == "walk":
+            pose.root = (x0 + 4 * _s(t, 0.8), y0 - 3 * abs(_s(t, 0.8)))
+        elif self.name == "turn":
+            pose.turn = 70 * (0.5 - 0.5 * math.cos(TAU * 0.2 * t))
+        return pose

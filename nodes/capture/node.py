@@ -1,0 +1,103 @@
+"""Capture node: the graph's only clock reader. `/camera/image` (+ `/camera/truth`).
+
+    - node:
+        name: capture
+        module: nodes.capture
+        params: {source: synthetic, motion: wave, frames: 300, realtime: false}
+
+`realtime: true` paces frames at the source's rate and marks the stream live
+(subscribers with `latest` delivery then keep only the newest frame);
+`false` sends every frame as fast as the graph takes them (lossless).
+"""
+
+from __future__ import annotations
+
+import time
+
+from body.model import BodyError, load_body
+from graph import Node, NodeError, NodeParams, Port
+from messages import GroundTruth, Header, Image, MemberPose
+from nodes.capture.sources import SourceError, SyntheticSource, Truth, open_source
+from nodes.capture.synthetic import PRESETS, Realism
+
+
+class CaptureParams(NodeParams):
+    source: str | int = "synthetic"
+    realtime: bool = False
+    frames: int = 0  # stop after N frames; 0 = the whole source (synthetic: 300)
+    fps: float = 30.0  # image folders and the fake camera
+    motion: str = "wave"
+    body: str = "full_body"
+    preset: str = "plain"  # fake camera realism: plain, mild, hard
+    realism: dict[str, float | int | bool | str] = {}  # per-knob overrides of the preset
+    width: int = 640
+    height: int = 480
+    seed: int = 0
+
+
+SYNTHETIC_DEFAULT_FRAMES = 300
+
+
+def truth_message(header: Header, truth: Truth, members: list[str]) -> GroundTruth:
+    return GroundTruth(
+        header=header, root=truth.root, occluded=truth.occluded,
+        members=[MemberPose(name=n, abs_deg=truth.abs_deg[n], rel_deg=truth.rel_deg[n], conf=1.0,
+                            joint=truth.joints[n][0], end=truth.joints[n][1]) for n in members],
+    )
+
+
+class CaptureNode(Node):
+    Params = CaptureParams
+    outputs = {"image": Port("/camera/image", Image), "truth": Port("/camera/truth", GroundTruth)}
+
+    def setup(self) -> None:
+        p = self.params
+        if p.preset not in PRESETS:
+            raise NodeError(f"capture: unknown preset {p.preset!r} (use {', '.join(PRESETS)})")
+        try:
+            realism = Realism.model_validate({**PRESETS[p.preset].model_dump(), **p.realism})
+            self.body = load_body(p.body)
+            self.source = open_source(p.source, body=self.body, motion=p.motion, fps=p.fps, width=p.width,
+                                      height=p.height, realism=realism, seed=p.seed)
+        except (SourceError, BodyError) as exc:
+            raise NodeError(str(exc)) from None
+        except ValueError as exc:
+            raise NodeError(f"capture: {exc}") from None
+        self.limit = p.frames or (SYNTHETIC_DEFAULT_FRAMES if isinstance(self.source, SyntheticSource)
+                                  and self.source.length is None else 0)
+        self.live = p.realtime or self.source.live
+        self.shape: tuple[int, ...] | None = None
+        self.seq = 0
+        self.t0 = 0.0
+        self.log(f"source {p.source}: {self.source.fps:g} fps, {'realtime' if self.live else 'lossless'}")
+
+    def step(self) -> bool:
+        if self.limit and self.seq >= self.limit:
+            return False
+        frame = self.source.read()
+        if frame is None:
+            if self.source.note:
+                self.log(self.source.note)
+            return False
+        if self.shape is None:
+            self.shape = frame.image.shape
+            self.t0 = time.monotonic()
+        elif frame.image.shape != self.shape:
+            raise NodeError(f"capture: frame {self.seq} is {frame.image.shape[1]}x{frame.image.shape[0]}, "
+                            f"earlier frames were {self.shape[1]}x{self.shape[0]}; a stream keeps one frame size")
+        if self.params.realtime and not self.source.live:
+            delay = self.t0 + self.seq / self.source.fps - time.monotonic()
+            if delay > 0:
+                time.sleep(delay)
+        stamp = time.time_ns() if self.source.live else int(round(self.seq * 1e9 / self.source.fps))
+        header = Header(seq=self.seq, stamp_ns=stamp)
+        self.begin_sample(header, live=self.live)
+        self.publish("image", Image(header=header, fps=self.source.fps, data=frame.image))
+        if frame.truth is not None:
+            self.publish("truth", truth_message(header, frame.truth, list(self.body.members)))
+        self.seq += 1
+        return True
+
+    def on_end(self) -> None:
+        self.source.close()
+        self.log(f"captured {self.seq} frames")

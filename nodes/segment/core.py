@@ -1,0 +1,253 @@
+"""Colour segmentation core: seed HSV, colour tables, and three equivalent filters.
+
+* `method1`: the seed's scan: each pixel, filters in table order, first match wins.
+* `method2`: the seed's OpenCV way: per filter, threshold H, S, V, AND, then
+  `max` of draw values: the highest draw value wins where filters overlap.
+* `LabelLut` (production): every one of the 2^24 colours classified once with
+  the method-2 rule into a 16 MiB table; a frame is then one gather.
+
+Labels are 1-based indices into the table (0 = no colour). The two precedence
+rules agree whenever the table lists filters by descending draw value, as the
+built-in tables do; `ColourTable.by_draw()` gives that order.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+from pathlib import Path
+
+import cv2
+import numpy as np
+import yaml
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+
+TABLE_DIR = Path(__file__).resolve().parent / "tables"
+CACHE_DIR = Path(os.environ.get("EASYMOCAP_CACHE", Path.home() / ".cache" / "easymocap"))
+
+
+class TableError(ValueError):
+    """An invalid colour table: names the file and the filter."""
+
+
+class Filter(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    colour: str
+    draw: int = Field(ge=1, le=255)
+    h: tuple[int, int]
+    s: tuple[int, int] = (0, 255)
+    v: tuple[int, int] = (0, 255)
+
+    @field_validator("h")
+    @classmethod
+    def _hue(cls, h: tuple[int, int]) -> tuple[int, int]:
+        if not all(0 <= x <= 360 for x in h):
+            raise ValueError(f"hue range {list(h)} is outside 0-360")
+        return h
+
+    @field_validator("s", "v")
+    @classmethod
+    def _sv(cls, r: tuple[int, int]) -> tuple[int, int]:
+        if not all(0 <= x <= 255 for x in r) or r[0] > r[1]:
+            raise ValueError(f"range {list(r)} must be min <= max within 0-255")
+        return r
+
+    def hue_mask(self, h: np.ndarray) -> np.ndarray:
+        lo, hi = self.h
+        return (h >= lo) & (h <= hi) if lo <= hi else (h >= lo) | (h <= hi)
+
+    def matches(self, h: int, s: int, v: int) -> bool:
+        lo, hi = self.h
+        hue_ok = lo <= h <= hi if lo <= hi else (h >= lo or h <= hi)
+        return hue_ok and self.s[0] <= s <= self.s[1] and self.v[0] <= v <= self.v[1]
+
+
+class ColourTable(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    name: str = "custom"
+    filters: list[Filter] = Field(min_length=1, max_length=254)
+
+    @model_validator(mode="after")
+    def _unique(self) -> ColourTable:
+        for key in ("colour", "draw"):
+            vals = [getattr(f, key) for f in self.filters]
+            dup = {x for x in vals if vals.count(x) > 1}
+            if dup:
+                raise ValueError(f"filters repeat {key} {sorted(dup)[0]!r}")
+        return self
+
+    @property
+    def colours(self) -> list[str]:
+        return [f.colour for f in self.filters]
+
+    def by_draw(self) -> ColourTable:
+        return ColourTable(name=self.name, filters=sorted(self.filters, key=lambda f: -f.draw))
+
+    def draw_values(self) -> np.ndarray:
+        """Label -> seed draw value (the seed's filtered image)."""
+        return np.array([0, *[f.draw for f in self.filters]], np.uint8)
+
+    def digest(self) -> str:
+        return hashlib.sha1(self.model_dump_json().encode()).hexdigest()[:16]
+
+
+def load_table(name_or_path: str | Path) -> ColourTable:
+    path = Path(name_or_path)
+    if not path.is_file():
+        path = TABLE_DIR / f"{name_or_path}.yaml"
+        if not path.is_file():
+            known = ", ".join(sorted(p.stem for p in TABLE_DIR.glob("*.yaml")))
+            raise TableError(f"{name_or_path}: no such colour table file or built-in table (built-in: {known})")
+    try:
+        data = yaml.safe_load(path.read_text())
+        return ColourTable.model_validate(data)
+    except yaml.YAMLError:
+        raise TableError(f"{path}: YAML syntax error") from None
+    except ValidationError as exc:
+        err = exc.errors()[0]
+        where = ".".join(str(p) for p in err["loc"])
+        raise TableError(f"{path}: {where}: {err['msg'].removeprefix('Value error, ')}") from None
+
+
+# -- the seed's integer RGB -> HSV ------------------------------------------------
+def _tdiv(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """C integer division (truncates toward zero), b > 0."""
+    q = np.abs(a) // b
+    return np.where(a < 0, -q, q)
+
+
+def seed_hsv(bgr: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """H 0-359 (int16), S and V 0-255 (uint8), with the seed's formula exactly."""
+    b = bgr[..., 0].astype(np.int32)
+    g = bgr[..., 1].astype(np.int32)
+    r = bgr[..., 2].astype(np.int32)
+    mx = np.maximum(np.maximum(r, g), b)
+    mn = np.minimum(np.minimum(r, g), b)
+    d = mx - mn
+    safe = np.where(d == 0, 1, d)
+    h = np.where(
+        mx == r,
+        (_tdiv(60 * (g - b), safe) + 360) % 360,
+        np.where(mx == g, _tdiv(60 * (b - r), safe) + 120, _tdiv(60 * (r - g), safe) + 240),
+    )
+    h = np.where(d == 0, 0, h).astype(np.int16)
+    s = np.where(mx == 0, 0, (255 * d) // np.maximum(mx, 1)).astype(np.uint8)
+    return h, s, mx.astype(np.uint8)
+
+
+def seed_hsv_pixel(r: int, g: int, b: int) -> tuple[int, int, int]:
+    """The same formula for one pixel, written as the seed's C (the reference)."""
+
+    def cdiv(a: int, q: int) -> int:
+        return int(a / q) if a < 0 else a // q
+
+    mx, mn = max(r, g, b), min(r, g, b)
+    if mx == mn:
+        h = 0
+    elif mx == r:
+        h = (cdiv(60 * (g - b), mx - mn) + 360) % 360
+    elif mx == g:
+        h = cdiv(60 * (b - r), mx - mn) + 120
+    else:
+        h = cdiv(60 * (r - g), mx - mn) + 240
+    s = 0 if mx == 0 else (255 * (mx - mn)) // mx
+    return h, s, mx
+
+
+# -- method 1: scan every pixel, first filter that matches -----------------------
+def method1(bgr: np.ndarray, table: ColourTable) -> np.ndarray:
+    out = np.zeros(bgr.shape[:2], np.uint8)
+    filters = list(enumerate(table.filters, start=1))
+    height, width = out.shape
+    rows = bgr.tolist()
+    for y in range(height):
+        row = rows[y]
+        for x in range(width):
+            b, g, r = row[x]
+            h, s, v = seed_hsv_pixel(r, g, b)
+            for index, f in filters:
+                if f.matches(h, s, v):
+                    out[y, x] = index
+                    break
+    return out
+
+
+# -- method 2: OpenCV thresholds per layer, AND, max of draw values --------------
+def method2_filter(h: np.ndarray, s: np.ndarray, v: np.ndarray, table: ColourTable) -> np.ndarray:
+    """The filtering stage alone (HSV already computed): the seed's draw-value image."""
+    out = np.zeros(h.shape, np.uint8)
+    for f in table.filters:
+        lo, hi = f.h
+        if lo <= hi:
+            hmask = cv2.inRange(h, lo, hi)
+        else:
+            hmask = cv2.bitwise_or(cv2.inRange(h, lo, 360), cv2.inRange(h, 0, hi))
+        mask = cv2.bitwise_and(hmask, cv2.inRange(s, f.s[0], f.s[1]))
+        mask = cv2.bitwise_and(mask, cv2.inRange(v, f.v[0], f.v[1]))
+        out = cv2.max(out, cv2.bitwise_and(mask, f.draw))
+    return out
+
+
+def draw_to_labels(drawn: np.ndarray, table: ColourTable) -> np.ndarray:
+    inverse = np.zeros(256, np.uint8)
+    for i, f in enumerate(table.filters, start=1):
+        inverse[f.draw] = i
+    return cv2.LUT(drawn, inverse)
+
+
+def method2(bgr: np.ndarray, table: ColourTable) -> np.ndarray:
+    h, s, v = seed_hsv(bgr)
+    return draw_to_labels(method2_filter(h, s, v, table), table)
+
+
+# -- production: one 2^24-entry lookup -------------------------------------------
+class LabelLut:
+    """Label of every 24-bit colour, by the method-2 rule (highest draw value wins)."""
+
+    def __init__(self, table: ColourTable, cache: bool = True) -> None:
+        self.table = table
+        path = CACHE_DIR / f"lut-{table.digest()}.npy"
+        lut = None
+        if cache and path.is_file():
+            try:
+                lut = np.load(path)
+                if lut.shape != (1 << 24,) or lut.dtype != np.uint8:
+                    lut = None
+            except (OSError, ValueError):
+                lut = None
+        if lut is None:
+            lut = self._build(table)
+            if cache:
+                try:
+                    CACHE_DIR.mkdir(parents=True, exist_ok=True)
+                    tmp = path.with_suffix(f".{os.getpid()}.tmp.npy")
+                    np.save(tmp, lut)
+                    os.replace(tmp, path)
+                except OSError:
+                    pass
+        self.lut = lut
+        self._buf: np.ndarray | None = None
+
+    @staticmethod
+    def _build(table: ColourTable) -> np.ndarray:
+        lut = np.empty(1 << 24, np.uint8)
+        chunk = 1 << 20
+        codes = np.arange(chunk, dtype=np.uint32)
+        for start in range(0, 1 << 24, chunk):
+            c = codes + start
+            # index layout = the BGRA pixel read as little-endian uint32: B | G<<8 | R<<16
+            bgr = np.stack([c & 255, (c >> 8) & 255, (c >> 16) & 255], axis=-1).astype(np.uint8)
+            lut[start:start + chunk] = method2(bgr[None], table)[0]
+        return lut
+
+    def __call__(self, bgr: np.ndarray) -> np.ndarray:
+        shape = bgr.shape[:2]
+        if self._buf is None or self._buf.shape[:2] != shape:
+            self._buf = np.zeros((*shape, 4), np.uint8)  # alpha stays 0: the index is B|G<<8|R<<16
+        cv2.mixChannels([bgr], [self._buf], [0, 0, 1, 1, 2, 2])
+        return np.take(self.lut, self._buf.view(np.uint32).reshape(shape))
+
+
+def label_counts(labels: np.ndarray, table: ColourTable) -> dict[str, int]:
+    counts = np.bincount(labels.ravel(), minlength=len(table.filters) + 1)
+    return {f.colour: int(counts[i]) for i, f in enumerate(table.filters, start=1)}

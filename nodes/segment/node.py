@@ -1,0 +1,41 @@
+"""Segment node: `/camera/image` -> `/segment/labels`.
+
+    - node:
+        name: segment
+        module: nodes.segment
+        params: {filters: seed, method: lut}
+"""
+
+from __future__ import annotations
+
+from typing import Literal
+
+from graph import Node, NodeError, NodeParams, Port
+from messages import Image, LabelImage
+from nodes.segment.core import LabelLut, TableError, load_table, method1, method2
+
+
+class SegmentParams(NodeParams):
+    filters: str = "seed"  # built-in table name or a YAML file
+    method: Literal["lut", "method1", "method2"] = "lut"
+
+
+class SegmentNode(Node):
+    Params = SegmentParams
+    inputs = {"frame": Port("/camera/image", Image)}
+    outputs = {"labels": Port("/segment/labels", LabelImage)}
+
+    def setup(self) -> None:
+        try:
+            self.table = load_table(self.params.filters)
+        except TableError as exc:
+            raise NodeError(str(exc)) from None
+        if self.params.method == "lut":
+            self.segment = LabelLut(self.table)
+        else:
+            fn = method1 if self.params.method == "method1" else method2
+            self.segment = lambda bgr: fn(bgr, self.table)
+
+    def on_frame(self, msg: Image) -> None:
+        labels = self.segment(msg.data)
+        self.publish("labels", LabelImage(header=msg.header, colours=self.table.colours, data=labels))

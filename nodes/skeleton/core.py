@@ -1,0 +1,354 @@
+"""Skeleton solver core: marker boxes -> member angles, joints and confidences.
+
+Per frame:
+1. the torso from the torso-colour blob; its 180-degree ambiguity from the
+   previous frame (first frame: pointing up); the body scale from its length;
+2. each limb chain jointly: every assignment of the candidate blobs of the
+   reused colours to members (or to "missing") is scored by how well each
+   blob starts at the joint the chain predicts (shoulder, elbow, hip, knee),
+   by continuity with the previous angle, and by plausible size. The best
+   assignment wins, so identities follow the chain, not blob size, and
+   spurious blobs (nowhere near a joint) are left out;
+3. a member points away from its joint (resolves the box's 180 degrees); the
+   angle is the blob's principal axis when the blob is elongated, else the
+   direction from the joint to the blob centroid (foreshortened, wide blobs);
+4. a missing member keeps a predicted angle (damped velocity) and its
+   confidence falls by half each frame;
+5. One Euro smoothing of every angle (Casiez 2012).
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from dataclasses import dataclass, field
+
+import cv2
+import numpy as np
+
+from body.model import BodyModel, abs_angle, direction, wrap
+from messages import MarkerBox
+
+MARKER_SPAN = (0.14, 0.86)  # fabric covers this part of a member (the marker layout of README)
+MISSING_COST = 0.9
+ELONGATED = 1.25  # long/short side ratio above which the long side is trusted
+
+
+def side_angles(box: MarkerBox) -> list[float]:
+    """Directions of the oriented box's sides, long sides first.
+
+    The minimal-area box follows the straight fabric edges, so it is less
+    biased than the principal axis when a corner of the fabric is hidden.
+    """
+    p = cv2.boxPoints((box.center, box.size, box.angle_deg))  # OpenCV's own angle convention
+    a, b = p[1] - p[0], p[2] - p[1]
+    if np.hypot(*a) < np.hypot(*b):
+        a, b = b, a
+    long_, short = abs_angle(float(a[0]), float(a[1])), abs_angle(float(b[0]), float(b[1]))
+    return [long_, wrap(long_ + 180), short, wrap(short + 180)]
+
+
+def _closest(candidates: list[float], reference: float) -> float:
+    return min(candidates, key=lambda a: abs(wrap(a - reference)))
+
+
+class OneEuro:
+    """One Euro filter for an angle in degrees (unwrapped internally)."""
+
+    def __init__(self, min_cutoff: float, beta: float, d_cutoff: float) -> None:
+        self.min_cutoff, self.beta, self.d_cutoff = min_cutoff, beta, d_cutoff
+        self.x: float | None = None
+        self.dx = 0.0
+
+    @staticmethod
+    def _alpha(cutoff: float, dt: float) -> float:
+        tau = 1.0 / (2 * math.pi * cutoff)
+        return 1.0 / (1.0 + tau / dt)
+
+    def __call__(self, value: float, dt: float) -> float:
+        if self.x is None or dt <= 0:
+            self.x = value
+            return wrap(value)
+        value = self.x + wrap(value - self.x)  # unwrap next to the previous estimate
+        dx = (value - self.x) / dt
+        a_d = self._alpha(self.d_cutoff, dt)
+        self.dx = a_d * dx + (1 - a_d) * self.dx
+        cutoff = self.min_cutoff + self.beta * abs(self.dx)
+        a = self._alpha(cutoff, dt)
+        self.x = a * value + (1 - a) * self.x
+        return wrap(self.x)
+
+    def reset(self) -> None:
+        self.x = None
+        self.dx = 0.0
+
+
+@dataclass
+class MemberState:
+    angle: float | None = None  # abs, degrees (unsmoothed estimate)
+    velocity: float = 0.0  # deg per frame
+    conf: float = 0.0
+    missing: int = 0
+
+
+@dataclass
+class Solution:
+    abs_deg: dict[str, float | None]
+    conf: dict[str, float]
+    joints: dict[str, tuple[tuple[float, float], tuple[float, float]]]
+    root: tuple[float, float]
+    assigned: dict[str, int]  # member -> index into the frame's boxes
+
+
+@dataclass
+class SkeletonSolver:
+    body: BodyModel
+    min_cutoff: float = 1.5
+    beta: float = 0.5
+    d_cutoff: float = 2.0
+    smoothing: bool = True
+    states: dict[str, MemberState] = field(default_factory=dict)
+    filters: dict[str, OneEuro] = field(default_factory=dict)
+    scale_history: list[float] = field(default_factory=list)
+    last_stamp: int | None = None
+    torso_area: float = 0.0
+
+    def __post_init__(self) -> None:
+        for n in self.body.members:
+            self.states[n] = MemberState()
+            self.filters[n] = OneEuro(self.min_cutoff, self.beta, self.d_cutoff)
+        self.chains = self._chains()
+
+    def _chains(self) -> list[list[str]]:
+        """Marked members grouped into the chains that share reused colours."""
+        root = self.body.root
+        limbs = [n for n in self.body.order if n != root and self.body.members[n].colour]
+        groups: list[set[str]] = []
+        for n in limbs:
+            colour = self.body.members[n].colour
+            linked = {g for g in range(len(groups)) if any(self.body.members[m].colour == colour
+                                                           or self._same_limb(m, n) for m in groups[g])}
+            merged = {n}.union(*(groups[g] for g in linked)) if linked else {n}
+            groups = [g for i, g in enumerate(groups) if i not in linked] + [merged]
+        return [[n for n in self.body.order if n in g] for g in groups]
+
+    def _same_limb(self, a: str, b: str) -> bool:
+        m = self.body.members
+        return m[a].father == b or m[b].father == a
+
+    # -- geometry helpers ----------------------------------------------------------
+    def _scale(self, torso_box: MarkerBox | None) -> float:
+        torso = self.body.members[self.body.root]
+        if torso_box is not None:
+            span = (MARKER_SPAN[1] - MARKER_SPAN[0]) * torso.length
+            self.scale_history = ([*self.scale_history, torso_box.length / span])[-60:]
+        if not self.scale_history:
+            return 1.0
+        ranked = sorted(self.scale_history)
+        return ranked[int(0.8 * (len(ranked) - 1))]  # occlusion only shortens the blob
+
+    @staticmethod
+    def _box_angle(box: MarkerBox, joint: tuple[float, float] | None, prior: float | None) -> float:
+        """The member's direction: a box side, pointed away from its joint.
+
+        Clearly elongated boxes give their long side; near-square ones (a
+        member seen end-on, or mostly hidden) the side closest to the joint-to-
+        centroid direction, or to the previous angle for the root.
+        """
+        sides = side_angles(box)
+        ratio = box.length / max(1.0, box.width)
+        toward = None
+        if joint is not None:
+            vx, vy = box.centroid[0] - joint[0], box.centroid[1] - joint[1]
+            if math.hypot(vx, vy) > 1e-6:
+                toward = abs_angle(vx, vy)
+        reference = toward if toward is not None else (prior if prior is not None else 0.0)
+        if toward is None and prior is not None:
+            return _closest(sides, prior)  # the root never turns 90 degrees between frames
+        if ratio >= ELONGATED:
+            return _closest(sides[:2], reference)
+        if toward is not None and ratio < 1.1:
+            return toward
+        return _closest(sides, reference if prior is None or toward is not None else prior)
+
+    def _member_cost(self, name: str, box: MarkerBox, joint: tuple[float, float], scale: float) -> tuple[float, float]:
+        m = self.body.members[name]
+        prev = self.states[name]
+        length = m.length * scale
+        angle = self._box_angle(box, joint, prev.angle)
+        dx, dy = direction(angle)
+        vx, vy = box.centroid[0] - joint[0], box.centroid[1] - joint[1]
+        along = vx * dx + vy * dy
+        perp = abs(vx * dy - vy * dx)
+        expected = 0.5 * length
+        cost = perp / length
+        cost += max(0.0, along - 1.25 * expected) / length + max(0.0, 0.15 * expected - along) / length
+        area_ratio = box.area / max(1.0, (MARKER_SPAN[1] - MARKER_SPAN[0]) * length * 0.92 * m.width * scale)
+        if area_ratio > 2.5 or area_ratio < 0.08:
+            cost += 0.6
+        if prev.angle is not None and prev.missing < 5:
+            predicted = prev.angle + prev.velocity
+            cost += 0.5 * min(1.0, (wrap(angle - predicted) / 60) ** 2)
+        return cost, angle
+
+    # -- solving -------------------------------------------------------------------
+    def solve(self, boxes: list[MarkerBox], stamp_ns: int) -> Solution:
+        dt = (stamp_ns - self.last_stamp) / 1e9 if self.last_stamp is not None else 0.0
+        self.last_stamp = stamp_ns
+        body = self.body
+        root = body.root
+        by_colour: dict[str, list[int]] = {}
+        for i, b in enumerate(boxes):
+            by_colour.setdefault(b.colour, []).append(i)
+        raw: dict[str, float | None] = {}
+        assigned: dict[str, int] = {}
+        torso_colour = body.members[root].colour
+        torso_idx = next(iter(by_colour.get(torso_colour, [])), None) if torso_colour else None
+        torso_box = boxes[torso_idx] if torso_idx is not None else None
+        if torso_box is not None and self.torso_area and torso_box.area < 0.75 * self.torso_area:
+            torso_box = None  # mostly hidden (arms in front): keep the predicted torso
+        elif torso_box is not None:
+            self.torso_area = max(self.torso_area * 0.98, torso_box.area)
+        scale = self._scale(torso_box)
+        if torso_box is not None:
+            raw[root] = self._box_angle(torso_box, None, self.states[root].angle)
+            assigned[root] = torso_idx
+        joints: dict[str, tuple[tuple[float, float], tuple[float, float]]] = {}
+        torso_angle = raw.get(root) if raw.get(root) is not None else self._predict(root)
+        torso_len = body.members[root].length * scale
+        partial = torso_box is not None and torso_box.area < 0.92 * self.torso_area
+        if torso_box is not None and torso_angle is not None and not (partial and hasattr(self, "_last_hips")):
+            dx, dy = direction(torso_angle)
+            mid = 0.5 * (MARKER_SPAN[0] + MARKER_SPAN[1]) * torso_len
+            hips = (torso_box.centroid[0] - dx * mid, torso_box.centroid[1] - dy * mid)
+        elif self.states[root].angle is not None and hasattr(self, "_last_hips"):
+            hips = self._last_hips
+        else:
+            hips = (body.position[0], body.position[1])
+        self._last_hips = hips
+        if torso_angle is not None:
+            dx, dy = direction(torso_angle)
+            joints[root] = (hips, (hips[0] + dx * torso_len, hips[1] + dy * torso_len))
+        abs_now: dict[str, float | None] = {root: torso_angle}
+        for chain in self.chains:
+            best = self._solve_chain(chain, boxes, by_colour, abs_now, joints, scale)
+            for name, (idx, angle) in best.items():
+                if idx is not None:
+                    raw[name] = angle
+                    assigned[name] = idx
+        # unmarked members (the head) follow their father at rest
+        return self._finish(raw, assigned, joints, hips, scale, dt)
+
+    def _joint_of(self, name: str, abs_now: dict[str, float | None],
+                  joints: dict[str, tuple[tuple[float, float], tuple[float, float]]], scale: float
+                  ) -> tuple[float, float] | None:
+        m = self.body.members[name]
+        if m.father is None or m.father not in joints:
+            return None
+        fj, _ = joints[m.father]
+        fa = abs_now.get(m.father)
+        if fa is None:
+            return None
+        dx, dy = direction(fa)
+        t = m.fixation * scale
+        px, py = -dy, dx
+        return (fj[0] + dx * t + px * m.offset * scale, fj[1] + dy * t + py * m.offset * scale)
+
+    def _solve_chain(self, chain: list[str], boxes: list[MarkerBox], by_colour: dict[str, list[int]],
+                     abs_now: dict[str, float | None],
+                     joints: dict[str, tuple[tuple[float, float], tuple[float, float]]], scale: float
+                     ) -> dict[str, tuple[int | None, float | None]]:
+        options = [[None, *by_colour.get(self.body.members[n].colour, [])] for n in chain]
+        best_cost = math.inf
+        best: dict[str, tuple[int | None, float | None]] = {n: (None, None) for n in chain}
+        best_state: tuple[dict, dict] = ({}, {})
+        for combo in itertools.product(*options):
+            used = [i for i in combo if i is not None]
+            if len(used) != len(set(used)):
+                continue
+            local_abs = dict(abs_now)
+            local_joints = dict(joints)
+            cost = 0.0
+            result: dict[str, tuple[int | None, float | None]] = {}
+            for name, idx in zip(chain, combo, strict=True):
+                joint = self._joint_of(name, local_abs, local_joints, scale)
+                if idx is None or joint is None:
+                    cost += MISSING_COST if idx is None else 2.0
+                    angle = self._predict(name)
+                    result[name] = (None, None)
+                else:
+                    c, angle = self._member_cost(name, boxes[idx], joint, scale)
+                    cost += c
+                    result[name] = (idx, angle)
+                local_abs[name] = angle
+                if joint is not None and angle is not None:
+                    length = self.body.members[name].length * scale
+                    dx, dy = direction(angle)
+                    local_joints[name] = (joint, (joint[0] + dx * length, joint[1] + dy * length))
+                if cost >= best_cost:
+                    break
+            if cost < best_cost:
+                best_cost, best = cost, result
+                best_state = (local_abs, local_joints)
+        abs_now.update({k: v for k, v in best_state[0].items() if k in chain})
+        joints.update({k: v for k, v in best_state[1].items() if k in chain})
+        return best
+
+    def _predict(self, name: str) -> float | None:
+        s = self.states[name]
+        if s.angle is None:
+            return None
+        return wrap(s.angle + s.velocity * 0.7 ** s.missing)
+
+    def _finish(self, raw: dict[str, float | None], assigned: dict[str, int],
+                joints: dict[str, tuple[tuple[float, float], tuple[float, float]]],
+                hips: tuple[float, float], scale: float, dt: float) -> Solution:
+        abs_out: dict[str, float | None] = {}
+        conf: dict[str, float] = {}
+        for name in self.body.order:
+            m = self.body.members[name]
+            s = self.states[name]
+            seen = raw.get(name)
+            if m.colour is None:  # unmarked: rigid with its father at the rest angle
+                father = abs_out.get(m.father) if m.father else None
+                value = wrap(father + m.angle) if father is not None else None
+                abs_out[name] = value
+                conf[name] = conf.get(m.father, 0.0) * 0.5 if m.father else 0.0
+                continue
+            if seen is not None:
+                if s.angle is not None and s.missing == 0:
+                    s.velocity = 0.5 * s.velocity + 0.5 * wrap(seen - s.angle)
+                elif s.angle is not None:
+                    s.velocity = 0.0
+                s.angle, s.missing, s.conf = seen, 0, 1.0
+            elif s.angle is not None:
+                s.missing += 1
+                s.angle = self._predict(name)
+                s.conf *= 0.5
+            if s.angle is None:
+                abs_out[name] = None
+                conf[name] = 0.0
+                continue
+            if self.smoothing and dt > 0:
+                abs_out[name] = self.filters[name](s.angle, dt)
+            else:
+                self.filters[name](s.angle, 0.0) if self.smoothing else None
+                abs_out[name] = s.angle
+            conf[name] = round(s.conf, 4)
+        out_joints = self._fk_joints(abs_out, hips, scale)
+        return Solution(abs_out, conf, out_joints, hips, assigned)
+
+    def _fk_joints(self, abs_out: dict[str, float | None], hips: tuple[float, float], scale: float
+                   ) -> dict[str, tuple[tuple[float, float], tuple[float, float]]]:
+        joints: dict[str, tuple[tuple[float, float], tuple[float, float]]] = {}
+        for name in self.body.order:
+            a = abs_out.get(name)
+            if a is None:
+                continue
+            joint = hips if self.body.members[name].father is None else self._joint_of(name, abs_out, joints, scale)
+            if joint is None:
+                continue
+            dx, dy = direction(a)
+            length = self.body.members[name].length * scale
+            joints[name] = (joint, (joint[0] + dx * length, joint[1] + dy * length))
+        return joints
