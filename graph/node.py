@@ -39,6 +39,7 @@ STATS_TOPIC = "/stats"
 STATS_PERIOD_S = 1.0
 DRAIN_TIMEOUT_S = 3.0
 READY_TIMEOUT_S = 30.0
+EXIT_WAIT_S = 10.0  # how long outputs wait for subscribers to drain at the end
 
 
 class NodeError(Exception):
@@ -72,9 +73,11 @@ class Node:
         self.live = False  # whether the stream being handled is a paced live stream
         self._origin_ns = 0
         self._stopping = False
+        self._hard_stop = False  # a second signal: exit without waiting for subscribers
         self._stop_at = 0.0
         self._latencies: list[float] = []
         self._cpu_s = 0.0
+        self._cpu_at_start = 0.0
         self._handled = 0
         self._first_wall = 0.0
         self._last_wall = 0.0
@@ -150,8 +153,8 @@ class Node:
 
     def _install_signals(self) -> None:
         def on_signal(signum: int, _frame: Any) -> None:
-            if self._stopping and signum == signal.SIGTERM:
-                raise SystemExit(128 + signum)
+            if self._stopping:
+                self._hard_stop = True
             self._stopping = True
             self._stop_at = time.monotonic()
 
@@ -201,7 +204,8 @@ class Node:
         lat = np.array(self._latencies[-5000:]) if self._latencies else None
         span = self._last_wall - self._first_wall
         usage = resource.getrusage(resource.RUSAGE_SELF)
-        n = self._handled or sum(p.sent for p in self._pubs.values())
+        n = self._handled
+        cpu_s = usage.ru_utime + usage.ru_stime - self._cpu_at_start
         return NodeStats(
             header=Header(seq=0, stamp_ns=self.now, frame_id=self.name),
             node=self.name,
@@ -215,7 +219,7 @@ class Node:
             rate_hz=(self._handled - 1) / span if span > 0 else 0.0,
             latency_ms_p50=float(np.percentile(lat, 50)) if lat is not None else None,
             latency_ms_p99=float(np.percentile(lat, 99)) if lat is not None else None,
-            cpu_ms_per_msg=(usage.ru_utime + usage.ru_stime) * 1e3 / n if n else None,
+            cpu_ms_per_msg=cpu_s * 1e3 / n if n else None,
             rss_mb=usage.ru_maxrss / 1024,
             extra={**self._extra_stats, "handler_cpu_ms": self._cpu_s * 1e3 / max(self._handled, 1)},
         )
@@ -242,6 +246,8 @@ class Node:
         self._report_event("ready")
         while not self._started and not self._stopping:
             self._poll_control(50)
+        usage = resource.getrusage(resource.RUSAGE_SELF)
+        self._cpu_at_start = usage.ru_utime + usage.ru_stime  # start-up (imports, LUTs) is not per-message cost
 
     def run(self) -> int:
         self._install_signals()
@@ -257,13 +263,11 @@ class Node:
         except Stopped:
             self.on_end()
         finally:
-            for pub in self._pubs.values():
-                if pub.topic != STATS_TOPIC:
-                    pub.end_of_stream()
+            for sub in self._subs.values():
+                sub.close()  # unsubscribes: upstream may now exit
+            self._end_outputs([p for p in self._pubs.values() if p.topic != STATS_TOPIC])
             final = self._publish_stats(final=True)
-            for pub in self._pubs.values():
-                if pub.topic == STATS_TOPIC:
-                    pub.end_of_stream()
+            self._end_outputs([p for p in self._pubs.values() if p.topic == STATS_TOPIC])
             self._report_event("final", stats=final.model_dump(mode="json"))
             for s in self._subs.values():
                 if s.rejected:
@@ -271,10 +275,20 @@ class Node:
             self._close()
         return 0
 
+    def _end_outputs(self, pubs: list[Publisher]) -> None:
+        """EOS on each output, then wait until its subscribers have read it and left.
+
+        Messages still queued in a socket buffer when a process exits can be
+        lost by ZeroMQ, so a publisher outlives its subscribers' last read.
+        """
+        for pub in pubs:
+            pub.end_of_stream()
+        deadline = time.monotonic() + EXIT_WAIT_S
+        for pub in pubs:
+            pub.wait_for_unsubscribed(lambda: time.monotonic() > deadline or self._hard_stop)
+
     def _close(self) -> None:
         """Flush queued sends before the interpreter frees the buffers they point into."""
-        for sub in self._subs.values():
-            sub.close()
         for pub in self._pubs.values():
             pub.close()
         self._control.close(linger=0)

@@ -49,7 +49,7 @@ class Publisher:
     def __post_init__(self) -> None:
         for mode, endpoint in self.endpoints.items():
             sock = self.ctx.socket(zmq.XPUB)
-            sock.setsockopt(zmq.XPUB_VERBOSE, 1)
+            sock.setsockopt(zmq.XPUB_VERBOSER, 1)  # every (un)subscription, so subscribers can be counted
             sock.setsockopt(zmq.LINGER, 2000)
             if mode == "reliable":
                 sock.setsockopt(zmq.XPUB_NODROP, 1)
@@ -83,6 +83,16 @@ class Publisher:
                 return False
             for sock in self.sockets.values():
                 sock.poll(20, zmq.POLLIN)
+
+    def wait_for_unsubscribed(self, give_up: Callable[[], bool]) -> bool:
+        while True:
+            self.poll_subscriptions()
+            if all(n <= 0 for n in self.subscribers.values()):
+                return True
+            if give_up():
+                return False
+            for sock in self.sockets.values():
+                sock.poll(10, zmq.POLLIN)
 
     def publish(self, msg: Message, origin_ns: int = 0, live: bool = False) -> None:
         self._send(encode(self.topic, msg, origin_ns, live))
@@ -121,6 +131,7 @@ class Publisher:
     def close(self) -> None:
         for sock in self.sockets.values():
             sock.close()
+        self.sockets.clear()
 
 
 @dataclass
@@ -195,4 +206,5 @@ class Subscriber:
         return ([newest] if newest is not None else []) + out
 
     def close(self) -> None:
-        self.socket.close()
+        if not self.socket.closed:
+            self.socket.close()

@@ -17,7 +17,8 @@ Format (modelled on ROS 2's YAML launch files):
       - include: {file: other.yaml, args: {x: "1"}}
       - group: {if: $(var record), launch: [...]}
 
-Substitutions `$(var NAME)`, `$(env NAME [DEFAULT])` and `$(if COND THEN ELSE)`
+Substitutions `$(var NAME)`, `$(env NAME [DEFAULT])`, `$(if COND THEN ELSE)`,
+`$(eq A B)` and `$(now)` (the launch's start, YYYYmmdd-HHMMSS)
 are resolved eagerly, innermost first; a value that is one whole substitution
 is re-read as YAML so `30` becomes an int and `true` a bool. Every error is a
 `LaunchError` naming the file, the line and the key.
@@ -27,6 +28,7 @@ from __future__ import annotations
 
 import os
 import re
+import time
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
@@ -36,6 +38,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 LAUNCH_DIR = Path(__file__).resolve().parent
 SUBST = re.compile(r"\$\(([^()$]*)\)")
+STARTED = time.strftime("%Y%m%d-%H%M%S")
 
 
 class LaunchError(Exception):
@@ -204,7 +207,13 @@ def _one(body: str, args: dict[str, Any], where: str) -> str:
         raise LaunchError(f"{where}: environment variable {rest[0]} is not set")
     if kind == "if" and len(rest) == 3:
         return rest[1] if _truthy(rest[0]) else rest[2]
-    raise LaunchError(f"{where}: unknown substitution $({body}) (use var NAME, env NAME [DEFAULT], if COND A B)")
+    if kind == "eq" and len(rest) == 2:
+        return "true" if rest[0] == rest[1] else "false"
+    if kind == "now" and not rest:
+        return STARTED
+    raise LaunchError(
+        f"{where}: unknown substitution $({body}) (use var NAME, env NAME [DEFAULT], if COND A B, eq A B, now)"
+    )
 
 
 def _text(v: Any) -> str:

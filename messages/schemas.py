@@ -98,6 +98,7 @@ class LabelImage(Message):
     """One byte per pixel: 0 = none, i = colours[i-1] (`/segment/labels`)."""
 
     colours: list[str]
+    fps: float = Field(gt=0, default=30.0, description="source frame rate")
     data: array("uint8", 2)
 
 
@@ -120,6 +121,7 @@ class MarkerSet(Message):
 
     width: int = Field(gt=0)
     height: int = Field(gt=0)
+    fps: float = Field(gt=0, default=30.0, description="source frame rate")
     boxes: list[MarkerBox]
 
 

@@ -39,4 +39,4 @@ class ComponentsNode(Node):
     def on_labels(self, msg: LabelImage) -> None:
         boxes = extract_markers(msg.data, msg.colours, self.keep, self.params.min_area)
         h, w = msg.data.shape
-        self.publish("markers", MarkerSet(header=msg.header, width=w, height=h, boxes=boxes))
+        self.publish("markers", MarkerSet(header=msg.header, width=w, height=h, fps=msg.fps, boxes=boxes))

@@ -38,4 +38,5 @@ class SegmentNode(Node):
 
     def on_frame(self, msg: Image) -> None:
         labels = self.segment(msg.data)
-        self.publish("labels", LabelImage(header=msg.header, colours=self.table.colours, data=labels))
+        self.publish("labels", LabelImage(header=msg.header, colours=self.table.colours, fps=msg.fps,
+                                              data=labels))

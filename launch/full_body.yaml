@@ -1,0 +1,62 @@
+# The whole product: fake camera (or a camera, a video, an image folder, a .mcap log)
+# -> segment -> components -> skeleton -> render + overlay, with recording and a summary.
+#
+#   python -m launch full_body.yaml                               # fake actor waving, 300 frames
+#   python -m launch full_body.yaml source:=camera realtime:=true preview:=8080
+#   python -m launch full_body.yaml source:=clip.mp4 out:=out/clip render:=false
+#   python -m launch --show-args full_body.yaml
+#
+# Outputs in out:=DIR (default runs/<stamp>): motion.csv, motion.bvh, render.mp4,
+# overlay.mp4, session.mcap (record:=true), summary.json.
+summary: $(var out)/summary.json
+launch:
+  - arg: {name: source, default: synthetic, description: "synthetic | camera | device index | video file | image folder | .mcap log"}
+  - arg: {name: out, default: "runs/$(now)", description: output folder}
+  - arg: {name: realtime, default: false, description: "true: pace at the source rate, keep only the latest frame; false: lossless, as fast as possible"}
+  - arg: {name: frames, default: 0, description: "stop after N frames (0 = whole source; the fake camera: 300)"}
+  - arg: {name: render, default: true, description: write render.mp4 and overlay.mp4}
+  - arg: {name: record, default: false, description: "record every topic to session.mcap"}
+  - arg: {name: preview, default: "off", description: "port for the live browser preview on 127.0.0.1, or off"}
+  - arg: {name: motion, default: wave, description: "fake camera motion: wave, arms_up_down, jumping_jack, walk, cross_arms, squat, turn, or a .bvh file"}
+  - arg: {name: preset, default: plain, description: "fake camera realism: plain, mild, hard"}
+  - arg: {name: filters, default: seed, description: "colour table: seed, seed-demo, or a YAML file (python -m nodes.segment.calibrate)"}
+  - arg: {name: body, default: full_body, description: "body model: full_body, upper_body, or a YAML file"}
+  - node:
+      name: capture
+      module: nodes.capture
+      required: true
+      params: {source: $(var source), realtime: $(var realtime), frames: $(var frames), motion: $(var motion),
+               preset: $(var preset), body: $(var body)}
+  - node:
+      name: segment
+      module: nodes.segment
+      required: true
+      delivery: $(if $(var realtime) latest reliable)
+      params: {filters: $(var filters)}
+  - node:
+      name: components
+      module: nodes.components
+      required: true
+      delivery: $(if $(var realtime) latest reliable)
+      params: {body: $(var body), spare: 1}
+  - node:
+      name: skeleton
+      module: nodes.skeleton
+      required: true
+      delivery: $(if $(var realtime) latest reliable)
+      params: {body: $(var body), out: $(var out)}
+  - node:
+      name: evaluate
+      module: nodes.skeleton.evaluator
+      params: {body: $(var body)}
+  - node:
+      name: render
+      module: nodes.render
+      if: $(var render)
+      delivery: $(if $(var realtime) latest reliable)
+      params: {body: $(var body), out: $(var out), preview: $(var preview)}
+  - node:
+      name: record
+      module: nodes.record
+      if: $(var record)
+      params: {path: $(var out)/session.mcap}
