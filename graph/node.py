@@ -313,9 +313,10 @@ class Node:
         poller = zmq.Poller()
         by_socket = {}
         for name, sub in self._subs.items():
-            poller.register(sub.socket, zmq.POLLIN)
             handler = getattr(self, f"on_{name}", None) or self.on_message
-            by_socket[sub.socket] = (name, sub, handler)
+            for sock in sub.sockets:
+                poller.register(sock, zmq.POLLIN)
+                by_socket[sock] = (name, sub, handler)
         poller.register(self._control, zmq.POLLIN)
         next_stats = time.monotonic() + STATS_PERIOD_S
         while not all(s.ended for s in self._subs.values()):
@@ -328,11 +329,7 @@ class Node:
                 if sock is self._control:
                     continue
                 name, sub, handler = by_socket[sock]
-                try:
-                    envelopes = sub.receive()
-                except zmq.Again:
-                    continue
-                for env in envelopes:
+                for env in sub.receive(sock):
                     if env.message is not None:
                         self._handle(name, handler, env.message, env.origin_ns, env.live)
             if time.monotonic() > next_stats:

@@ -7,9 +7,14 @@ imposing its policy on the other:
 * `reliable`: XPUB_NODROP. When a subscriber's queue is full the send is
   retried until it fits (back-pressure), so nothing is dropped and order is
   kept.
-* `latest`: a plain lossy XPUB with tiny queues; the subscriber drains its
-  socket on every receive and keeps only the newest sample, so it never
-  works on a stale frame.
+* `latest`: the subscriber's socket is ZMQ_CONFLATE: ZeroMQ's I/O thread
+  keeps reading in the background and holds only the newest sample, so a
+  busy node never works on a stale frame and the publisher never queues.
+  Conflation needs single-frame messages, so this socket sends the frames
+  packed into one (a copy; the reliable socket stays zero-copy).
+
+A subscriber has one socket per publisher, so end-of-stream markers from
+different publishers can never overwrite each other.
 
 XPUB_VERBOSE lets a publisher count its subscribers: `wait_for_subscribers`
 is the readiness barrier that replaces start-up sleeps.
@@ -25,10 +30,11 @@ from typing import Any
 import zmq
 
 from messages import CodecError, Envelope, Message, decode, encode, encode_eos
+from messages.codec import pack, unpack
 
 DELIVERIES = ("reliable", "latest")
 RELIABLE_HWM = 16
-LATEST_HWM = 2
+LATEST_HWM = 8
 
 
 class Stopped(Exception):
@@ -109,9 +115,15 @@ class Publisher:
 
     def _send(self, frames: list[Any], eos: bool = False) -> None:
         for mode, sock in self.sockets.items():
-            if mode == "latest" and not eos:
-                sock.send_multipart(frames, copy=False, flags=zmq.NOBLOCK)
-                continue
+            if mode == "latest":
+                if not self.subscribers["latest"]:
+                    self.poll_subscriptions()
+                if not self.subscribers["latest"]:
+                    continue  # nobody watching: skip the packing copy
+                if not eos:
+                    sock.send(pack(frames), flags=zmq.NOBLOCK)
+                    continue
+                frames = [pack(frames)]
             delay = 20e-6
             started = 0.0
             while True:
@@ -136,7 +148,7 @@ class Publisher:
 
 @dataclass
 class Subscriber:
-    """One input: connects to the same-mode socket of each publisher of its topic."""
+    """One input: a SUB socket per publisher of its topic, in the input's delivery mode."""
 
     name: str
     topic: str
@@ -144,7 +156,7 @@ class Subscriber:
     delivery: str
     ctx: zmq.Context
     expected: type[Message] | None = None
-    socket: zmq.Socket = field(init=False)
+    sockets: list[zmq.Socket] = field(init=False)
     open_streams: int = field(init=False)
     received: int = 0
     dropped: int = 0
@@ -154,57 +166,56 @@ class Subscriber:
     def __post_init__(self) -> None:
         if self.delivery not in DELIVERIES:
             raise ValueError(f"delivery must be one of {DELIVERIES}, got {self.delivery!r}")
-        self.socket = self.ctx.socket(zmq.SUB)
-        self.socket.setsockopt(zmq.RCVHWM, RELIABLE_HWM if self.delivery == "reliable" else LATEST_HWM)
-        self.socket.setsockopt(zmq.LINGER, 0)
-        self.socket.setsockopt(zmq.SUBSCRIBE, b"")
+        self.sockets = []
         for endpoint in self.endpoints:
-            self.socket.connect(endpoint)
+            sock = self.ctx.socket(zmq.SUB)
+            if self.delivery == "latest":
+                sock.setsockopt(zmq.CONFLATE, 1)
+            else:
+                sock.setsockopt(zmq.RCVHWM, RELIABLE_HWM)
+            sock.setsockopt(zmq.LINGER, 0)
+            sock.setsockopt(zmq.SUBSCRIBE, b"")
+            sock.connect(endpoint)
+            self.sockets.append(sock)
         self.open_streams = len(self.endpoints)
+        self._last_seq: dict[int, int] = {}
+
+    @property
+    def socket(self) -> zmq.Socket:
+        return self.sockets[0]
 
     @property
     def ended(self) -> bool:
         return self.open_streams <= 0
 
-    def _recv_one(self, flags: int = 0) -> Envelope | None:
-        frames = self.socket.recv_multipart(copy=False, flags=flags)
+    def receive(self, sock: zmq.Socket | None = None) -> list[Envelope]:
+        """The next sample of one publisher (in `latest` mode: its newest); [] if none or malformed."""
+        sock = sock or self.sockets[0]
         try:
+            raw = sock.recv_multipart(copy=False, flags=zmq.NOBLOCK)
+        except zmq.Again:
+            return []
+        try:
+            frames = unpack(raw[0]) if self.delivery == "latest" else raw
             env = decode(frames, self.expected)
         except CodecError as exc:
             self.rejected += 1
             self.last_error = str(exc)
-            return None
+            return []
         if env.eos:
             self.open_streams -= 1
-        else:
-            self.received += 1
-        return env
-
-    def receive(self) -> list[Envelope]:
-        """What to handle now: one sample (reliable) or only the newest one (latest).
-
-        End-of-stream markers are always returned so they are never lost in a drain.
-        """
-        if self.delivery == "reliable":
-            env = self._recv_one(zmq.NOBLOCK)
-            return [env] if env is not None else []
-        newest: Envelope | None = None
-        out: list[Envelope] = []
-        while True:
-            try:
-                env = self._recv_one(zmq.NOBLOCK)
-            except zmq.Again:
-                break
-            if env is None:
-                continue
-            if env.eos:
-                out.append(env)
-                continue
-            if newest is not None:
-                self.dropped += 1
-            newest = env
-        return ([newest] if newest is not None else []) + out
+            return [env]
+        self.received += 1
+        if self.delivery == "latest":
+            key = id(sock)
+            seq = env.message.header.seq
+            last = self._last_seq.get(key, -1)
+            if seq > last + 1:
+                self.dropped += seq - last - 1  # conflated away (or lost before we joined)
+            self._last_seq[key] = seq
+        return [env]
 
     def close(self) -> None:
-        if not self.socket.closed:
-            self.socket.close()
+        for sock in self.sockets:
+            if not sock.closed:
+                sock.close()

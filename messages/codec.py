@@ -60,6 +60,30 @@ def encode_eos(topic: str) -> list[bytes]:
     return [topic.encode(), json.dumps({EOS_MARK: 1}).encode()]
 
 
+def pack(frames: list[Any]) -> bytes:
+    """Several frames as one (for conflating sockets, which keep only whole single-frame messages)."""
+    sizes = [len(_buffer(f)) for f in frames]
+    head = np.array([len(frames), *sizes], "<u8").tobytes()
+    return b"".join([head, *(_buffer(f) for f in frames)])
+
+
+def unpack(frame: Any) -> list[memoryview]:
+    buf = _buffer(frame)
+    if len(buf) < 8:
+        raise CodecError("packed message shorter than its header")
+    n = int(np.frombuffer(buf[:8], "<u8")[0])
+    if n < 1 or n > 64 or len(buf) < 8 * (n + 1):
+        raise CodecError("packed message has a bad frame count")
+    sizes = np.frombuffer(buf[8 : 8 * (n + 1)], "<u8").tolist()
+    if 8 * (n + 1) + sum(sizes) != len(buf):
+        raise CodecError("packed message sizes do not add up")
+    out, pos = [], 8 * (n + 1)
+    for size in sizes:
+        out.append(buf[pos : pos + size])
+        pos += size
+    return out
+
+
 def _buffer(frame: Any) -> memoryview:
     return frame.buffer if hasattr(frame, "buffer") else memoryview(frame)
 

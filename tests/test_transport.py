@@ -1,0 +1,104 @@
+"""Publisher/Subscriber over real ZeroMQ ipc sockets, in one process."""
+
+import time
+
+import numpy as np
+import pytest
+import zmq
+
+from graph.transport import Publisher, Subscriber
+from messages import Header, Image
+
+
+@pytest.fixture
+def endpoints(tmp_path):
+    return {"reliable": f"ipc://{tmp_path}/r", "latest": f"ipc://{tmp_path}/l"}
+
+
+def img(seq: int) -> Image:
+    return Image(header=Header(seq=seq, stamp_ns=seq), data=np.full((48, 64, 3), seq % 256, np.uint8))
+
+
+def pair(endpoints, delivery):
+    ctx = zmq.Context.instance()
+    pub = Publisher("/t", endpoints, ctx)
+    sub = Subscriber("in", "/t", [endpoints[delivery]], delivery, ctx, Image)
+    assert pub.wait_for_subscribers({delivery: 1}, 5.0)
+    return pub, sub
+
+
+def drain(sub, until_eos=True, timeout=10.0):
+    got = []
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline and not (until_eos and sub.ended):
+        if sub.socket.poll(50):
+            got += [e.message.header.seq for e in sub.receive() if e.message is not None]
+        elif not until_eos:
+            break
+    return got
+
+
+def test_reliable_delivers_everything_in_order_to_a_slow_subscriber(endpoints):
+    pub, sub = pair(endpoints, "reliable")
+    import threading
+
+    def produce():
+        for i in range(300):
+            pub.publish(img(i))
+        pub.end_of_stream()
+
+    t = threading.Thread(target=produce)
+    t.start()
+    seqs = []
+    while not sub.ended:
+        if sub.socket.poll(100):
+            for e in sub.receive():
+                if e.message is not None:
+                    seqs.append(e.message.header.seq)
+                    if len(seqs) < 40:
+                        time.sleep(0.005)  # slow at first: the publisher must wait, not drop
+    t.join()
+    assert seqs == list(range(300))
+    assert pub.waited_s > 0  # back-pressure happened
+    pub.close(), sub.close()
+
+
+def test_latest_keeps_only_the_newest(endpoints):
+    pub, sub = pair(endpoints, "latest")
+    for i in range(50):
+        pub.publish(img(i))
+    time.sleep(0.2)
+    got = drain(sub, until_eos=False, timeout=0.3)
+    assert got == [49]  # the newest, not a backlog
+    assert sub.dropped == 49
+    pub.end_of_stream()
+    drain(sub)
+    assert sub.ended  # EOS is never dropped, even on the lossy socket
+    pub.close(), sub.close()
+
+
+def test_malformed_message_is_counted_not_raised(endpoints):
+    pub, sub = pair(endpoints, "reliable")
+    raw = pub.sockets["reliable"]
+    raw.send_multipart([b"/t"])
+    raw.send_multipart([b"/t", b"garbage"])
+    pub.publish(img(7))
+    pub.end_of_stream()
+    got = drain(sub)
+    assert got == [7] and sub.rejected == 2 and "unreadable" in sub.last_error
+    pub.close(), sub.close()
+
+
+def test_readiness_barrier_times_out_without_subscribers(endpoints):
+    pub = Publisher("/t", endpoints, zmq.Context.instance())
+    t0 = time.monotonic()
+    assert not pub.wait_for_subscribers({"reliable": 1}, 0.3)
+    assert time.monotonic() - t0 >= 0.3
+    pub.close()
+
+
+def test_subscriber_leaving_is_seen_by_publisher(endpoints):
+    pub, sub = pair(endpoints, "reliable")
+    sub.close()
+    assert pub.wait_for_unsubscribed(lambda: False)
+    pub.close()
