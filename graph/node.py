@@ -178,11 +178,11 @@ class Node:
                 self._peer_gone(cmd[5:])
 
     def _peer_gone(self, node: str) -> None:
-        """A publisher died for good: count its streams as ended so we do not wait forever."""
+        """A publisher finished or died for good: its streams have ended, EOS seen or not."""
         for name, spec in self.config.get("inputs", {}).items():
-            lost = spec.get("publishers", {}).get(node, 0)
-            if lost and name in self._subs:
-                self._subs[name].open_streams -= lost
+            for endpoint in spec.get("publishers", {}).get(node, []):
+                if name in self._subs:
+                    self._subs[name].end_stream(endpoint)
 
     def _handle(self, name: str, handler: Any, msg: Message, origin_ns: int, live: bool) -> None:
         self.topic = self._subs[name].topic
@@ -243,8 +243,11 @@ class Node:
                     f"node {self.name}: output {pub.topic} got {pub.subscribers} subscribers, "
                     f"expected {want} within {READY_TIMEOUT_S:.0f} s"
                 )
-        self._report_event("ready")
+        next_report = 0.0
         while not self._started and not self._stopping:
+            if time.monotonic() >= next_report:  # repeated: the launcher's answer may predate our subscription
+                self._report_event("ready")
+                next_report = time.monotonic() + 0.5
             self._poll_control(50)
         usage = resource.getrusage(resource.RUSAGE_SELF)
         self._cpu_at_start = usage.ru_utime + usage.ru_stime  # start-up (imports, LUTs) is not per-message cost

@@ -157,7 +157,7 @@ class Subscriber:
     ctx: zmq.Context
     expected: type[Message] | None = None
     sockets: list[zmq.Socket] = field(init=False)
-    open_streams: int = field(init=False)
+    ended_endpoints: set[str] = field(default_factory=set)
     received: int = 0
     dropped: int = 0
     rejected: int = 0
@@ -177,7 +177,7 @@ class Subscriber:
             sock.setsockopt(zmq.SUBSCRIBE, b"")
             sock.connect(endpoint)
             self.sockets.append(sock)
-        self.open_streams = len(self.endpoints)
+        self._endpoint_of = {id(sock): ep for sock, ep in zip(self.sockets, self.endpoints, strict=True)}
         self._last_seq: dict[int, int] = {}
 
     @property
@@ -186,7 +186,12 @@ class Subscriber:
 
     @property
     def ended(self) -> bool:
-        return self.open_streams <= 0
+        return len(self.ended_endpoints) >= len(self.endpoints)
+
+    def end_stream(self, endpoint: str) -> None:
+        """That publisher has ended (its EOS, or the launcher saying it is gone)."""
+        if endpoint in self.endpoints:
+            self.ended_endpoints.add(endpoint)
 
     def receive(self, sock: zmq.Socket | None = None) -> list[Envelope]:
         """The next sample of one publisher (in `latest` mode: its newest); [] if none or malformed."""
@@ -203,7 +208,7 @@ class Subscriber:
             self.last_error = str(exc)
             return []
         if env.eos:
-            self.open_streams -= 1
+            self.end_stream(self._endpoint_of[id(sock)])
             return [env]
         self.received += 1
         if self.delivery == "latest":

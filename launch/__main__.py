@@ -40,7 +40,7 @@ def _split_args(items: list[str]) -> tuple[list[str], dict[str, str]]:
 
 
 def summary_table(stats: dict[str, dict[str, Any]]) -> str:
-    rows = [f"{'node':<12} {'in':>6} {'out':>6} {'drop':>5} {'rej':>4} {'rate/s':>8} {'lat p50':>8} {'lat p99':>8} {'cpu ms':>7} {'rss MB':>7}"]
+    rows = [f"{'node':<12} {'in':>6} {'out':>6} {'drop':>5} {'rej':>4} {'rate/s':>8} {'lat p50':>8} {'lat p99':>8} {'cpu ms':>8} {'rss MB':>7}"]
     for name, s in stats.items():
         recv = sum(i["received"] for i in s["inputs"].values())
         drop = sum(i["dropped"] for i in s["inputs"].values())
@@ -53,7 +53,7 @@ def summary_table(stats: dict[str, dict[str, Any]]) -> str:
         cpu = s.get("cpu_ms_per_msg")
         rows.append(
             f"{name:<12} {recv:>6} {out:>6} {drop:>5} {rej:>4} {s['rate_hz']:>8.1f} {ms(s['latency_ms_p50'])} "
-            f"{ms(s['latency_ms_p99'])} {cpu if cpu is None else round(cpu, 2):>7} {s['rss_mb']:>7.0f}"
+            f"{ms(s['latency_ms_p99'])} {ms(cpu)} {s['rss_mb']:>7.0f}"
         )
     return "\n".join(rows)
 

@@ -163,8 +163,9 @@ def plan(desc: LaunchDescription, run_dir: Path) -> Plan:
             for pub_name in topics[inp["topic"]]["publishers"]:
                 pub = by_name[pub_name]
                 out = next(o for o in pub.outputs.values() if o["topic"] == inp["topic"])
-                inp["endpoints"].append(out["endpoints"][inp["delivery"]])
-                inp["publishers"][pub_name] = inp["publishers"].get(pub_name, 0) + 1
+                endpoint = out["endpoints"][inp["delivery"]]
+                inp["endpoints"].append(endpoint)
+                inp["publishers"].setdefault(pub_name, []).append(endpoint)
                 out["subscribers"][inp["delivery"]] += 1
     return Plan(planned, topics)
 

@@ -74,6 +74,8 @@ class Supervisor:
         self.report_endpoint = f"ipc://{self.run_dir}/report"
         self.report.bind(self.report_endpoint)
         self.control_subscribers = 0
+        self.started = False
+        self.gone: list[str] = []  # nodes whose streams have ended for good
         self.log_dir.mkdir(parents=True, exist_ok=True)
         width = max(len(n.name) for n in self.plan.nodes) if self.plan.nodes else 4
         self._width = width
@@ -136,6 +138,10 @@ class Supervisor:
                 continue
             if rep["event"] == "ready":
                 child.ready = True
+                if self.started:  # a respawned node: tell it the graph runs and who has finished
+                    self.control.send_string("start")
+                    for gone in self.gone:
+                        self.control.send_string(f"gone {gone}")
             elif rep["event"] == "final":
                 child.final_stats = rep["stats"]
 
@@ -181,6 +187,7 @@ class Supervisor:
         if code is not None:
             return code
         self.control.send_string("start")
+        self.started = True
         self.say(f"graph started: {len(self.children)} nodes")
         return self._watch()
 
@@ -207,11 +214,7 @@ class Supervisor:
     def _watch(self) -> int:
         failure = 0
         while True:
-            was_ready = {n: c.ready for n, c in self.children.items()}
             self._drain_reports(50)
-            for n, c in self.children.items():
-                if c.ready and not was_ready[n] and c.respawns:
-                    self.control.send_string("start")
             if self._signalled:
                 self.shutdown("interrupted (signal %d)" % self._signalled)
                 return 130 if self._signalled == signal.SIGINT else 143
@@ -230,6 +233,7 @@ class Supervisor:
                     continue
                 child.exit_code = code
                 if code == 0:
+                    self._mark_gone(child.node.name)
                     continue
                 name = child.node.name
                 if code == 2:
@@ -246,7 +250,7 @@ class Supervisor:
                     return 1
                 self.say(f"node {name!r} exited with status {code}; the graph goes on without it")
                 failure = 1
-                self.control.send_string(f"gone {name}")
+                self._mark_gone(name)
             pending = any(c.restart_at for c in self.children.values())
             if not self._alive() and not pending:
                 break
@@ -255,6 +259,10 @@ class Supervisor:
                 c.reader.join(timeout=2)
         self._drain_reports(100)
         return failure
+
+    def _mark_gone(self, name: str) -> None:
+        self.gone.append(name)
+        self.control.send_string(f"gone {name}")
 
     def close(self) -> None:
         for c in self.children.values():

@@ -19,22 +19,26 @@ def write(path: Path, text: str) -> Path:
     return path
 
 
-def launch(*args: str, timeout: float = 60, cwd: Path = ROOT) -> subprocess.CompletedProcess:
-    env = dict(os.environ, PYTHONPATH=str(ROOT))
+def launch(*args: str, timeout: float = 60, cwd: Path = ROOT, mark: str = "") -> subprocess.CompletedProcess:
+    """Run the launcher; `mark` tags its environment so graph_processes() can find its nodes."""
+    env = dict(os.environ, PYTHONPATH=str(ROOT), EMC_TEST_MARK=mark)
     return subprocess.run([sys.executable, "-m", "launch", *args], cwd=cwd, env=env, capture_output=True,
                           text=True, timeout=timeout)
 
 
-def graph_processes(marker: str) -> list[int]:
-    """PIDs of node processes whose command line contains `marker` (a run's config dir)."""
+def graph_processes(mark: str) -> list[int]:
+    """PIDs of live node processes started by a launcher run with EMC_TEST_MARK=mark."""
+    assert mark
     pids = []
     for d in Path("/proc").iterdir():
         if d.name.isdigit():
             try:
-                cmd = (d / "cmdline").read_bytes().replace(b"\0", b" ").decode()
+                cmd = (d / "cmdline").read_bytes()
+                env = (d / "environ").read_bytes().split(b"\0")
+                state = (d / "stat").read_text().split(") ")[-1][:1]
             except OSError:
                 continue
-            if "graph.run" in cmd and marker in cmd:
+            if b"graph.run" in cmd and f"EMC_TEST_MARK={mark}".encode() in env and state != "Z":
                 pids.append(int(d.name))
     return pids
 

@@ -1,0 +1,117 @@
+"""Real graphs of real processes: delivery, shutdown, respawn, required nodes, orphans."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+from tests.conftest import ROOT, graph_processes, launch, write
+
+
+def chain(tmp_path, count=200, rate=0.0, relay="", sink_delay=0.0, extra=""):
+    return write(tmp_path / "chain.yaml", f"""
+        launch:
+          - node: {{name: ticker, module: tests.nodes.ticker, params: {{count: {count}, rate_hz: {rate},
+                    width: 320, height: 240}}}}
+          - node: {{name: relay, module: tests.nodes.relay {relay}}}
+          - node: {{name: sink, module: tests.nodes.sink, params: {{result: {tmp_path}/result.json,
+                    delay_s: {sink_delay}}}}}
+        {extra}
+    """)
+
+
+def result(tmp_path):
+    return json.loads((tmp_path / "result.json").read_text())
+
+
+def test_lossless_chain_delivers_every_frame_in_order(tmp_path):
+    r = launch(str(chain(tmp_path, count=300, sink_delay=0.002)), "--quiet")
+    assert r.returncode == 0, r.stdout + r.stderr
+    res = result(tmp_path)
+    assert res["seqs"] == list(range(300)) and res["pixels_ok"]
+    assert "sink" in r.stdout and "300" in r.stdout  # the summary table
+
+
+def test_latest_delivery_drops_stale_frames_for_a_slow_node(tmp_path):
+    f = chain(tmp_path, count=60, rate=60.0, sink_delay=0.05,
+              relay=", delivery: latest").read_text().replace("delay_s: 0.05}", "delay_s: 0.05}, delivery: latest")
+    (tmp_path / "chain.yaml").write_text(f)
+    r = launch(str(tmp_path / "chain.yaml"), "--quiet")
+    assert r.returncode == 0, r.stdout
+    seqs = result(tmp_path)["seqs"]
+    assert 5 <= len(seqs) < 45  # a 20 Hz sink on a 60 Hz stream: skips frames, never queues them
+    assert seqs == sorted(seqs) and len(set(seqs)) == len(seqs)
+
+
+def test_required_node_death_shuts_the_graph_down(tmp_path):
+    f = chain(tmp_path, count=2000, rate=200.0, relay=", required: true, params: {crash_after: 20}")
+    t0 = time.monotonic()
+    r = launch(str(f), timeout=60, mark=str(tmp_path))
+    assert r.returncode == 1
+    assert "required node 'relay' exited with status 3" in r.stdout
+    assert time.monotonic() - t0 < 30
+    assert not graph_processes(str(tmp_path))
+
+
+def test_respawned_node_comes_back_and_the_graph_goes_on(tmp_path):
+    f = chain(tmp_path, count=300, rate=100.0,
+              relay=", respawn: true, respawn_delay: 0.2, max_respawns: 5, params: {crash_after: 60}")
+    r = launch(str(f), timeout=90)
+    assert r.returncode == 0, r.stdout
+    assert "respawning relay (1/5)" in r.stdout
+    seqs = result(tmp_path)["seqs"]
+    assert max(seqs) > 150  # frames that only the respawned relay can have passed on
+
+
+def _start(args, tmp_path):
+    env = dict(os.environ, PYTHONPATH=str(ROOT), EMC_TEST_MARK=str(tmp_path))
+    return subprocess.Popen([sys.executable, "-m", "launch", *args], cwd=ROOT, env=env,
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)  # noqa: S603
+
+
+def _wait_started(proc, marker, n=3, timeout=30):
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if len(graph_processes(marker)) >= n:
+            return
+        time.sleep(0.05)
+    raise AssertionError("graph did not start")
+
+
+def test_ctrl_c_stops_everything_and_flushes_outputs(tmp_path):
+    proc = _start([str(chain(tmp_path, count=100000, rate=100.0))], tmp_path)
+    _wait_started(proc, str(tmp_path))
+    time.sleep(1.5)
+    t0 = time.monotonic()
+    proc.send_signal(signal.SIGINT)
+    out, _ = proc.communicate(timeout=20)
+    assert time.monotonic() - t0 < 10
+    assert proc.returncode == 130, out
+    assert not graph_processes(str(tmp_path))
+    seqs = result(tmp_path)["seqs"]  # the sink's on_end ran: its output is complete and valid
+    assert len(seqs) > 50 and seqs == list(range(len(seqs)))
+
+
+def test_sigkill_of_the_launcher_leaves_no_node_behind(tmp_path):
+    proc = _start([str(chain(tmp_path, count=100000, rate=100.0))], tmp_path)
+    _wait_started(proc, str(tmp_path))
+    proc.kill()
+    proc.wait()
+    deadline = time.monotonic() + 5
+    while graph_processes(str(tmp_path)) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert not graph_processes(str(tmp_path))
+
+
+def test_node_input_error_exits_2_with_one_line(tmp_path):
+    f = write(tmp_path / "cap.yaml", f"""
+        launch:
+          - node: {{name: capture, module: nodes.capture, params: {{source: {tmp_path}/missing.mp4}}}}
+    """)
+    r = launch(str(f))
+    assert r.returncode == 2
+    errors = [line for line in r.stdout.splitlines() if "error:" in line]
+    assert errors and "missing.mp4: no such file or folder" in errors[0]
+    assert "Traceback" not in r.stdout + r.stderr
