@@ -335,6 +335,9 @@ class Node:
                 for env in sub.receive(sock):
                     if env.message is not None:
                         self._handle(name, handler, env.message, env.origin_ns, env.live)
+            for sub in self._subs.values():
+                while sub.just_closed:
+                    poller.unregister(sub.just_closed.pop())
             if time.monotonic() > next_stats:
                 self._publish_stats()
                 next_stats = time.monotonic() + STATS_PERIOD_S

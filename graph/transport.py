@@ -158,6 +158,7 @@ class Subscriber:
     expected: type[Message] | None = None
     sockets: list[zmq.Socket] = field(init=False)
     ended_endpoints: set[str] = field(default_factory=set)
+    just_closed: list[zmq.Socket] = field(default_factory=list)  # for the owner's poller
     received: int = 0
     dropped: int = 0
     rejected: int = 0
@@ -189,13 +190,22 @@ class Subscriber:
         return len(self.ended_endpoints) >= len(self.endpoints)
 
     def end_stream(self, endpoint: str) -> None:
-        """That publisher has ended (its EOS, or the launcher saying it is gone)."""
-        if endpoint in self.endpoints:
+        """That publisher has ended (its EOS, or the launcher saying it is gone).
+
+        Its socket closes at once: the publisher sees us leave and may exit,
+        even while our other inputs are still running.
+        """
+        if endpoint in self.endpoints and endpoint not in self.ended_endpoints:
             self.ended_endpoints.add(endpoint)
+            sock = self.sockets[self.endpoints.index(endpoint)]
+            self.just_closed.append(sock)
+            sock.close()
 
     def receive(self, sock: zmq.Socket | None = None) -> list[Envelope]:
         """The next sample of one publisher (in `latest` mode: its newest); [] if none or malformed."""
         sock = sock or self.sockets[0]
+        if sock.closed:
+            return []
         try:
             raw = sock.recv_multipart(copy=False, flags=zmq.NOBLOCK)
         except zmq.Again:

@@ -161,6 +161,8 @@ def plan(desc: LaunchDescription, run_dir: Path) -> Plan:
     for pn in planned:
         for name, inp in pn.inputs.items():
             for pub_name in topics[inp["topic"]]["publishers"]:
+                if pub_name == pn.name:
+                    continue  # a node never listens to itself (its own /stats)
                 pub = by_name[pub_name]
                 out = next(o for o in pub.outputs.values() if o["topic"] == inp["topic"])
                 endpoint = out["endpoints"][inp["delivery"]]
