@@ -31,12 +31,14 @@ class PlannedNode:
     inputs: dict[str, dict[str, Any]] = field(default_factory=dict)
     outputs: dict[str, dict[str, Any]] = field(default_factory=dict)
     source: ResolvedNode | None = None
+    graph: dict[str, Any] | None = None  # the whole launch, for nodes that record it
 
     def config(self, control: str, report: str, run_dir: str) -> dict[str, Any]:
         return {
             "name": self.name, "module": self.module, "params": self.params,
             "inputs": self.inputs, "outputs": self.outputs,
             "control": control, "report": report, "run_dir": run_dir,
+            **({"graph": self.graph} if self.graph else {}),
         }
 
 
@@ -125,7 +127,7 @@ def plan(desc: LaunchDescription, run_dir: Path) -> Plan:
         if pn.cls.subscribes_all:
             inputs = {
                 _port_name(t): Port(t, pubs[0][2].type)
-                for t, pubs in publishers.items() if pn.name not in {p[0].name for p in pubs}
+                for t, pubs in publishers.items() if {p[0].name for p in pubs} - {pn.name}
             }
         for name, port in inputs.items():
             topic = port.topic if pn.cls.subscribes_all else spec.remap.get(port.topic, port.topic)
@@ -158,6 +160,11 @@ def plan(desc: LaunchDescription, run_dir: Path) -> Plan:
             pn.outputs[name] = {"topic": topic, "type": port.type.__name__, "endpoints": endpoints,
                                 "subscribers": {"reliable": 0, "latest": 0}}
     by_name = {pn.name: pn for pn in planned}
+    everything = {"file": str(desc.file), "args": {k: str(v) for k, v in desc.values.items()},
+                  "nodes": {pn.name: {"module": pn.module, "params": pn.params} for pn in planned}}
+    for pn in planned:
+        if pn.cls.subscribes_all:
+            pn.graph = everything
     for pn in planned:
         for name, inp in pn.inputs.items():
             for pub_name in topics[inp["topic"]]["publishers"]:

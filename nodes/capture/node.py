@@ -89,12 +89,17 @@ class CaptureNode(Node):
             delay = self.t0 + self.seq / self.source.fps - time.monotonic()
             if delay > 0:
                 time.sleep(delay)
-        stamp = time.time_ns() if self.source.live else int(round(self.seq * 1e9 / self.source.fps))
-        header = Header(seq=self.seq, stamp_ns=stamp)
+        if frame.header is not None:
+            header = frame.header  # a log keeps its recorded seq and stamp: replay is bit-identical
+        else:
+            stamp = time.time_ns() if self.source.live else int(round(self.seq * 1e9 / self.source.fps))
+            header = Header(seq=self.seq, stamp_ns=stamp)
         self.begin_sample(header, live=self.live)
         self.publish("image", Image(header=header, fps=self.source.fps, data=frame.image))
         if frame.truth is not None:
             self.publish("truth", truth_message(header, frame.truth, list(self.body.members)))
+        elif frame.truth_msg is not None:
+            self.publish("truth", frame.truth_msg)
         self.seq += 1
         return True
 

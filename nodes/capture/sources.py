@@ -14,6 +14,7 @@ import cv2
 import numpy as np
 
 from body.model import BodyModel, relative_from_absolute
+from messages import GroundTruth, Header
 from nodes.capture.motions import Motion
 from nodes.capture.synthetic import ActorRenderer, Realism
 
@@ -38,6 +39,8 @@ class Truth:
 class Frame:
     image: np.ndarray
     truth: Truth | None = None
+    header: Header | None = None  # a log replays its recorded seq and stamp
+    truth_msg: GroundTruth | None = None  # ... and its recorded ground truth
 
 
 class Source:

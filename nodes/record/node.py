@@ -1,0 +1,73 @@
+"""Recorder node: every topic of the graph (or the chosen ones) into an MCAP file.
+
+    - node:
+        name: record
+        module: nodes.record
+        params: {path: runs/demo/session.mcap, topics: []}   # [] = every topic
+
+Subscribes `reliable`, so nothing is dropped (back-pressure instead). The
+file is flushed (chunk closed, fsync) every `flush_s` seconds, so a SIGKILL
+loses at most that much. The log describes itself: the launch graph and
+every node's parameters are stored as MCAP metadata.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import time
+from pathlib import Path
+
+from graph import Node, NodeError, NodeParams
+from messages import Message
+from nodes.record.mcap_io import LogWriter
+
+
+class RecordParams(NodeParams):
+    path: str = "session.mcap"
+    topics: list[str] = []  # empty: every topic
+    flush_s: float = 1.0
+
+
+def _git_revision() -> str:
+    try:
+        return subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True, timeout=5,
+                              cwd=Path(__file__).resolve().parent).stdout.strip() or "unknown"
+    except (OSError, subprocess.SubprocessError):
+        return "unknown"
+
+
+class RecordNode(Node):
+    Params = RecordParams
+    subscribes_all = True
+
+    def setup(self) -> None:
+        path = Path(self.params.path)
+        try:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            self.log_file = LogWriter(path)
+        except OSError as exc:
+            raise NodeError(f"record: cannot write {path}: {exc.strerror}") from None
+        graph = self.config.get("graph", {})
+        self.log_file.metadata("easymocap.launch", {
+            "git_revision": _git_revision(),
+            "graph": json.dumps(graph.get("nodes", {})),
+            "args": json.dumps(graph.get("args", {})),
+            "launch_file": graph.get("file", ""),
+        })
+        self.wanted = set(self.params.topics)
+        self.last_flush = time.monotonic()
+
+    def on_message(self, msg: Message) -> None:
+        if self.wanted and self.topic not in self.wanted:
+            return
+        self.log_file.write(self.topic, msg)
+        if time.monotonic() - self.last_flush >= self.params.flush_s:  # I/O policy, not message logic
+            self.log_file.flush()
+            self.last_flush = time.monotonic()
+
+    def on_end(self) -> None:
+        self.log_file.close()
+        lost = {k: s.dropped + s.rejected for k, s in self._subs.items() if s.dropped or s.rejected}
+        counts = ", ".join(f"{t} {n}" for t, n in sorted(self.log_file.counts.items()))
+        self.log(f"recorded {self.params.path}: {counts}; " + (f"LOSS: {lost}" if lost else "no loss"))
