@@ -113,33 +113,52 @@ def main(argv: list[str] | None = None) -> int:
         parser.print_usage(sys.stderr)
         print("error: give exactly one launch file", file=sys.stderr)
         return 2
+    try:
+        desc = parse(files[0], values if not ns.show_args else {})
+    except LaunchError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    if ns.show_args:
+        print(_show_args(desc))
+        return 0
+    return run_description(desc, print_only=ns.print_, mermaid=bool(ns.graph), quiet=ns.quiet, log_dir=ns.log_dir)
+
+
+def run_description(desc: LaunchDescription, print_only: bool = False, mermaid: bool = False, quiet: bool = False,
+                    log_dir: Path | None = None, stamp: str | None = None) -> int:
+    """Plan (validating every link) and, unless only printing, run the graph."""
     run_dir = Path(tempfile.mkdtemp(prefix="emc-"))  # mode 0700: private ipc endpoints
     try:
         try:
-            desc = parse(files[0], values if not ns.show_args else {})
-            if ns.show_args:
-                print(_show_args(desc))
-                return 0
             graph: Plan = plan(desc, run_dir)
         except LaunchError as exc:
             print(f"error: {exc}", file=sys.stderr)
             return 2
-        if ns.print_:
+        if print_only:
             print(f"launch file {desc.file}\nargs: " + ", ".join(f"{k}={v!r}" for k, v in desc.values.items()))
             print(graph.describe())
             return 0
-        if ns.graph:
+        if mermaid:
             print(graph.mermaid())
             return 0
-        return _run(desc, graph, run_dir, ns)
+        stamp = stamp or time.strftime("%Y%m%d-%H%M%S")
+        return _run(desc, graph, run_dir, log_dir or Path("runs") / "logs" / stamp, quiet)
     finally:
         shutil.rmtree(run_dir, ignore_errors=True)
 
 
-def _run(desc: LaunchDescription, graph: Plan, run_dir: Path, ns: argparse.Namespace) -> int:
-    stamp = time.strftime("%Y%m%d-%H%M%S")
-    log_dir = ns.log_dir or Path("runs") / "logs" / stamp
-    sup = Supervisor(graph, run_dir, log_dir, quiet=ns.quiet)
+def _run(desc: LaunchDescription, graph: Plan, run_dir: Path, log_dir: Path, quiet: bool) -> int:
+    sup = Supervisor(graph, run_dir, log_dir, quiet=quiet)
+    latest = log_dir.parent / "latest"
+    try:
+        write_json_atomic(log_dir / "graph.json", graph.to_json())
+        if latest.is_symlink() or not latest.exists():
+            tmp = latest.with_name(".latest.tmp")
+            tmp.unlink(missing_ok=True)
+            tmp.symlink_to(log_dir.name)
+            os.replace(tmp, latest)
+    except OSError:
+        pass
     sup.say(f"logs in {log_dir}")
     started = time.monotonic()
     try:

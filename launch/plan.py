@@ -63,6 +63,12 @@ class Plan:
             out.append(f"  {t}  {info['type']}  from {', '.join(info['publishers'])}  to {subs}")
         return "\n".join(out)
 
+    def to_json(self) -> dict[str, Any]:
+        """What introspection tools need to join a running graph."""
+        return {"topics": self.topics,
+                "nodes": {n.name: {"module": n.module, "params": n.params, "inputs": n.inputs, "outputs": n.outputs}
+                          for n in self.nodes}}
+
     def mermaid(self) -> str:
         lines = ["graph LR"]
         for t, info in sorted(self.topics.items()):
@@ -166,7 +172,7 @@ def plan(desc: LaunchDescription, run_dir: Path) -> Plan:
         if pn.cls.subscribes_all:
             pn.graph = everything
     for pn in planned:
-        for name, inp in pn.inputs.items():
+        for inp in pn.inputs.values():
             for pub_name in topics[inp["topic"]]["publishers"]:
                 if pub_name == pn.name:
                     continue  # a node never listens to itself (its own /stats)

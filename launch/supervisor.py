@@ -216,7 +216,7 @@ class Supervisor:
         while True:
             self._drain_reports(50)
             if self._signalled:
-                self.shutdown("interrupted (signal %d)" % self._signalled)
+                self.shutdown(f"interrupted (signal {self._signalled})")
                 return 130 if self._signalled == signal.SIGINT else 143
             now = time.monotonic()
             for child in self.children.values():

@@ -1,0 +1,135 @@
+"""Replay MCAP logs: `python -m launch.replay info FILE.mcap` and `... play FILE.mcap [LAUNCH.yaml args]`.
+
+    python -m launch.replay info runs/demo/session.mcap
+    python -m launch.replay play runs/demo/session.mcap --topics /markers,/camera/truth \\
+        full_body.yaml out:=runs/retune render:=false        # re-run the skeleton on recorded markers
+
+`play` swaps every node of the launch file that publishes a replayed topic
+for a player (and drops nodes left without their inputs), so later stages
+run again on the recorded messages, with whatever new parameters you give.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from collections import defaultdict
+from pathlib import Path
+
+from launch.spec import LaunchDescription, LaunchError, NodeSpec, ResolvedNode, parse
+from nodes.record.mcap_io import LogError, read_log
+
+
+def info(path: Path) -> int:
+    counts: dict[str, int] = defaultdict(int)
+    types: dict[str, str] = {}
+    first: dict[str, int] = {}
+    last: dict[str, int] = {}
+    problem = None
+    try:
+        for m in read_log(path):
+            counts[m.topic] += 1
+            types[m.topic] = m.type_name
+            first.setdefault(m.topic, m.log_time)
+            last[m.topic] = m.log_time
+    except LogError as exc:
+        problem = str(exc)
+    if not counts:
+        print(f"error: {problem or f'{path}: the log holds no messages'}", file=sys.stderr)
+        return 2
+    start, end = min(first.values()), max(last.values())
+    print(f"file:      {path} ({path.stat().st_size / 1e6:.1f} MB)")
+    print(f"duration:  {(end - start) / 1e9:.3f} s")
+    print(f"start:     {start / 1e9:.3f} s   end: {end / 1e9:.3f} s  (source time)")
+    print(f"messages:  {sum(counts.values())}")
+    print(f"{'topic':<18} {'count':>7} {'rate /s':>8}  type")
+    for t in sorted(counts):
+        span = (last[t] - first[t]) / 1e9
+        rate = (counts[t] - 1) / span if span > 0 else 0.0
+        print(f"{t:<18} {counts[t]:>7} {rate:>8.2f}  {types[t]}")
+    if problem:
+        print(f"warning: {problem}", file=sys.stderr)
+        return 2
+    return 0
+
+
+def replace_publishers(desc: LaunchDescription, log: Path, topics: list[str], rate: float, loop: bool,
+                       start_offset: float) -> LaunchDescription:
+    """The launch with a player instead of the nodes that publish the replayed topics."""
+    from graph.run import node_class
+    from nodes.record.player import recorded_topics
+
+    recorded = recorded_topics(log)
+    topics = topics or [t for t in recorded if t != "/stats"]
+    kept = []
+    published = set(topics)
+    for rn in desc.nodes:
+        cls = node_class(rn.spec.module)
+        _, outs = cls.ports(cls.Params.model_validate(rn.spec.params))
+        if {rn.spec.remap.get(p.topic, p.topic) for p in outs.values()} & set(topics):
+            continue
+        kept.append(rn)
+    changed = True
+    while changed:  # drop nodes whose required inputs nobody publishes any more
+        changed = False
+        outs_of = {}
+        for rn in kept:
+            cls = node_class(rn.spec.module)
+            ins, outs = cls.ports(cls.Params.model_validate(rn.spec.params))
+            outs_of[rn.spec.name] = {rn.spec.remap.get(p.topic, p.topic) for p in outs.values()}
+        available = published.union(*outs_of.values()) if outs_of else published
+        for rn in list(kept):
+            cls = node_class(rn.spec.module)
+            ins, _ = cls.ports(cls.Params.model_validate(rn.spec.params))
+            if any(not p.optional and rn.spec.remap.get(p.topic, p.topic) not in available for p in ins.values()):
+                kept.remove(rn)
+                changed = True
+    player = NodeSpec(name="player", module="nodes.record.player", required=True,
+                      params={"path": str(log), "topics": topics, "rate": rate, "loop": loop,
+                              "start_offset": start_offset})
+    desc.nodes = [ResolvedNode(player, f"{log}:0", {}, str(log)), *kept]
+    return desc
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
+    usage = "python -m launch.replay {info,play} FILE.mcap ...  (--help after the command for its options)"
+    if not argv or argv[0] not in ("info", "play"):
+        print(f"usage: {usage}\n\n{__doc__}", file=sys.stderr if argv and argv[0] not in ("-h", "--help") else sys.stdout)
+        return 0 if argv and argv[0] in ("-h", "--help") else 2
+    command = argv[0]
+    ap = argparse.ArgumentParser(prog=f"python -m launch.replay {command}", epilog=__doc__.split("\n\n", 1)[1],
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("log", type=Path, help="an MCAP log written by the recorder")
+    if command == "info":
+        return info(ap.parse_args(argv[1:]).log)
+    ap.add_argument("rest", nargs="*", metavar="LAUNCH.yaml | name:=value")
+    ap.add_argument("--topics", action="append", default=[],
+                    help="comma-separated topics to replay, may repeat (default: all but /stats)")
+    ap.add_argument("--rate", type=float, default=0.0, help="1 = recorded pace, 0 = as fast as possible")
+    ap.add_argument("--loop", action="store_true")
+    ap.add_argument("--start-offset", type=float, default=0.0, help="seconds into the log")
+    ap.add_argument("--print", dest="print_", action="store_true", help="print the graph and exit")
+    ap.add_argument("--quiet", action="store_true", help="do not echo node output")
+    ns = ap.parse_intermixed_args(argv[1:])
+    from launch.__main__ import _split_args, run_description
+
+    files, values = _split_args(ns.rest)
+    try:
+        if len(files) > 1:
+            raise LaunchError("give at most one launch file")
+        if files:
+            desc = parse(files[0], values)
+        else:
+            desc = LaunchDescription(file=ns.log)
+        topics = [t for item in ns.topics for t in item.split(",") if t]
+        desc = replace_publishers(desc, ns.log, topics, ns.rate, ns.loop, ns.start_offset)
+    except (LaunchError, LogError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    return run_description(desc, print_only=ns.print_, quiet=ns.quiet, stamp=time.strftime("%Y%m%d-%H%M%S"))
+
+
+if __name__ == "__main__":
+    sys.exit(main())
