@@ -43,7 +43,7 @@ def graph_processes(mark: str) -> list[int]:
     return pids
 
 
-@pytest.fixture
+@pytest.fixture(scope="session")
 def seed_dir() -> Path:
     if not SEED.is_dir():
         pytest.fail(f"the seed's data is expected in {SEED}")

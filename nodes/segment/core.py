@@ -184,7 +184,7 @@ def method2_filter(h: np.ndarray, s: np.ndarray, v: np.ndarray, table: ColourTab
             hmask = cv2.bitwise_or(cv2.inRange(h, lo, 360), cv2.inRange(h, 0, hi))
         mask = cv2.bitwise_and(hmask, cv2.inRange(s, f.s[0], f.s[1]))
         mask = cv2.bitwise_and(mask, cv2.inRange(v, f.v[0], f.v[1]))
-        out = cv2.max(out, cv2.bitwise_and(mask, f.draw))
+        out = cv2.max(out, cv2.bitwise_and(mask, np.full_like(mask, f.draw)))
     return out
 
 

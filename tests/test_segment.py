@@ -1,0 +1,141 @@
+"""Segmentation: the seed's real frame, the three methods, precedence, calibration."""
+
+import cv2
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from nodes.segment.__main__ import main as segment_cli
+from nodes.segment.calibrate import calibrate
+from nodes.segment.core import (
+    ColourTable,
+    Filter,
+    LabelLut,
+    TableError,
+    load_table,
+    method1,
+    method2,
+    seed_hsv,
+    seed_hsv_pixel,
+)
+
+SEED = load_table("seed")
+LUT = LabelLut(SEED)
+
+
+@pytest.fixture(scope="module")
+def real(seed_dir):
+    frame = cv2.imread(str(seed_dir / "images" / "real_markers_frame.png"))
+    filtered = cv2.imread(str(seed_dir / "images" / "real_markers_filtered.png"), cv2.IMREAD_UNCHANGED)
+    return frame, filtered
+
+
+def test_seed_filter_output_reproduced_on_the_real_frame(real):
+    frame, filtered = real
+    drawn = SEED.draw_values()[LUT(frame)]
+    agreement = (drawn == filtered).mean()
+    assert agreement >= 0.999
+    for f in SEED.filters:  # per colour: the seed's pixels of that colour we also find
+        mine = filtered == f.draw
+        assert (drawn[mine] == f.draw).mean() >= 0.98, f.colour
+
+
+def test_all_methods_identical_on_the_real_frame(real):
+    frame, _ = real
+    crop = frame[150:230, 250:350]  # method 1 is a per-pixel Python scan: a crop keeps it quick
+    m1 = method1(crop, SEED)
+    assert np.array_equal(m1, method2(crop, SEED))
+    assert np.array_equal(LUT(frame), method2(frame, SEED))
+    assert np.array_equal(m1, LUT(crop))
+
+
+@settings(max_examples=25, deadline=None)
+@given(st.integers(0, 2**32 - 1), st.sampled_from(["seed", "seed-demo"]))
+def test_methods_agree_on_random_images(seed, table_name):
+    table = load_table(table_name)
+    img = np.random.default_rng(seed).integers(0, 256, (12, 16, 3), dtype=np.uint8)
+    a = method1(img, table)
+    assert np.array_equal(a, method2(img, table))
+    assert np.array_equal(a, LabelLut(table)(img))
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.integers(0, 255), st.integers(0, 255), st.integers(0, 255))
+def test_vector_hsv_matches_the_seed_formula(r, g, b):
+    h, s, v = seed_hsv(np.array([[[b, g, r]]], np.uint8))
+    assert (int(h[0, 0]), int(s[0, 0]), int(v[0, 0])) == seed_hsv_pixel(r, g, b)
+
+
+def test_hsv_truncates_toward_zero_like_c():
+    # g < b under a red maximum: 60*(g-b)/(mx-mn) = -780/190 = -4.1; C truncates to -4, floor would give -5
+    assert seed_hsv_pixel(200, 10, 23) == (356, 242, 200)
+    h, _, _ = seed_hsv(np.array([[[23, 10, 200]]], np.uint8))
+    assert int(h[0, 0]) == 356
+
+
+def test_precedence_rules_of_each_method():
+    low_first = ColourTable(filters=[Filter(colour="a", draw=10, h=(0, 360)), Filter(colour="b", draw=90, h=(0, 360))])
+    px = np.full((1, 1, 3), (0, 0, 200), np.uint8)
+    assert method1(px, low_first)[0, 0] == 1  # method 1: first filter in table order wins
+    assert method2(px, low_first)[0, 0] == 2  # method 2: highest draw value wins
+    assert LabelLut(low_first, cache=False)(px)[0, 0] == 2  # production follows method 2
+    ordered = low_first.by_draw()  # descending draw values: first match == highest draw, the rules agree
+    assert ordered.colours[method1(px, ordered)[0, 0] - 1] == "b"
+
+
+def test_red_wraps_through_zero():
+    reds = np.array([[[0, 0, 200], [10, 0, 200], [0, 10, 200]]], np.uint8)  # hue 0, 357, 3
+    labels = LUT(reds)
+    assert SEED.colours[labels[0, 0] - 1] == "red" and SEED.colours[labels[0, 2] - 1] == "red"
+    assert labels[0, 1] == SEED.colours.index("pink") + 1  # 357 is pink in the seed table
+
+
+def test_bad_tables_are_one_line_errors(tmp_path):
+    bad = tmp_path / "t.yaml"
+    bad.write_text("filters:\n  - {colour: red, draw: 9, h: [350, 400]}\n")
+    with pytest.raises(TableError, match=r"filters.0.h: hue range \[350, 400\] is outside 0-360"):
+        load_table(bad)
+    with pytest.raises(TableError, match="built-in: seed, seed-demo"):
+        load_table("nosuch")
+
+
+def test_cli_writes_seed_style_image(real, tmp_path, seed_dir, capsys):
+    out = tmp_path / "labels.png"
+    assert segment_cli([str(seed_dir / "images" / "real_markers_frame.png"), "--out", str(out)]) == 0
+    written = cv2.imread(str(out), cv2.IMREAD_UNCHANGED)
+    assert (written == real[1]).mean() >= 0.999
+    assert "green" in capsys.readouterr().out
+    assert segment_cli([str(tmp_path / "missing.png")]) == 2
+
+
+def test_calibration_finds_the_five_fabrics_of_the_real_frame(real):
+    frame, filtered = real
+    table = calibrate(frame)
+    labels = LabelLut(table, cache=False)(frame)
+    owners = []
+    for f in SEED.filters:
+        region = filtered == f.draw
+        counts = np.bincount(labels[region], minlength=len(table.filters) + 1)[1:]
+        assert counts.max() >= 0.55 * region.sum(), f.colour
+        owners.append(int(counts.argmax()))
+    assert len(set(owners)) == 5  # five fabrics, five different filters
+
+
+def test_calibration_on_a_synthetic_frame():
+    from body.model import load_body
+    from nodes.capture.sources import SyntheticSource
+    from nodes.capture.synthetic import PRESETS
+
+    frame = SyntheticSource(load_body("full_body"), "wave", 30, 640, 480, PRESETS["mild"], 3).read().image
+    table = calibrate(frame)
+    assert sorted(table.colours) == ["blue", "green", "pink", "red", "yellow"]
+    from nodes.components.core import extract_markers
+
+    keep = {c: 2 for c in SEED.colours}
+    mine = extract_markers(LabelLut(table, cache=False)(frame), table.colours, keep, 40)
+    ref = extract_markers(LUT(frame), SEED.colours, keep, 40)
+    assert len(mine) == len(ref) == 9  # the same nine fabrics
+    for a in ref:  # the learnt table finds each fabric where the seed table does
+        b = min((m for m in mine if m.colour == a.colour), key=lambda m: np.hypot(*np.subtract(m.centroid, a.centroid)))
+        assert np.hypot(*np.subtract(b.centroid, a.centroid)) < 2.0 and abs(b.area - a.area) < 0.2 * a.area  # edge pixels differ
