@@ -43,7 +43,7 @@ class BvhWriter:
         lines += ["MOTION", "Frames: " + "0".ljust(FRAMES_FIELD)]
         self.fh.write("\n".join(lines) + "\n")
         self._frames_pos = self.fh.tell() - FRAMES_FIELD - 1
-        self.fh.write(f"Frame Time: {frame_time:.6f}\n")
+        self.fh.write(f"Frame Time: {frame_time:.9f}\n")
         self.fh.flush()
 
     def _joint(self, name: str, depth: int, lines: list[str], root: bool = False) -> None:

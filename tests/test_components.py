@@ -1,0 +1,61 @@
+"""Components: the seed's Union-Find is the reference for the production path."""
+
+import numpy as np
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from nodes.components.core import canonical, extract_markers, fast_partition, union_find_partition
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.integers(0, 2**32 - 1), st.integers(1, 5), st.floats(0.2, 0.8))
+def test_fast_partition_equals_union_find(seed, colours, density):
+    rng = np.random.default_rng(seed)
+    labels = np.where(rng.random((24, 31)) < density, rng.integers(1, colours + 1, (24, 31)), 0).astype(np.uint8)
+    assert np.array_equal(canonical(fast_partition(labels)), canonical(union_find_partition(labels)))
+
+
+def test_components_of_different_colours_never_merge():
+    labels = np.zeros((10, 10), np.uint8)
+    labels[2:8, 2:5] = 1
+    labels[2:8, 5:8] = 2  # touching, another colour
+    part = union_find_partition(labels)
+    assert len(np.unique(part[labels > 0])) == 2
+    assert len(np.unique(fast_partition(labels)[labels > 0])) == 2
+
+
+def test_eight_connectivity_joins_diagonals():
+    labels = np.zeros((4, 4), np.uint8)
+    labels[0, 0] = labels[1, 1] = labels[2, 2] = 3
+    assert len(np.unique(union_find_partition(labels)[labels > 0])) == 1
+
+
+def test_union_roots_are_the_lowest_index():
+    labels = np.zeros((3, 5), np.uint8)
+    labels[0, 4] = labels[1, 3] = labels[2, 0:4] = 1
+    part = union_find_partition(labels)
+    assert set(np.unique(part[labels > 0])) == {0 * 5 + 4 + 1}  # root: first pixel in raster order
+
+
+def test_biggest_per_colour_and_oriented_boxes():
+    labels = np.zeros((200, 200), np.uint8)
+    labels[20:30, 20:120] = 1  # a 100 x 10 horizontal bar
+    labels[50:54, 50:54] = 1  # a smaller blob of the same colour
+    labels[150:160, 10:15] = 1  # a third one, dropped when keeping two
+    labels[100:190, 150:170] = 2  # a vertical bar of another colour
+    boxes = extract_markers(labels, ["red", "blue"], {"red": 2, "blue": 1}, min_area=10)
+    red = [b for b in boxes if b.colour == "red"]
+    assert [b.area for b in red] == [1000, 50]
+    bar = red[0]
+    assert abs(bar.centroid[0] - 69.5) < 1e-6 and abs(bar.centroid[1] - 24.5) < 1e-6
+    assert abs(abs(bar.axis[0]) - 1) < 1e-6 and abs(bar.length - 100) <= 1 and abs(bar.width - 10) <= 1
+    assert sorted(bar.size) == [10.0, 100.0]
+    blue = [b for b in boxes if b.colour == "blue"]
+    assert len(blue) == 1 and abs(abs(blue[0].axis[1]) - 1) < 1e-6
+
+
+def test_min_area_drops_specks():
+    labels = np.zeros((50, 50), np.uint8)
+    labels[5, 5] = 1
+    labels[10:20, 10:20] = 1
+    assert [b.area for b in extract_markers(labels, ["red"], {"red": 5}, min_area=5)] == [100]
