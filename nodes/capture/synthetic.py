@@ -42,7 +42,7 @@ class Realism(BaseModel):
     background: str = Field("plain", description="plain, clutter, or an image file")
     texture: float = Field(0.0, ge=0, le=0.3, description="fabric texture contrast (fraction)")
     ragged: float = Field(0.0, ge=0, description="ragged fabric edges, pixels")
-    occlusion: bool = False
+    occlusion: float = Field(0.0, ge=0, le=1, description="fraction of a marker hidden by an object, for a few frames")
     foreshorten: float = Field(0.0, ge=0, le=0.6, description="max length loss of a member turned to the camera")
     spurious: int = Field(0, ge=0, description="coloured objects in the background")
 
@@ -51,7 +51,7 @@ PRESETS = {
     "plain": Realism(),
     "mild": Realism(noise=2.0, blur=0.6, lighting=0.05),
     "hard": Realism(noise=6.0, blur=1.0, lighting=0.15, cast=0.06, background="clutter", texture=0.12,
-                    ragged=2.0, occlusion=True, foreshorten=0.35, spurious=2),
+                    ragged=2.0, occlusion=0.5, foreshorten=0.35, spurious=2),
 }
 
 MARKER_SPAN = (0.14, 0.86)  # the fabric covers this part of a member's length
@@ -167,8 +167,9 @@ class ActorRenderer:
         occluded = []
         if r.occlusion and OCCLUDED_MEMBER in segs and OCCLUSION_FRAMES[0] <= frame % 90 <= OCCLUSION_FRAMES[1]:
             seg = segs[OCCLUDED_MEMBER]
-            # a grey object in front of the outer half of the marker
-            cv2.fillConvexPoly(img, np.round(_quad(seg, 0.52, 1.1, 60 * self.scale)).astype(np.int32), (90, 96, 100))
+            # a grey object in front of the outer part of the marker
+            start = MARKER_SPAN[1] - r.occlusion * (MARKER_SPAN[1] - MARKER_SPAN[0]) - (0.05 if r.occlusion >= 1 else 0)
+            cv2.fillConvexPoly(img, np.round(_quad(seg, start, 1.1, 60 * self.scale)).astype(np.int32), (90, 96, 100))
             occluded.append(OCCLUDED_MEMBER)
         img = self._camera(img, frame, rng)
         return img, occluded, segs

@@ -31,6 +31,7 @@ from messages import MarkerBox
 
 MARKER_SPAN = (0.14, 0.86)  # fabric covers this part of a member (the marker layout of README)
 MISSING_COST = 0.9
+DECAY = 0.75  # per frame, of the velocity a hidden member keeps (a limb in mid-swing keeps swinging, then stops)
 ELONGATED = 1.25  # long/short side ratio above which the long side is trusted
 
 
@@ -298,7 +299,8 @@ class SkeletonSolver:
         s = self.states[name]
         if s.angle is None:
             return None
-        return wrap(s.angle + s.velocity * 0.7 ** s.missing)
+        # constant velocity through a short gap (a limb in mid-swing keeps swinging), then it fades
+        return wrap(s.angle + s.velocity * DECAY ** s.missing)
 
     def _finish(self, raw: dict[str, float | None], assigned: dict[str, int],
                 joints: dict[str, tuple[tuple[float, float], tuple[float, float]]],

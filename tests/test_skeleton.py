@@ -1,0 +1,84 @@
+"""Skeleton solver on fake-camera clips (cores only, no processes), and the One Euro filter."""
+
+import pytest
+
+from body.model import load_body, wrap
+from nodes.capture.sources import SyntheticSource
+from nodes.capture.synthetic import PRESETS, Realism
+from nodes.components.core import extract_markers
+from nodes.segment.core import LabelLut, load_table
+from nodes.skeleton.accuracy import AccuracyTracker
+from nodes.skeleton.core import OneEuro, SkeletonSolver
+
+TABLE = load_table("seed")
+LUT = LabelLut(TABLE)
+
+
+def run_clip(motion, realism, frames=90, body_name="full_body", spare=1):
+    body = load_body(body_name)
+    keep = {c: n + spare for c, n in body.marker_counts().items()}
+    src = SyntheticSource(body, motion, 30, 640, 480, realism, 0)
+    solver, acc = SkeletonSolver(body), AccuracyTracker(body)
+    for i in range(frames):
+        f = src.read()
+        sol = solver.solve(extract_markers(LUT(f.image), TABLE.colours, keep, 40), int(i * 1e9 / 30))
+        acc.update(f.truth.abs_deg, sol.abs_deg, f.truth.occluded)
+    return acc.report()
+
+
+@pytest.mark.parametrize("motion", ["wave", "arms_up_down", "jumping_jack", "walk", "cross_arms", "squat", "turn"])
+def test_plain_clips_are_accurate(motion):
+    r = run_clip(motion, PRESETS["plain"])
+    assert r["mean_deg"] <= 1.0 and r["p95_deg"] <= 3.0, r
+    assert r["identity_swaps"] == 0 and r["frames_member_missing"] == 0
+
+
+def test_hard_clip_within_targets():
+    r = run_clip("arms_up_down", PRESETS["hard"], frames=120)
+    assert r["mean_deg"] <= 2.5 and r["p95_deg"] <= 6.0, r
+    assert r["identity_swaps"] == 0
+
+
+def test_spurious_blobs_of_marker_colours_are_rejected():
+    r = run_clip("wave", Realism(spurious=4), spare=2)
+    assert r["max_deg"] <= 5.0 and r["identity_swaps"] == 0, r
+
+
+def test_crossing_arms_keep_their_identities():
+    r = run_clip("cross_arms", PRESETS["mild"], frames=150)
+    assert r["identity_swaps"] == 0 and r["max_deg"] < 10, r
+
+
+@pytest.mark.parametrize("motion", ["wave", "arms_up_down", "walk", "cross_arms", "squat"])
+def test_fully_occluded_member_stays_within_20_degrees(motion):
+    r = run_clip(motion, Realism(occlusion=1.0), frames=70)  # forearm_left hidden for frames 40-48
+    assert r["occluded_max_deg"] is not None and r["occluded_max_deg"] <= 20.0, r
+    assert r["members"]["forearm_left"]["max"] <= 20.0
+
+
+def test_upper_body_model():
+    r = run_clip("wave", PRESETS["plain"], body_name="upper_body")
+    assert set(r["members"]) == {"torso", "upper_arm_left", "forearm_left", "upper_arm_right", "forearm_right"}
+    assert r["mean_deg"] <= 1.0 and r["identity_swaps"] == 0
+
+
+def test_one_euro_adds_less_than_a_frame_of_lag():
+    f = OneEuro(min_cutoff=1.5, beta=0.5, d_cutoff=2.0)
+    dt, speed = 1 / 30, 120.0  # a limb sweeping at 120 deg/s
+    out = [f(wrap(-90 + speed * i * dt), dt) for i in range(60)]
+    lag_frames = wrap((-90 + speed * 59 * dt) - out[-1]) / (speed * dt)
+    assert 0 <= lag_frames <= 1.0
+
+
+def test_one_euro_smooths_jitter_at_rest_and_unwraps():
+    f = OneEuro(1.5, 0.5, 2.0)
+    noisy = [179.0 + (2 if i % 2 else -2) for i in range(60)]  # jitter across the +-180 wrap
+    out = [f(wrap(v), 1 / 30) for v in noisy]
+    assert all(abs(wrap(o - 179.0)) < 1.5 for o in out[20:])
+
+
+def test_chains_group_members_that_share_colours():
+    chains = SkeletonSolver(load_body("full_body")).chains
+    as_sets = sorted(sorted(c) for c in chains)
+    assert ["forearm_left", "forearm_right", "upper_arm_left", "upper_arm_right"] in as_sets
+    assert ["shin_left", "shin_right", "thigh_left", "thigh_right"] in as_sets
