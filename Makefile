@@ -3,6 +3,8 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
+BLENDER := .venv-blender/.installed
+
 .PHONY: setup run test lint bench bench-accuracy clean
 
 $(STAMP): requirements.txt
@@ -12,10 +14,16 @@ $(STAMP): requirements.txt
 
 setup: $(STAMP)
 
+# Blender (bpy) for the BVH import test; a venv of its own
+$(BLENDER): requirements-blender.txt
+	test -x .venv-blender/bin/python || python3.11 -m venv .venv-blender
+	.venv-blender/bin/python -m pip install --quiet --disable-pip-version-check -r requirements-blender.txt
+	touch $(BLENDER)
+
 run: $(STAMP)
 	$(PY) -m launch full_body.yaml $(ARGS)
 
-test: $(STAMP)
+test: $(STAMP) $(BLENDER)
 	$(PY) -m ruff check .
 	$(PY) -m pytest $(PYTEST_ARGS)
 

@@ -322,7 +322,9 @@ class Node:
                 by_socket[sock] = (name, sub, handler)
         poller.register(self._control, zmq.POLLIN)
         next_stats = time.monotonic() + STATS_PERIOD_S
-        while not all(s.ended for s in self._subs.values()):
+        # /stats never keeps a node alive: two nodes watching each other's stats would wait forever
+        data = [s for s in self._subs.values() if s.topic != STATS_TOPIC] or list(self._subs.values())
+        while not all(s.ended for s in data):
             if self._stopping and time.monotonic() - self._stop_at > DRAIN_TIMEOUT_S:
                 break
             events = dict(poller.poll(100))

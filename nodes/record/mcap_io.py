@@ -23,7 +23,7 @@ from pathlib import Path
 from typing import IO
 
 from mcap.exceptions import McapError
-from mcap.reader import make_reader
+from mcap.reader import NonSeekingReader
 from mcap.writer import CompressionType, Writer
 
 from messages import MESSAGE_TYPES, Message, decode, encode
@@ -120,7 +120,7 @@ def read_log(path: Path, topics: list[str] | None = None) -> Iterator[LogMessage
     count = 0
     with open(path, "rb") as fh:
         try:
-            reader = make_reader(fh)
+            reader = NonSeekingReader(fh)  # front to back: a file cut short (SIGKILL) reads up to its last chunk
             for schema, channel, message in reader.iter_messages(topics=topics, log_time_order=False):
                 msg = _decode(schema.name if schema else "", channel.message_encoding, message.data, channel.topic)
                 count += 1
