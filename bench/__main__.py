@@ -1,0 +1,301 @@
+"""Benchmarks (not tests): `python -m bench [transport|vision|render|pipeline|accuracy ...]`, default all.
+
+Every table is measured side by side in one run on this machine; ratios are
+computed from those same numbers. `make bench` runs them all.
+"""
+
+from __future__ import annotations
+
+import json
+import multiprocessing as mp
+import resource
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def _table(title: str, header: list[str], rows: list[list[object]]) -> None:
+    print(f"\n## {title}")
+    widths = [max(len(str(x)) for x in col) for col in zip(header, *rows, strict=False)]
+    print("  ".join(h.ljust(w) for h, w in zip(header, widths, strict=True)))
+    for r in rows:
+        print("  ".join(str(x).ljust(w) for x, w in zip(r, widths, strict=True)))
+
+
+def _cpu() -> float:
+    u = resource.getrusage(resource.RUSAGE_SELF)
+    return u.ru_utime + u.ru_stime
+
+
+# -- transport ------------------------------------------------------------------------
+def _subscriber(endpoint: str, delivery: str, n: int, conn) -> None:  # noqa: ANN001
+    import zmq
+
+    from graph.transport import Subscriber
+
+    sub = Subscriber("b", "/b", [endpoint], delivery, zmq.Context.instance())
+    conn.send("ready")
+    lat, got, cpu0 = [], 0, None
+    while not sub.ended:
+        if sub.socket.poll(1000):
+            for env in sub.receive():
+                if env.message is None:
+                    continue
+                if cpu0 is None:
+                    cpu0 = _cpu()
+                lat.append((time.time_ns() - env.message.header.stamp_ns) / 1e6)
+                got += 1
+    conn.send((lat, got, (_cpu() - (cpu0 or _cpu())) / max(got, 1) * 1e3))
+
+
+def _hop(transport: str, delivery: str, payload: str, n: int, paced: bool) -> list[object]:
+    import zmq
+
+    from graph.transport import Publisher
+    from messages import BodyPose, Header, Image, MemberPose
+
+    tmp = tempfile.mkdtemp(prefix="emcb-")
+    if transport == "ipc":
+        eps = {"reliable": f"ipc://{tmp}/r", "latest": f"ipc://{tmp}/l"}
+    else:
+        import socket
+
+        ports = []
+        for _ in range(2):
+            with socket.socket() as s:
+                s.bind(("127.0.0.1", 0))
+                ports.append(s.getsockname()[1])
+        eps = {"reliable": f"tcp://127.0.0.1:{ports[0]}", "latest": f"tcp://127.0.0.1:{ports[1]}"}
+    pub = Publisher("/b", eps, zmq.Context.instance())
+    parent, child = mp.Pipe()
+    proc = mp.get_context("fork").Process(target=_subscriber, args=(eps[delivery], delivery, n, child))
+    proc.start()
+    parent.recv()
+    pub.wait_for_subscribers({delivery: 1}, 10)
+    frame = np.random.default_rng(0).integers(0, 255, (480, 640, 3), dtype=np.uint8)
+    members = [MemberPose(name=f"m{i}", abs_deg=1.0, rel_deg=1.0, conf=1.0) for i in range(8)]
+    cpu0, t0 = _cpu(), time.perf_counter()
+    for i in range(n):
+        header = Header(seq=i, stamp_ns=time.time_ns())
+        if payload == "VGA frame":
+            pub.publish(Image(header=header, data=frame))
+        else:
+            pub.publish(BodyPose(header=header, root=(1.0, 2.0), members=members))  # ~1 KB of JSON
+        if paced:
+            time.sleep(0.002)
+    wall = time.perf_counter() - t0
+    cpu_pub = (_cpu() - cpu0) / n * 1e3
+    pub.end_of_stream()
+    lat, got, cpu_sub = parent.recv()
+    proc.join()
+    pub.close()
+    p50, p99 = np.percentile(lat, [50, 99]) if lat else (float("nan"),) * 2
+    rate = n / wall if not paced else float("nan")
+    return [transport, delivery, payload, got, f"{p50:.3f}", f"{p99:.3f}", f"{cpu_pub:.3f}", f"{cpu_sub:.3f}",
+            "-" if paced else f"{rate:.0f}"]
+
+
+def bench_transport() -> None:
+    rows = []
+    for transport in ("ipc", "tcp"):
+        for delivery in ("reliable", "latest"):
+            for payload in ("VGA frame", "1 KB pose"):
+                rows.append(_hop(transport, delivery, payload, 400, paced=True))
+    _table("transport: one hop, paced at ~400/s (latency = publish to handled, CPU per message per side)",
+           ["transport", "delivery", "payload", "received", "p50 ms", "p99 ms", "pub cpu ms", "sub cpu ms", "-"], rows)
+    rows = [_hop(t, "reliable", "VGA frame", 3000, paced=False) for t in ("ipc", "tcp")]
+    _table("transport: lossless throughput, as fast as possible (targets: p50 <= 0.7 ms paced, >= 2000 VGA/s)",
+           ["transport", "delivery", "payload", "received", "p50 ms", "p99 ms", "pub cpu ms", "sub cpu ms", "frames/s"],
+           rows)
+
+
+# -- vision ---------------------------------------------------------------------------
+def _ms(fn, repeat: int) -> float:  # noqa: ANN001
+    fn()
+    t0 = time.perf_counter()
+    for _ in range(repeat):
+        fn()
+    return (time.perf_counter() - t0) / repeat * 1e3
+
+
+def bench_vision() -> None:
+    from body.model import load_body
+    from nodes.capture.sources import SyntheticSource
+    from nodes.capture.synthetic import PRESETS
+    from nodes.components.core import biggest, extract_markers, find_components, oriented_box
+    from nodes.segment.core import LabelLut, draw_to_labels, load_table, method1, method2_filter, seed_hsv
+
+    cv2.setNumThreads(1)
+    table = load_table("seed")
+    body = load_body("full_body")
+    frame = SyntheticSource(body, "wave", 30, 640, 480, PRESETS["hard"], 0).read().image
+    keep = {i: n + 1 for i, (c, n) in enumerate(((f.colour, body.marker_counts().get(f.colour, 0))
+                                                   for f in table.filters), start=1)}
+    lut = LabelLut(table)
+    labels = lut(frame)
+
+    def per_colour_cc(lab: np.ndarray) -> list:
+        out = []
+        for i in range(1, len(table.filters) + 1):
+            out.append(cv2.connectedComponentsWithStats((lab == i).astype(np.uint8), connectivity=8))
+        return out
+
+    hsv = seed_hsv(frame)
+    comps = find_components(labels, 40)
+    kept = biggest(comps, keep)
+    t_hsv = _ms(lambda: seed_hsv(frame), 20)
+    t_filter2 = _ms(lambda: draw_to_labels(method2_filter(*hsv, table), table), 20)
+    t1 = time.perf_counter()
+    method1(frame, table)
+    t_method1 = (time.perf_counter() - t1) * 1e3
+    t_cc_seed = _ms(lambda: per_colour_cc(labels), 20)
+    t_cc = _ms(lambda: find_components(labels, 40), 50)
+    t_big = _ms(lambda: biggest(comps, keep), 200)
+    t_box = _ms(lambda: [oriented_box(c, table.colours[c.label - 1], r) for r, c in kept], 100)
+    t_lut = _ms(lambda: lut(frame), 50)
+    seed_ms = [5, 4, 13, 9, 7]
+    rows = [
+        ["HSV conversion", seed_ms[0], f"{t_method1:.0f} (scan incl. filter)", f"{t_hsv:.2f}", "0 (in the LUT)"],
+        ["filtering image", seed_ms[1], "-", f"{t_filter2:.2f}", f"{t_lut:.2f}"],
+        ["all connected components", seed_ms[2], "-", f"{t_cc_seed:.2f} (per colour)", f"{t_cc:.2f}"],
+        ["biggest components", seed_ms[3], "-", f"{t_big:.3f}", f"{t_big:.3f}"],
+        ["oriented boxes", seed_ms[4], "-", f"{t_box:.2f}", f"{t_box:.2f}"],
+    ]
+    m2_total = t_hsv + t_filter2 + t_cc_seed + t_big + t_box
+    prod_total = _ms(lambda: extract_markers(lut(frame), table.colours, {c: 3 for c in table.colours}, 40), 50)
+    rows.append(["total", sum(seed_ms), f"{t_method1:.0f}+", f"{m2_total:.2f}", f"{prod_total:.2f}"])
+    _table("vision per VGA frame, ms, single thread (seed: 2010 Core 2 Duo)",
+           ["stage", "seed 2010", "method 1 (Python scan)", "method 2 (OpenCV)", "production"], rows)
+    print(f"production segment+components: {prod_total:.2f} ms (target <= 2.0); "
+          f"{m2_total / prod_total:.1f}x faster than method 2 with per-colour components (target >= 5x)")
+
+
+# -- render ---------------------------------------------------------------------------
+def bench_render() -> None:
+    from body.model import forward_kinematics, load_body
+    from nodes.render.renderer import CharacterRenderer
+
+    body = load_body("full_body")
+    rows = []
+    for character in ("gingy", "cylinders", "seed_gingy"):
+        r = CharacterRenderer(body, character, 640, 480)
+        poses = [forward_kinematics(body, {"upper_arm_left": -160 + i, "forearm_left": i}) for i in range(60)]
+        segs = [{n: (s.joint, s.abs_deg) for n, s in p.items()} for p in poses]
+        ms = _ms(lambda: [r.render(s) for s in segs], 3) / len(segs)
+        rows.append([character, r.triangles, f"{ms:.2f}", f"{1000 / ms:.0f}"])
+        r.release()
+    _table("render 640x480 on this machine's GL (target >= 100 frames/s for the default character)",
+           ["character", "triangles", "ms/frame", "frames/s"], rows)
+
+
+# -- pipeline -------------------------------------------------------------------------
+def _launch(args: list[str], out: Path) -> dict:
+    r = subprocess.run([sys.executable, "-m", "launch", "full_body.yaml", f"out:={out}", *args, "--quiet"],
+                       cwd=ROOT, capture_output=True, text=True, timeout=600)
+    if r.returncode != 0:
+        raise RuntimeError(r.stdout[-2000:] + r.stderr[-2000:])
+    return json.loads((out / "summary.json").read_text())
+
+
+def _single_process(frames: int, width: int = 640, height: int = 480) -> float:
+    from body.model import load_body
+    from nodes.capture.sources import SyntheticSource
+    from nodes.capture.synthetic import PRESETS
+    from nodes.components.core import extract_markers
+    from nodes.segment.core import LabelLut, load_table
+    from nodes.skeleton.core import SkeletonSolver
+
+    cv2.setNumThreads(1)
+    body, table = load_body("full_body"), load_table("seed")
+    lut, solver = LabelLut(table), SkeletonSolver(body)
+    keep = {c: n + 1 for c, n in body.marker_counts().items()}
+    src = SyntheticSource(body, "wave", 30, width, height, PRESETS["plain"], 0)
+    t0 = time.perf_counter()
+    for i in range(frames):
+        f = src.read()
+        solver.solve(extract_markers(lut(f.image), table.colours, keep, 40), int(i * 1e9 / 30))
+    return frames / (time.perf_counter() - t0)
+
+
+def bench_pipeline() -> None:
+    tmp = Path(tempfile.mkdtemp(prefix="emc-bench-"))
+    n = 600
+    graph = _launch(["render:=false", f"frames:={n}"], tmp / "a")
+    single = _single_process(n)
+    rate = graph["nodes"]["skeleton"]["fps"]
+    full = _launch([f"frames:={n}", "record:=true"], tmp / "b")
+    live = _launch(["realtime:=true", "frames:=300"], tmp / "c")
+    rows = [
+        ["offline, render off (lossless)", f"{rate:.0f}", f"{graph['wall_s']:.1f}"],
+        ["single process, same four cores", f"{single:.0f}", "-"],
+        ["offline, render + record on", f"{full['nodes']['render']['fps'] / 4:.0f}*", f"{full['wall_s']:.1f}"],
+    ]
+    _table(f"pipeline throughput, {n} VGA frames of the fake camera (targets >= 250, >= 1.5x single, >= 90)",
+           ["run", "frames/s", "wall s"], rows)
+    print(f"graph / single process = {rate / single:.2f}x   (* render handles 4 messages per frame)")
+    lrows = [[name, n_["frames_in"], n_["dropped"], f"{n_['latency_ms_p50'] or 0:.2f}", f"{n_['latency_ms_p99'] or 0:.2f}",
+              f"{n_['cpu_ms_per_frame'] or 0:.2f}", f"{n_['rss_mb']:.0f}"] for name, n_ in live["nodes"].items()]
+    _table("live, realtime:=true at 30 fps: latency from capture (targets: pose p50 <= 5, p99 <= 10; render p50 <= 20)",
+           ["node", "in", "dropped", "lat p50 ms", "lat p99 ms", "cpu ms/msg", "rss MB"], lrows)
+    print(f"total resident: {sum(v['rss_mb'] for v in live['nodes'].values()):.0f} MB (target <= 1024)")
+    srows = []
+    for w, h in ((320, 240), (640, 480), (1280, 720)):
+        srows.append([f"{w}x{h}", f"{_single_process(120, w, h):.0f}"])
+    _table("cost with resolution (single process, capture+segment+components+skeleton)", ["size", "frames/s"], srows)
+
+
+# -- accuracy -------------------------------------------------------------------------
+def bench_accuracy() -> None:
+    from body.bvh import BvhWriter
+    from body.model import load_body
+    from nodes.capture.motions import SCRIPTED, Motion
+    from nodes.capture.synthetic import PRESETS
+    from tests.test_skeleton import run_clip
+
+    body = load_body("full_body")
+    bvh = Path(tempfile.mkdtemp()) / "walk_turn.bvh"
+    m, w = Motion("jumping_jack", body), BvhWriter(bvh, body, 1 / 30, 480)
+    for i in range(150):
+        p = m.pose(i / 30)
+        rel = {n: (p.abs_deg[n] - p.abs_deg[body.members[n].father]) if body.members[n].father else p.abs_deg[n]
+               for n in body.members}
+        w.write(p.root, rel)
+    w.close()
+    rows, totals = [], {}
+    for preset in ("plain", "hard"):
+        for motion in [*[k for k in SCRIPTED if k != "still"], str(bvh)]:
+            r = run_clip(motion, PRESETS[preset], frames=150)
+            name = "bvh:" + Path(motion).name if motion.endswith(".bvh") else motion
+            worst = max(r["members"].items(), key=lambda kv: kv[1]["p95"])
+            rows.append([preset, name, r["mean_deg"], r["p95_deg"], r["max_deg"], r["identity_swaps"],
+                         r["frames_member_missing"], r["occluded_max_deg"] or "-", f"{worst[0]} {worst[1]['p95']}"])
+            totals.setdefault(preset, []).append(r)
+    _table("accuracy vs fake-camera truth, 150 frames each (targets plain mean <= 1, p95 <= 3; hard <= 2.5, <= 6)",
+           ["preset", "motion", "mean", "p95", "max", "swaps", "missing", "occluded max", "worst member p95"], rows)
+
+
+SECTIONS = {"transport": bench_transport, "vision": bench_vision, "render": bench_render,
+            "pipeline": bench_pipeline, "accuracy": bench_accuracy}
+
+
+def main(argv: list[str]) -> int:
+    names = argv or list(SECTIONS)
+    unknown = [n for n in names if n not in SECTIONS]
+    if unknown:
+        print(f"error: unknown benchmark {unknown[0]!r} (choose from {', '.join(SECTIONS)})", file=sys.stderr)
+        return 2
+    print(f"# EasyMocap benchmarks ({time.strftime('%Y-%m-%d %H:%M')}, {mp.cpu_count()} cores)")
+    for n in names:
+        SECTIONS[n]()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))
