@@ -6,12 +6,20 @@ params and the resolved endpoints of every port.
 
 from __future__ import annotations
 
-import importlib
+import os
+import signal
 import sys
 
-import cv2
+# Until the node installs its own handlers, a stop request during start-up (imports, LUT
+# building) ends the process quietly instead of printing a KeyboardInterrupt traceback.
+signal.signal(signal.SIGINT, lambda *_: os._exit(130))
+signal.signal(signal.SIGTERM, lambda *_: os._exit(143))
 
-from graph.node import Node, load_config, run_node
+import importlib  # noqa: E402
+
+import cv2  # noqa: E402
+
+from graph.node import Node, load_config, run_node  # noqa: E402
 
 
 def node_class(module: str) -> type[Node]:

@@ -20,6 +20,8 @@ class TickerParams(NodeParams):
     width: int = 64
     height: int = 48
     rate_hz: float = 0.0  # 0 = as fast as the graph takes them
+    garbage_every: int = 0  # also send a malformed message every N frames (robustness tests)
+    resize_at: int = -1  # change the frame size from this frame on (a stream that breaks its contract)
 
 
 class Ticker(Node):
@@ -42,8 +44,11 @@ class Ticker(Node):
                 time.sleep(delay)
         header = Header(seq=self.seq, stamp_ns=time.time_ns())
         self.begin_sample(header, live=bool(p.rate_hz))
-        data = np.full((p.height, p.width, 3), self.seq % 256, np.uint8)
+        h, w = (p.height // 2, p.width // 2) if 0 <= p.resize_at <= self.seq else (p.height, p.width)
+        data = np.full((h, w, 3), self.seq % 256, np.uint8)
         self.publish("frames", Image(header=header, data=data))
+        if p.garbage_every and self.seq % p.garbage_every == 0:
+            self._pubs["frames"].sockets["reliable"].send_multipart([TOPIC.encode(), b'{"t": "Image", "v": 1'])
         self.seq += 1
         return True
 
