@@ -35,7 +35,7 @@ def _cpu() -> float:
 
 
 # -- transport ------------------------------------------------------------------------
-def _subscriber(endpoint: str, delivery: str, n: int, conn) -> None:  # noqa: ANN001
+def _subscriber(endpoint: str, delivery: str, n: int, conn) -> None:
     import zmq
 
     from graph.transport import Subscriber
@@ -117,7 +117,7 @@ def bench_transport() -> None:
 
 
 # -- vision ---------------------------------------------------------------------------
-def _ms(fn, repeat: int) -> float:  # noqa: ANN001
+def _ms(fn, repeat: int) -> float:
     fn()
     t0 = time.perf_counter()
     for _ in range(repeat):
@@ -188,7 +188,7 @@ def bench_render() -> None:
         r = CharacterRenderer(body, character, 640, 480)
         poses = [forward_kinematics(body, {"upper_arm_left": -160 + i, "forearm_left": i}) for i in range(60)]
         segs = [{n: (s.joint, s.abs_deg) for n, s in p.items()} for p in poses]
-        ms = _ms(lambda: [r.render(s) for s in segs], 3) / len(segs)
+        ms = _ms(lambda r=r, segs=segs: [r.render(s) for s in segs], 3) / len(segs)
         rows.append([character, r.triangles, f"{ms:.2f}", f"{1000 / ms:.0f}"])
         r.release()
     _table("render 640x480 on this machine's GL (target >= 100 frames/s for the default character)",

@@ -125,7 +125,7 @@ class Node:
         self._ctx = zmq.Context.instance()
         self._pubs: dict[str, Publisher] = {}
         self._subs: dict[str, Subscriber] = {}
-        _, outputs = self.ports(self.params)
+        _, _outputs = self.ports(self.params)
         for name, spec in self.config.get("outputs", {}).items():
             self._pubs[name] = Publisher(spec["topic"], spec["endpoints"], self._ctx, lambda: self._stopping)
         inputs, _ = self.ports(self.params)

@@ -40,7 +40,8 @@ def _split_args(items: list[str]) -> tuple[list[str], dict[str, str]]:
 
 
 def summary_table(stats: dict[str, dict[str, Any]]) -> str:
-    rows = [f"{'node':<12} {'in':>6} {'out':>6} {'drop':>5} {'rej':>4} {'rate/s':>8} {'lat p50':>8} {'lat p99':>8} {'cpu ms':>8} {'rss MB':>7}"]
+    rows = [f"{'node':<12} {'in':>6} {'out':>6} {'drop':>5} {'rej':>4} {'rate/s':>8} {'lat p50':>8} "
+            f"{'lat p99':>8} {'cpu ms':>8} {'rss MB':>7}"]
     for name, s in stats.items():
         recv = sum(i["received"] for i in s["inputs"].values())
         drop = sum(i["dropped"] for i in s["inputs"].values())

@@ -143,12 +143,14 @@ def plan(desc: LaunchDescription, run_dir: Path) -> Plan:
                     continue
                 known = ", ".join(sorted(publishers)) or "none"
                 raise LaunchError(
-                    f"{pn.source.where}: node {pn.name!r} input {name!r} subscribes to {topic}, which no node publishes (published: {known})"
+                    f"{pn.source.where}: node {pn.name!r} input {name!r} subscribes to {topic}, "
+                    f"which no node publishes (published: {known})"
                 )
             ptype = pubs[0][2].type
             if not issubclass(ptype, port.type):
                 raise LaunchError(
-                    f"{pn.source.where}: node {pn.name!r} input {name!r} expects {port.type.__name__} but {topic} carries {ptype.__name__}"
+                    f"{pn.source.where}: node {pn.name!r} input {name!r} expects {port.type.__name__} "
+                    f"but {topic} carries {ptype.__name__}"
                 )
             delivery = spec.qos.get(name, spec.delivery)
             pn.inputs[name] = {"topic": topic, "delivery": delivery, "type": ptype.__name__,

@@ -51,7 +51,7 @@ def _subscribe(graph: dict[str, Any], topic: str) -> Subscriber:
     return Subscriber("tool", topic, endpoints(graph, topic), "latest", zmq.Context.instance())
 
 
-def _samples(sub: Subscriber, duration: float, limit: int = 0):  # noqa: ANN202 - generator of envelopes
+def _samples(sub: Subscriber, duration: float, limit: int = 0):
     poller = zmq.Poller()
     for s in sub.sockets:
         poller.register(s, zmq.POLLIN)

@@ -73,7 +73,7 @@ def test_folder_source_reads_sorted_images_and_rejects_other_files(tmp_path):
     src = FolderSource(tmp_path, 10)
     assert [int(src.read().image[0, 0, 0]) for _ in range(3)] == [0, 50, 100] and src.read() is None
     (tmp_path / "notes.txt").write_text("x")
-    with pytest.raises(SourceError, match="notes.txt is not an image"):
+    with pytest.raises(SourceError, match=r"notes\.txt is not an image"):
         FolderSource(tmp_path, 10)
     empty = tmp_path / "empty"
     empty.mkdir()

@@ -51,7 +51,7 @@ def test_bad_mesh_files(tmp_path):
 @pytest.mark.parametrize("character", ["gingy", "cylinders", "seed_gingy"])
 def test_character_follows_the_pose(character):
     r = CharacterRenderer(BODY, character, 640, 480)
-    bg = tuple(int(round(c * 255)) for c in r.character.background[::-1])
+    bg = tuple(round(c * 255) for c in r.character.background[::-1])
     down = foreground(r.render(pose_segments({"upper_arm_left": -170, "forearm_left": 0})), bg)
     up = foreground(r.render(pose_segments({"upper_arm_left": -20, "forearm_left": 0})), bg)
     # the actor's left arm is on the image's right: raised, it fills the region above that shoulder

@@ -68,7 +68,7 @@ def test_respawned_node_comes_back_and_the_graph_goes_on(tmp_path):
 def _start(args, tmp_path):
     env = dict(os.environ, PYTHONPATH=str(ROOT), EMC_TEST_MARK=str(tmp_path))
     return subprocess.Popen([sys.executable, "-m", "launch", *args], cwd=ROOT, env=env,
-                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)  # noqa: S603
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
 
 
 def _wait_started(proc, marker, n=3, timeout=30):

@@ -121,7 +121,7 @@ class Motion:
     def pose(self, t: float) -> Pose:
         x0, y0 = self.body.position
         if self.bvh is not None:
-            i = min(int(round(t / self.bvh.frame_time)), len(self.bvh.frames) - 1)
+            i = min(round(t / self.bvh.frame_time), len(self.bvh.frames) - 1)
             angles, root = self.bvh.frames[i]
             absd = {**self.rest, **{k: v for k, v in angles.items() if v is not None}}
             return Pose(absd, (x0 + root[0], y0 + root[1]))

@@ -92,7 +92,7 @@ class CaptureNode(Node):
         if frame.header is not None:
             header = frame.header  # a log keeps its recorded seq and stamp: replay is bit-identical
         else:
-            stamp = time.time_ns() if self.source.live else int(round(self.seq * 1e9 / self.source.fps))
+            stamp = time.time_ns() if self.source.live else round(self.seq * 1e9 / self.source.fps)
             header = Header(seq=self.seq, stamp_ns=stamp)
         self.begin_sample(header, live=self.live)
         self.publish("image", Image(header=header, fps=self.source.fps, data=frame.image))

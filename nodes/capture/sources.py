@@ -141,7 +141,7 @@ class SyntheticSource(Source):
             raise SourceError(str(exc)) from None
         self.body = body
         self.fps = fps
-        self.length = int(round(self.motion.duration * fps)) if self.motion.duration else None
+        self.length = round(self.motion.duration * fps) if self.motion.duration else None
 
     def read(self) -> Frame | None:
         i = self.frames_read

@@ -88,7 +88,7 @@ def _split_by_colour(labels_roi: np.ndarray, mask: np.ndarray, x: int, y: int, m
     out = []
     for c in np.unique(labels_roi[mask]):
         sub = ((labels_roi == c) & mask).astype(np.uint8)
-        n, cc, stats, _ = cv2.connectedComponentsWithStatsWithAlgorithm(sub, 8, cv2.CV_32S, cv2.CCL_GRANA)
+        _n, cc, stats, _ = cv2.connectedComponentsWithStatsWithAlgorithm(sub, 8, cv2.CV_32S, cv2.CCL_GRANA)
         for k in np.nonzero(stats[1:, cv2.CC_STAT_AREA] >= min_area)[0] + 1:
             sx, sy, sw, sh, area = (int(v) for v in stats[k])
             m = (cc[sy:sy + sh, sx:sx + sw] == k).astype(np.uint8) * 255
@@ -98,7 +98,7 @@ def _split_by_colour(labels_roi: np.ndarray, mask: np.ndarray, x: int, y: int, m
 
 def find_components(labels: np.ndarray, min_area: int = 1) -> list[Component]:
     """Every single-colour 8-connected component with at least `min_area` pixels."""
-    n, cc, stats, _ = cv2.connectedComponentsWithStatsWithAlgorithm(labels, 8, cv2.CV_32S, cv2.CCL_GRANA)
+    _n, cc, stats, _ = cv2.connectedComponentsWithStatsWithAlgorithm(labels, 8, cv2.CV_32S, cv2.CCL_GRANA)
     out: list[Component] = []
     for k in np.nonzero(stats[1:, cv2.CC_STAT_AREA] >= min_area)[0] + 1:
         x, y, w, h, area = (int(v) for v in stats[k])

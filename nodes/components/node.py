@@ -12,9 +12,9 @@ blob of a marker colour by plausibility).
 
 from __future__ import annotations
 
+from body.model import BodyError, load_body
 from graph import Node, NodeError, NodeParams, Port
 from messages import LabelImage, MarkerSet
-from body.model import BodyError, load_body
 from nodes.components.core import extract_markers
 
 

@@ -20,7 +20,7 @@ from nodes.render.renderer import CharacterRenderer, RenderError
 from nodes.render.video import VideoFile
 
 
-def load_motion(path: Path, body) -> tuple[list[tuple[dict, tuple[float, float]]], float]:  # noqa: ANN001
+def load_motion(path: Path, body) -> tuple[list[tuple[dict, tuple[float, float]]], float]:
     """Frames of (abs angles, root) and the frame rate, from motion.csv or motion.bvh."""
     if path.suffix.lower() == ".bvh":
         bvh = read_bvh(path)

@@ -7,6 +7,7 @@ parts are modelled that way), X to the image's right, Z towards the camera.
 
 from __future__ import annotations
 
+import itertools
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -188,7 +189,7 @@ def cylinder(radius: float = 0.5, length: float = 1.0, colour: tuple[float, floa
     """The seed's default member: an oriented cylinder from y=0 to y=length."""
     ang = np.linspace(0, 2 * math.pi, segments + 1)
     pos, nor = [], []
-    for a0, a1 in zip(ang[:-1], ang[1:], strict=True):
+    for a0, a1 in itertools.pairwise(ang):
         p = [(math.cos(a) * radius, y, math.sin(a) * radius) for a in (a0, a1) for y in (0.0, length)]
         n = [(math.cos(a), 0.0, math.sin(a)) for a in (a0, a1) for _ in (0, 1)]
         for k in (0, 1, 3, 0, 3, 2):

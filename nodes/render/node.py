@@ -120,7 +120,7 @@ class RenderNode(Node):
         for old in [s for s in self.markers if s < seq]:
             del self.markers[old]
 
-    def _write(self, name: str, frame, fps: float) -> None:  # noqa: ANN001
+    def _write(self, name: str, frame, fps: float) -> None:
         if name not in self.videos:
             self.videos[name] = VideoFile(self.out / name, fps)
         self.videos[name].write(frame)

@@ -85,7 +85,7 @@ class Preview:
                 try:
                     while preview.running:
                         with preview.cond:
-                            preview.cond.wait_for(lambda: preview.frames.get(name) is not last or
+                            preview.cond.wait_for(lambda seen=last: preview.frames.get(name) is not seen or
                                                   not preview.running, 1.0)
                             jpg = preview.frames.get(name)
                         if jpg is None or jpg is last:

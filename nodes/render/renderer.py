@@ -57,7 +57,7 @@ class RenderError(RuntimeError):
     pass
 
 
-def create_context():  # noqa: ANN201 - moderngl.Context
+def create_context():
     import moderngl
 
     if ctypes.util.find_library("EGL") is None:
@@ -170,8 +170,8 @@ def draw_overlay(image: np.ndarray, markers: MarkerSet | None, pose: BodyPose | 
             if m.joint is None or m.end is None:
                 continue
             shade = int(80 + 175 * m.conf)
-            j = (int(round(m.joint[0])), int(round(m.joint[1])))
-            e = (int(round(m.end[0])), int(round(m.end[1])))
+            j = (round(m.joint[0]), round(m.joint[1]))
+            e = (round(m.end[0]), round(m.end[1]))
             cv2.line(out, j, e, (shade, shade, shade), 3, cv2.LINE_AA)
             cv2.circle(out, j, 4, (40, 40, 255), -1, cv2.LINE_AA)
     return out
