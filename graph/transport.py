@@ -34,7 +34,7 @@ from messages.codec import pack, unpack
 
 DELIVERIES = ("reliable", "latest")
 RELIABLE_HWM = 16
-LATEST_HWM = 8
+LATEST_HWM = 100  # the subscriber conflates; a deep send queue only keeps bursts from dropping the newest
 
 
 class Stopped(Exception):
