@@ -25,7 +25,7 @@ run: $(STAMP)
 
 test: $(STAMP) $(BLENDER)
 	$(PY) -m ruff check .
-	$(PY) -m pytest $(PYTEST_ARGS)
+	$(PY) -m pytest -q $(PYTEST_ARGS)
 
 lint: $(STAMP)
 	$(PY) -m ruff check .
