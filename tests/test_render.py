@@ -90,7 +90,7 @@ def test_preview_serves_page_streams_and_stats():
         p.push(frame, frame)
         p.set_stats("segment", {"rate_hz": 30.0, "latency_ms_p50": 1.0, "latency_ms_p99": 2.0, "dropped": 0})
         page = urllib.request.urlopen(p.address, timeout=5).read()
-        assert b"/overlay.mjpg" in page and b"http" not in page.replace(b"http-equiv", b"")  # no external assets
+        assert b"/overlay.mjpg" in page and b"http" not in page  # no external assets
         jpg = urllib.request.urlopen(p.address + "render.jpg", timeout=5).read()
         assert cv2.imdecode(np.frombuffer(jpg, np.uint8), cv2.IMREAD_COLOR).shape == (48, 64, 3)
         stats = json.loads(urllib.request.urlopen(p.address + "stats.json", timeout=5).read())

@@ -21,7 +21,7 @@ img{width:48%;margin-right:1%;background:#000}table{border-collapse:collapse;mar
 td,th{padding:3px 10px;border-bottom:1px solid #333;text-align:right}th:first-child,td:first-child{text-align:left}
 </style></head><body>
 <h1>EasyMocap live</h1>
-<div><img id="overlay" src="/overlay.mjpg" alt="overlay"><img id="render" src="/render.mjpg" alt="character"></div>
+<div><img id="overlay" alt="overlay"><img id="render" alt="character"></div>
 <table id="stats"><thead><tr><th>node</th><th>rate /s</th><th>latency p50 ms</th><th>p99 ms</th>
 <th>dropped</th></tr></thead><tbody></tbody></table>
 <script>
@@ -35,6 +35,11 @@ async function refresh(){
   }catch(e){}
 }
 setInterval(refresh, 1000); refresh();
+// the endless MJPEG streams start after the page has loaded, so the load event is not held up
+window.addEventListener('load', () => {
+  document.getElementById('overlay').src = '/overlay.mjpg';
+  document.getElementById('render').src = '/render.mjpg';
+});
 </script></body></html>"""
 
 
