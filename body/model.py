@@ -15,8 +15,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
 
-import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+from pydantic import BaseModel, ConfigDict, Field, model_validator
+
+from graph.yamlfile import find_builtin_or_file, load_model
 
 BODY_DIR = Path(__file__).resolve().parent
 COLOURS = ("blue", "red", "pink", "yellow", "green")
@@ -99,24 +100,7 @@ class BodyModel(BaseModel):
 
 def load_body(name_or_path: str | Path) -> BodyModel:
     """A built-in body (`full_body`, `upper_body`) or a YAML file."""
-    path = Path(name_or_path)
-    if not path.is_file():
-        builtin = BODY_DIR / f"{name_or_path}.yaml"
-        if not builtin.is_file():
-            known = ", ".join(sorted(p.stem for p in BODY_DIR.glob("*.yaml")))
-            raise BodyError(f"{name_or_path}: no such body file or built-in body (built-in: {known})")
-        path = builtin
-    try:
-        data = yaml.safe_load(path.read_text())
-    except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        raise BodyError(f"{path}:{mark.line + 1 if mark else 0}: YAML syntax error") from None
-    try:
-        return BodyModel.model_validate(data)
-    except ValidationError as exc:
-        err = exc.errors()[0]
-        where = ".".join(str(p) for p in err["loc"])
-        raise BodyError(f"{path}: {where + ': ' if where else ''}{err['msg'].removeprefix('Value error, ')}") from None
+    return load_model(find_builtin_or_file(name_or_path, BODY_DIR, "body", BodyError), BodyModel, BodyError)
 
 
 # -- geometry ---------------------------------------------------------------------

@@ -15,10 +15,10 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
-import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError
+from pydantic import BaseModel, ConfigDict, Field
 
 from body.model import BodyModel
+from graph.yamlfile import find_builtin_or_file, load_model
 from nodes.render.meshes import Mesh, MeshError, capsule, cylinder, ellipsoid, load_obj, load_rtg
 
 CHARACTER_DIR = Path(__file__).resolve().parent / "characters"
@@ -47,19 +47,8 @@ class Character(BaseModel):
 
 
 def load_character(name_or_path: str | Path) -> tuple[Character, Path]:
-    path = Path(name_or_path)
-    if not path.is_file():
-        path = CHARACTER_DIR / f"{name_or_path}.yaml"
-        if not path.is_file():
-            known = ", ".join(sorted(p.stem for p in CHARACTER_DIR.glob("*.yaml")))
-            raise CharacterError(f"{name_or_path}: no such character file or built-in character (built-in: {known})")
-    try:
-        return Character.model_validate(yaml.safe_load(path.read_text()) or {}), path.parent
-    except yaml.YAMLError:
-        raise CharacterError(f"{path}: YAML syntax error") from None
-    except ValidationError as exc:
-        err = exc.errors()[0]
-        raise CharacterError(f"{path}: {'.'.join(map(str, err['loc']))}: {err['msg']}") from None
+    path = find_builtin_or_file(name_or_path, CHARACTER_DIR, "character", CharacterError)
+    return load_model(path, Character, CharacterError), path.parent
 
 
 def gingy_part(member: str, length: float, width: float) -> Mesh:

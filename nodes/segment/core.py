@@ -19,8 +19,9 @@ from pathlib import Path
 
 import cv2
 import numpy as np
-import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
+
+from graph.yamlfile import find_builtin_or_file, load_model
 
 TABLE_DIR = Path(__file__).resolve().parent / "tables"
 CACHE_DIR = Path(os.environ.get("EASYMOCAP_CACHE", Path.home() / ".cache" / "easymocap"))
@@ -92,21 +93,9 @@ class ColourTable(BaseModel):
 
 
 def load_table(name_or_path: str | Path) -> ColourTable:
-    path = Path(name_or_path)
-    if not path.is_file():
-        path = TABLE_DIR / f"{name_or_path}.yaml"
-        if not path.is_file():
-            known = ", ".join(sorted(p.stem for p in TABLE_DIR.glob("*.yaml")))
-            raise TableError(f"{name_or_path}: no such colour table file or built-in table (built-in: {known})")
-    try:
-        data = yaml.safe_load(path.read_text())
-        return ColourTable.model_validate(data)
-    except yaml.YAMLError:
-        raise TableError(f"{path}: YAML syntax error") from None
-    except ValidationError as exc:
-        err = exc.errors()[0]
-        where = ".".join(str(p) for p in err["loc"])
-        raise TableError(f"{path}: {where}: {err['msg'].removeprefix('Value error, ')}") from None
+    """A built-in colour table (`seed`, `seed-demo`) or a YAML file."""
+    path = find_builtin_or_file(name_or_path, TABLE_DIR, "colour table", TableError)
+    return load_model(path, ColourTable, TableError)
 
 
 # -- the seed's integer RGB -> HSV ------------------------------------------------

@@ -1,0 +1,43 @@
+"""Configuration is data: a YAML file (or a built-in one, by name) validated by a pydantic model.
+
+Bodies, colour tables and characters all load through here, so they share one
+way of being found and one form of error: `FILE:LINE: key: what is wrong`.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import TypeVar
+
+import yaml
+from pydantic import BaseModel, ValidationError
+
+M = TypeVar("M", bound=BaseModel)
+
+
+def find_builtin_or_file(name_or_path: str | Path, builtin_dir: Path, what: str, error: type[Exception]) -> Path:
+    path = Path(name_or_path)
+    if path.is_file():
+        return path
+    builtin = builtin_dir / f"{name_or_path}.yaml"
+    if builtin.is_file():
+        return builtin
+    known = ", ".join(sorted(p.stem for p in builtin_dir.glob("*.yaml")))
+    raise error(f"{name_or_path}: no such {what} file or built-in {what} (built-in: {known})")
+
+
+def load_model(path: Path, model: type[M], error: type[Exception]) -> M:
+    """Parse and validate; any defect becomes `error` with the file, line (YAML) or key (schema)."""
+    try:
+        data = yaml.safe_load(path.read_text()) or {}
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        raise error(f"{path}:{mark.line + 1 if mark else 0}: YAML syntax error") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise error(f"{path}: cannot read ({exc})") from None
+    try:
+        return model.model_validate(data)
+    except ValidationError as exc:
+        err = exc.errors()[0]
+        where = ".".join(str(p) for p in err["loc"])
+        raise error(f"{path}: {where + ': ' if where else ''}{err['msg'].removeprefix('Value error, ')}") from None
