@@ -20,8 +20,10 @@ $(BLENDER): requirements-blender.txt
 	.venv-blender/bin/python -m pip install --quiet --disable-pip-version-check -r requirements-blender.txt
 	touch $(BLENDER)
 
+# make run ARGS="source:=camera realtime:=true"  (the browser preview is on by default here)
+RUN_ARGS ?= preview:=8765
 run: $(STAMP)
-	$(PY) -m launch full_body.yaml $(ARGS)
+	$(PY) -m launch full_body.yaml $(RUN_ARGS) $(ARGS)
 
 test: $(STAMP) $(BLENDER)
 	$(PY) -m ruff check .
