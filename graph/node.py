@@ -20,11 +20,11 @@ never reads the wall clock.
 from __future__ import annotations
 
 import json
-import os
 import resource
 import signal
 import sys
 import time
+from collections import deque
 from dataclasses import dataclass
 from typing import Any, ClassVar
 
@@ -39,6 +39,7 @@ STATS_TOPIC = "/stats"
 STATS_PERIOD_S = 1.0
 DRAIN_TIMEOUT_S = 3.0
 READY_TIMEOUT_S = 30.0
+LATENCY_WINDOW = 5000  # latency percentiles over the last N messages
 EXIT_WAIT_S = 10.0  # how long outputs wait for subscribers to drain at the end
 
 
@@ -75,7 +76,7 @@ class Node:
         self._stopping = False
         self._hard_stop = False  # a second signal: exit without waiting for subscribers
         self._stop_at = 0.0
-        self._latencies: list[float] = []
+        self._latencies: deque[float] = deque(maxlen=LATENCY_WINDOW)  # bounded: nodes may run for hours
         self._cpu_s = 0.0
         self._cpu_at_start = 0.0
         self._handled = 0
@@ -125,15 +126,18 @@ class Node:
         self._ctx = zmq.Context.instance()
         self._pubs: dict[str, Publisher] = {}
         self._subs: dict[str, Subscriber] = {}
-        _, _outputs = self.ports(self.params)
+        self._handlers: dict[str, Any] = {}
         for name, spec in self.config.get("outputs", {}).items():
             self._pubs[name] = Publisher(spec["topic"], spec["endpoints"], self._ctx, lambda: self._stopping)
         inputs, _ = self.ports(self.params)
         for name, spec in self.config.get("inputs", {}).items():
             port = inputs.get(name)
-            handler = getattr(self, f"on_{name}", None) or getattr(self, "on_message", None)
+            handler = getattr(self, f"on_{name}", None)
+            if handler is None and type(self).on_message is not Node.on_message:
+                handler = self.on_message  # the catch-all of nodes without declared inputs (the recorder)
             if handler is None:
                 raise NodeError(f"node {self.name}: input {name!r} has no handler on_{name}()")
+            self._handlers[name] = handler
             self._subs[name] = Subscriber(
                 name, spec["topic"], spec["endpoints"], spec.get("delivery", "reliable"),
                 self._ctx, port.type if port else None,
@@ -192,16 +196,18 @@ class Node:
         cpu0 = time.thread_time()
         handler(msg)
         self._cpu_s += time.thread_time() - cpu0
-        wall = time.time_ns()
         if origin_ns:
-            self._latencies.append((wall - origin_ns) / 1e6)
+            self._latencies.append((time.time_ns() - origin_ns) / 1e6)
+        self._count_handled()
+
+    def _count_handled(self) -> None:
         self._handled += 1
         now = time.monotonic()
         self._first_wall = self._first_wall or now
         self._last_wall = now
 
     def _stats(self, final: bool = False) -> NodeStats:
-        lat = np.array(self._latencies[-5000:]) if self._latencies else None
+        lat = np.array(self._latencies) if self._latencies else None
         span = self._last_wall - self._first_wall
         usage = resource.getrusage(resource.RUSAGE_SELF)
         n = self._handled
@@ -226,10 +232,9 @@ class Node:
 
     def _publish_stats(self, final: bool = False) -> NodeStats:
         stats = self._stats(final)
-        if STATS_TOPIC in {p.topic for p in self._pubs.values()}:
-            for pub in self._pubs.values():
-                if pub.topic == STATS_TOPIC:
-                    pub.publish(stats)
+        for pub in self._pubs.values():
+            if pub.topic == STATS_TOPIC:
+                pub.publish(stats)
         return stats
 
     def _wait_ready(self) -> None:
@@ -303,10 +308,7 @@ class Node:
         while not self._stopping:
             if not self.step():
                 break
-            self._handled += 1
-            now = time.monotonic()
-            self._first_wall = self._first_wall or now
-            self._last_wall = now
+            self._count_handled()
             self._poll_control()
             if time.monotonic() > next_stats:
                 self._publish_stats()
@@ -316,10 +318,9 @@ class Node:
         poller = zmq.Poller()
         by_socket = {}
         for name, sub in self._subs.items():
-            handler = getattr(self, f"on_{name}", None) or self.on_message
             for sock in sub.sockets:
                 poller.register(sock, zmq.POLLIN)
-                by_socket[sock] = (name, sub, handler)
+                by_socket[sock] = (name, sub, self._handlers[name])
         poller.register(self._control, zmq.POLLIN)
         next_stats = time.monotonic() + STATS_PERIOD_S
         # /stats never keeps a node alive: two nodes watching each other's stats would wait forever
@@ -362,13 +363,3 @@ def load_config(path: str) -> dict[str, Any]:
     with open(path) as fh:
         return json.load(fh)
 
-
-def stop_parent_death() -> None:
-    """Ask Linux to SIGKILL this process when its parent (the launcher) dies."""
-    if sys.platform.startswith("linux"):
-        import ctypes
-
-        libc = ctypes.CDLL("libc.so.6", use_errno=True)
-        libc.prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
-        if os.getppid() == 1:
-            os._exit(1)

@@ -17,6 +17,7 @@ sequence its header.seq: replay follows recorded time, never the wall clock.
 from __future__ import annotations
 
 import json
+import os
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -83,8 +84,6 @@ class LogWriter:
 
     def flush(self) -> None:
         self.writer.flush()
-        import os
-
         os.fsync(self.fh.fileno())
 
     def close(self) -> None:
