@@ -113,6 +113,7 @@ class SkeletonSolver:
     scale_history: list[float] = field(default_factory=list)
     last_stamp: int | None = None
     torso_area: float = 0.0
+    last_hips: tuple[float, float] | None = None
 
     def __post_init__(self) -> None:
         for n in self.body.members:
@@ -218,15 +219,15 @@ class SkeletonSolver:
         torso_angle = raw.get(root) if raw.get(root) is not None else self._predict(root)
         torso_len = body.members[root].length * scale
         partial = torso_box is not None and torso_box.area < 0.92 * self.torso_area
-        if torso_box is not None and torso_angle is not None and not (partial and hasattr(self, "_last_hips")):
+        if torso_box is not None and torso_angle is not None and not (partial and self.last_hips):
             dx, dy = direction(torso_angle)
             mid = 0.5 * (MARKER_SPAN[0] + MARKER_SPAN[1]) * torso_len
             hips = (torso_box.centroid[0] - dx * mid, torso_box.centroid[1] - dy * mid)
-        elif self.states[root].angle is not None and hasattr(self, "_last_hips"):
-            hips = self._last_hips
+        elif self.states[root].angle is not None and self.last_hips:
+            hips = self.last_hips
         else:
             hips = (body.position[0], body.position[1])
-        self._last_hips = hips
+        self.last_hips = hips
         if torso_angle is not None:
             dx, dy = direction(torso_angle)
             joints[root] = (hips, (hips[0] + dx * torso_len, hips[1] + dy * torso_len))
@@ -331,11 +332,8 @@ class SkeletonSolver:
                 abs_out[name] = None
                 conf[name] = 0.0
                 continue
-            if self.smoothing and dt > 0:
-                abs_out[name] = self.filters[name](s.angle, dt)
-            else:
-                self.filters[name](s.angle, 0.0) if self.smoothing else None
-                abs_out[name] = s.angle
+            # the filter passes the first sample (dt == 0) through and starts from it
+            abs_out[name] = self.filters[name](s.angle, dt) if self.smoothing else s.angle
             conf[name] = round(s.conf, 4)
         out_joints = self._fk_joints(abs_out, hips, scale)
         return Solution(abs_out, conf, out_joints, hips, assigned)
