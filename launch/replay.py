@@ -62,29 +62,20 @@ def replace_publishers(desc: LaunchDescription, log: Path, topics: list[str], ra
 
     recorded = recorded_topics(log)
     topics = topics or [t for t in recorded if t != "/stats"]
-    kept = []
-    published = set(topics)
+    ports = {}  # node -> (topics it needs, topics it publishes), after remapping
     for rn in desc.nodes:
         cls = node_class(rn.spec.module)
-        _, outs = cls.ports(cls.Params.model_validate(rn.spec.params))
-        if {rn.spec.remap.get(p.topic, p.topic) for p in outs.values()} & set(topics):
-            continue
-        kept.append(rn)
+        ins, outs = cls.ports(cls.Params.model_validate(rn.spec.params))
+        remap = rn.spec.remap
+        ports[rn.spec.name] = ({remap.get(p.topic, p.topic) for p in ins.values() if not p.optional},
+                               {remap.get(p.topic, p.topic) for p in outs.values()})
+    kept = [rn for rn in desc.nodes if not ports[rn.spec.name][1] & set(topics)]
     changed = True
     while changed:  # drop nodes whose required inputs nobody publishes any more
-        changed = False
-        outs_of = {}
-        for rn in kept:
-            cls = node_class(rn.spec.module)
-            ins, outs = cls.ports(cls.Params.model_validate(rn.spec.params))
-            outs_of[rn.spec.name] = {rn.spec.remap.get(p.topic, p.topic) for p in outs.values()}
-        available = published.union(*outs_of.values()) if outs_of else published
-        for rn in list(kept):
-            cls = node_class(rn.spec.module)
-            ins, _ = cls.ports(cls.Params.model_validate(rn.spec.params))
-            if any(not p.optional and rn.spec.remap.get(p.topic, p.topic) not in available for p in ins.values()):
-                kept.remove(rn)
-                changed = True
+        available = set(topics).union(*(ports[rn.spec.name][1] for rn in kept))
+        before = len(kept)
+        kept = [rn for rn in kept if ports[rn.spec.name][0] <= available]
+        changed = len(kept) != before
     player = NodeSpec(name="player", module="nodes.record.player", required=True,
                       params={"path": str(log), "topics": topics, "rate": rate, "loop": loop,
                               "start_offset": start_offset})
