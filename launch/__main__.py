@@ -39,47 +39,44 @@ def _split_args(items: list[str]) -> tuple[list[str], dict[str, str]]:
     return files, values
 
 
-def summary_table(stats: dict[str, dict[str, Any]]) -> str:
+def node_summary(s: dict[str, Any]) -> dict[str, Any]:
+    """One node's final NodeStats (as JSON) in the form of summary.json."""
+    extra = {k: v for k, v in s.get("extra", {}).items() if k != "accuracy_json"}
+    return {
+        "frames_in": sum(i["received"] for i in s["inputs"].values()),
+        "frames_out": sum(v for k, v in s["published"].items() if k != "stats"),
+        "dropped": sum(i["dropped"] for i in s["inputs"].values()),
+        "rejected": sum(i["rejected"] for i in s["inputs"].values()),
+        "fps": s["rate_hz"],
+        "latency_ms_p50": s["latency_ms_p50"],
+        "latency_ms_p99": s["latency_ms_p99"],
+        "cpu_ms_per_frame": s["cpu_ms_per_msg"],
+        "rss_mb": s["rss_mb"],
+        **extra,
+    }
+
+
+def summary_table(nodes: dict[str, dict[str, Any]]) -> str:
+    def ms(v: float | None) -> str:
+        return f"{v:8.2f}" if v is not None else f"{'-':>8}"
+
     rows = [f"{'node':<12} {'in':>6} {'out':>6} {'drop':>5} {'rej':>4} {'rate/s':>8} {'lat p50':>8} "
             f"{'lat p99':>8} {'cpu ms':>8} {'rss MB':>7}"]
-    for name, s in stats.items():
-        recv = sum(i["received"] for i in s["inputs"].values())
-        drop = sum(i["dropped"] for i in s["inputs"].values())
-        rej = sum(i["rejected"] for i in s["inputs"].values())
-        out = sum(v for k, v in s["published"].items() if k != "stats")
-
-        def ms(v: float | None) -> str:
-            return f"{v:8.2f}" if v is not None else f"{'-':>8}"
-
-        cpu = s.get("cpu_ms_per_msg")
+    for name, n in nodes.items():
         rows.append(
-            f"{name:<12} {recv:>6} {out:>6} {drop:>5} {rej:>4} {s['rate_hz']:>8.1f} {ms(s['latency_ms_p50'])} "
-            f"{ms(s['latency_ms_p99'])} {ms(cpu)} {s['rss_mb']:>7.0f}"
+            f"{name:<12} {n['frames_in']:>6} {n['frames_out']:>6} {n['dropped']:>5} {n['rejected']:>4} "
+            f"{n['fps']:>8.1f} {ms(n['latency_ms_p50'])} {ms(n['latency_ms_p99'])} {ms(n['cpu_ms_per_frame'])} "
+            f"{n['rss_mb']:>7.0f}"
         )
     return "\n".join(rows)
 
 
 def build_summary(stats: dict[str, dict[str, Any]], wall_s: float, code: int) -> dict[str, Any]:
-    nodes = {}
-    for name, s in stats.items():
-        nodes[name] = {
-            "frames_in": sum(i["received"] for i in s["inputs"].values()),
-            "frames_out": sum(v for k, v in s["published"].items() if k != "stats"),
-            "dropped": sum(i["dropped"] for i in s["inputs"].values()),
-            "rejected": sum(i["rejected"] for i in s["inputs"].values()),
-            "fps": s["rate_hz"],
-            "latency_ms_p50": s["latency_ms_p50"],
-            "latency_ms_p99": s["latency_ms_p99"],
-            "cpu_ms_per_frame": s["cpu_ms_per_msg"],
-            "rss_mb": s["rss_mb"],
-            **{k: v for k, v in s.get("extra", {}).items()},
-        }
-    out: dict[str, Any] = {"exit_code": code, "wall_s": round(wall_s, 3), "nodes": nodes}
-    accuracy = {n: json.loads(v) for n, s in stats.items() for k, v in s.get("extra", {}).items() if k == "accuracy_json"}
+    out: dict[str, Any] = {"exit_code": code, "wall_s": round(wall_s, 3),
+                           "nodes": {name: node_summary(s) for name, s in stats.items()}}
+    accuracy = [s["extra"]["accuracy_json"] for s in stats.values() if "accuracy_json" in s.get("extra", {})]
     if accuracy:
-        out["accuracy"] = next(iter(accuracy.values()))
-        for n in nodes.values():
-            n.pop("accuracy_json", None)
+        out["accuracy"] = json.loads(accuracy[0])
     return out
 
 
@@ -167,10 +164,11 @@ def _run(desc: LaunchDescription, graph: Plan, run_dir: Path, log_dir: Path, qui
     finally:
         sup.close()
     stats = {n: c.final_stats for n, c in sup.children.items() if c.final_stats}
+    summary = build_summary(stats, time.monotonic() - started, code)
     if stats:
-        print(summary_table(stats), flush=True)
+        print(summary_table(summary["nodes"]), flush=True)
     if desc.summary:
-        write_json_atomic(Path(desc.summary), build_summary(stats, time.monotonic() - started, code))
+        write_json_atomic(Path(desc.summary), summary)
         print(f"summary: {desc.summary}")
     return code
 
