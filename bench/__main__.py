@@ -19,6 +19,7 @@ import cv2
 import numpy as np
 
 ROOT = Path(__file__).resolve().parent.parent
+SEED = ROOT.parent / "shared" / "seed"
 
 
 def _table(title: str, header: list[str], rows: list[list[object]]) -> None:
@@ -125,6 +126,11 @@ def _ms(fn, repeat: int) -> float:
     return (time.perf_counter() - t0) / repeat * 1e3
 
 
+def _best_ms(fn, repeat: int = 40, runs: int = 7) -> float:
+    """Best of several runs: this shared 2-core machine varies by +-20% from run to run."""
+    return min(_ms(fn, repeat) for _ in range(runs))
+
+
 def bench_vision() -> None:
     from body.model import load_body
     from nodes.capture.sources import SyntheticSource
@@ -150,16 +156,16 @@ def bench_vision() -> None:
     hsv = seed_hsv(frame)
     comps = find_components(labels, 40)
     kept = biggest(comps, keep)
-    t_hsv = _ms(lambda: seed_hsv(frame), 20)
-    t_filter2 = _ms(lambda: draw_to_labels(method2_filter(*hsv, table), table), 20)
+    t_hsv = _best_ms(lambda: seed_hsv(frame), 10)
+    t_filter2 = _best_ms(lambda: draw_to_labels(method2_filter(*hsv, table), table), 10)
     t1 = time.perf_counter()
     method1(frame, table)
     t_method1 = (time.perf_counter() - t1) * 1e3
-    t_cc_seed = _ms(lambda: per_colour_cc(labels), 20)
-    t_cc = _ms(lambda: find_components(labels, 40), 50)
-    t_big = _ms(lambda: biggest(comps, keep), 200)
-    t_box = _ms(lambda: [oriented_box(c, table.colours[c.label - 1], r) for r, c in kept], 100)
-    t_lut = _ms(lambda: lut(frame), 50)
+    t_cc_seed = _best_ms(lambda: per_colour_cc(labels), 10)
+    t_cc = _best_ms(lambda: find_components(labels, 40), 20)
+    t_big = _best_ms(lambda: biggest(comps, keep), 50)
+    t_box = _best_ms(lambda: [oriented_box(c, table.colours[c.label - 1], r) for r, c in kept], 30)
+    t_lut = _best_ms(lambda: lut(frame), 20)
     seed_ms = [5, 4, 13, 9, 7]
     rows = [
         ["HSV conversion", seed_ms[0], f"{t_method1:.0f} (scan incl. filter)", f"{t_hsv:.2f}", "0 (in the LUT)"],
@@ -169,12 +175,19 @@ def bench_vision() -> None:
         ["oriented boxes", seed_ms[4], "-", f"{t_box:.2f}", f"{t_box:.2f}"],
     ]
     m2_total = t_hsv + t_filter2 + t_cc_seed + t_big + t_box
-    prod_total = _ms(lambda: extract_markers(lut(frame), table.colours, {c: 3 for c in table.colours}, 40), 50)
+    all3 = {c: 3 for c in table.colours}
+    prod_total = _best_ms(lambda: extract_markers(lut(frame), table.colours, all3, 40))
     rows.append(["total", sum(seed_ms), f"{t_method1:.0f}+", f"{m2_total:.2f}", f"{prod_total:.2f}"])
     _table("vision per VGA frame, ms, single thread (seed: 2010 Core 2 Duo)",
            ["stage", "seed 2010", "method 1 (Python scan)", "method 2 (OpenCV)", "production"], rows)
     print(f"production segment+components: {prod_total:.2f} ms (target <= 2.0); "
           f"{m2_total / prod_total:.1f}x faster than method 2 with per-colour components (target >= 5x)")
+    others = {"seed's real frame": cv2.imread(str(SEED / "images" / "real_markers_frame.png")),
+              "plain synthetic": SyntheticSource(body, "wave", 30, 640, 480, PRESETS["plain"], 0).read().image}
+    _table("production segment+components on other VGA frames, ms (best of 7 runs)", ["frame", "segment", "total"],
+           [[name, f"{_best_ms(lambda f=f: lut(f)):.2f}",
+             f"{_best_ms(lambda f=f: extract_markers(lut(f), table.colours, all3, 40)):.2f}"]
+            for name, f in others.items() if f is not None])
 
 
 # -- render ---------------------------------------------------------------------------

@@ -4,7 +4,13 @@ import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from nodes.components.core import canonical, extract_markers, fast_partition, union_find_partition
+from nodes.components.core import (
+    canonical,
+    extract_markers,
+    fast_partition,
+    find_components,
+    union_find_partition,
+)
 
 
 @settings(max_examples=60, deadline=None)
@@ -59,3 +65,26 @@ def test_min_area_drops_specks():
     labels[5, 5] = 1
     labels[10:20, 10:20] = 1
     assert [b.area for b in extract_markers(labels, ["red"], {"red": 5}, min_area=5)] == [100]
+
+
+def _reference_big(labels: np.ndarray, min_area: int) -> set[tuple[int, frozenset[int]]]:
+    part = union_find_partition(labels)
+    ids, counts = np.unique(part[part > 0], return_counts=True)
+    return {(int(labels.ravel()[np.flatnonzero(part == i)[0]]), frozenset(np.flatnonzero(part == i).tolist()))
+            for i, n in zip(ids, counts, strict=True) if n >= min_area}
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.integers(0, 2**32 - 1), st.integers(2, 40))
+def test_components_of_min_area_equal_the_reference_where_blocks_prune(seed, min_area):
+    """Scattered rectangles, specks and touching colours on a size where the coarse-block pruning runs."""
+    rng = np.random.default_rng(seed)
+    labels = np.zeros((72, 96), np.uint8)
+    for _ in range(rng.integers(1, 12)):
+        y, x = rng.integers(0, 72), rng.integers(0, 96)
+        h, w = rng.integers(1, 14, 2)
+        labels[y:y + h, x:x + w] = rng.integers(1, 4)
+    labels[rng.random(labels.shape) < 0.01] = rng.integers(1, 4)
+    found = {(c.label, frozenset(((np.nonzero(c.mask)[0] + c.y) * 96 + np.nonzero(c.mask)[1] + c.x).tolist()))
+             for c in find_components(labels, min_area)}
+    assert found == _reference_big(labels, min_area)

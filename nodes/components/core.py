@@ -4,10 +4,11 @@ Reference: the seed's Union-Find on disjoint sets (path compression, union
 towards the lower index y*width+x), extended from its 4 to 8 neighbours and
 made colour-aware: two pixels join only when they carry the same label.
 
-Production: one OpenCV 8-connected labelling of all coloured pixels at once;
+Production: coarse 8x8 blocks first find where a component of the minimum
+size can lie; one OpenCV 8-connected labelling of all coloured pixels there;
 a component that turns out to hold more than one colour (two fabrics
 touching) is split again by colour inside its bounding box. That is exactly
-the per-colour partition, at the cost of one labelling instead of five.
+the per-colour partition, at the cost of about one labelling instead of five.
 """
 
 from __future__ import annotations
@@ -81,35 +82,83 @@ class Component:
     area: int
     x: int
     y: int
-    mask: np.ndarray  # uint8 0/255 over the bounding box
+    mask: np.ndarray  # uint8, nonzero inside, over the bounding box
 
 
-def _split_by_colour(labels_roi: np.ndarray, mask: np.ndarray, x: int, y: int, min_area: int) -> list[Component]:
+def _label_image(labels: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """8-connected components with stats; 16-bit ids when they cannot overflow (measured 0.1 ms cheaper per VGA frame)."""
+    ltype = cv2.CV_16U if labels.size < 65535 or cv2.countNonZero(labels) < 65535 else cv2.CV_32S
+    _n, cc, stats, _ = cv2.connectedComponentsWithStatsWithAlgorithm(labels, 8, ltype, cv2.CCL_GRANA)
+    return cc, stats
+
+
+def _components_of(cc: np.ndarray, stats: np.ndarray, min_area: int):
+    for k in np.nonzero(stats[1:, cv2.CC_STAT_AREA] >= min_area)[0] + 1:
+        x, y, w, h, area = (int(v) for v in stats[k])
+        yield x, y, w, h, area, (cc[y:y + h, x:x + w] == k).view(np.uint8)
+
+
+BLOCK = 8  # pixels per side of the coarse blocks that find where big components can be
+
+
+def _regions(labels: np.ndarray, min_area: int) -> list[tuple[int, int, np.ndarray]]:
+    """Parts of the image that can hold a component of `min_area` pixels, as (x, y, labels of that part).
+
+    Pixels that are 8-connected lie in equal or 8-adjacent blocks, so every component lies inside one
+    connected group of non-empty blocks; a group with fewer than `min_area` pixels holds none worth
+    keeping. Labelling only the groups that can is exact and, where the actor covers a fraction of the
+    picture, cheaper than labelling the whole frame. Falls back to the whole image when the groups cover
+    most of it (or the size is not a multiple of the block).
+    """
+    height, width = labels.shape
+    whole = [(0, 0, labels)]
+    if min_area <= 1 or height % BLOCK or width % BLOCK or labels.size < 64 * BLOCK * BLOCK:
+        return whole
+    fg = cv2.threshold(labels, 0, 255, cv2.THRESH_BINARY)[1]
+    blocks = cv2.resize(fg, (width // BLOCK, height // BLOCK), interpolation=cv2.INTER_AREA)  # > 0 if any pixel
+    n, group, stats, _ = cv2.connectedComponentsWithStats(blocks, connectivity=8)
+    # pixels per group, rounded up: a block's mean of 0/255 values is stored to within one grey level
+    upper = np.bincount(group.ravel(), weights=blocks.ravel().astype(np.float64) + 1, minlength=n) * (BLOCK**2 / 255)
+    keep = np.nonzero(upper[1:] >= min_area)[0] + 1
+    if stats[keep, cv2.CC_STAT_AREA].sum() * BLOCK**2 > labels.size // 2:
+        return whole
     out = []
-    for c in np.unique(labels_roi[mask]):
-        sub = ((labels_roi == c) & mask).astype(np.uint8)
-        _n, cc, stats, _ = cv2.connectedComponentsWithStatsWithAlgorithm(sub, 8, cv2.CV_32S, cv2.CCL_GRANA)
-        for k in np.nonzero(stats[1:, cv2.CC_STAT_AREA] >= min_area)[0] + 1:
-            sx, sy, sw, sh, area = (int(v) for v in stats[k])
-            m = (cc[sy:sy + sh, sx:sx + sw] == k).astype(np.uint8) * 255
-            out.append(Component(int(c), area, x + sx, y + sy, m))
+    for j in keep:
+        bx, by, bw, bh = (int(v) for v in stats[j, :4])
+        x, y = bx * BLOCK, by * BLOCK
+        part = labels[y:y + bh * BLOCK, x:x + bw * BLOCK]
+        groups = group[by:by + bh, bx:bx + bw]
+        if cv2.countNonZero(groups) == stats[j, cv2.CC_STAT_AREA]:  # no other group in the box: no mask needed
+            out.append((x, y, part))
+            continue
+        inside = cv2.resize((groups == j).view(np.uint8), (bw * BLOCK, bh * BLOCK), interpolation=cv2.INTER_NEAREST)
+        out.append((x, y, cv2.multiply(part, inside)))
     return out
 
 
 def find_components(labels: np.ndarray, min_area: int = 1) -> list[Component]:
     """Every single-colour 8-connected component with at least `min_area` pixels."""
-    _n, cc, stats, _ = cv2.connectedComponentsWithStatsWithAlgorithm(labels, 8, cv2.CV_32S, cv2.CCL_GRANA)
     out: list[Component] = []
-    for k in np.nonzero(stats[1:, cv2.CC_STAT_AREA] >= min_area)[0] + 1:
-        x, y, w, h, area = (int(v) for v in stats[k])
-        roi = labels[y:y + h, x:x + w]
-        mask = cc[y:y + h, x:x + w] == k
-        colours = roi[mask]
-        lo, hi = int(colours.min()), int(colours.max())
-        if lo == hi:
-            out.append(Component(lo, area, x, y, mask.astype(np.uint8) * 255))
-        else:
-            out.extend(_split_by_colour(roi, mask, x, y, min_area))
+    for ox, oy, part in _regions(labels, min_area):
+        for x, y, _w, _h, area, mask in _components_of(*_label_image(part), min_area):
+            roi = part[y:y + mask.shape[0], x:x + mask.shape[1]]
+            lo, hi, _, _ = cv2.minMaxLoc(roi, mask)
+            if lo == hi:
+                out.append(Component(int(lo), area, ox + x, oy + y, mask))
+                continue
+            # fabrics touch: split by colour (only colours with enough pixels to matter)
+            counts = cv2.calcHist([roi], [0], mask, [int(hi) + 1], [0, int(hi) + 1]).ravel()
+            for c in np.nonzero(counts >= min_area)[0]:
+                sub = cv2.bitwise_and(cv2.inRange(roi, int(c), int(c)), mask)
+                sx, sy, sw, sh = cv2.boundingRect(sub)
+                sub = sub[sy:sy + sh, sx:sx + sw]
+                # usually still one piece: the labelling without stats says so at a third of the cost
+                n, _cc = cv2.connectedComponentsWithAlgorithm(sub, 8, cv2.CV_32S, cv2.CCL_GRANA)
+                if n == 2:
+                    out.append(Component(int(c), int(counts[c]), ox + x + sx, oy + y + sy, sub))
+                    continue
+                out.extend(Component(int(c), a, ox + x + sx + px, oy + y + sy + py, m)
+                           for px, py, _pw, _ph, a, m in _components_of(*_label_image(sub), min_area))
     return out
 
 
@@ -136,22 +185,20 @@ def biggest(components: list[Component], keep: dict[int, int]) -> list[tuple[int
 
 def oriented_box(comp: Component, colour: str, rank: int) -> MarkerBox:
     contours, _ = cv2.findContours(comp.mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
-    pts = np.concatenate(contours).reshape(-1, 2).astype(np.float32)
+    # the box and the extents depend only on the hull; ragged fabric edges make it far smaller than the contour
+    pts = cv2.convexHull(np.concatenate(contours)).reshape(-1, 2).astype(np.float32)
     (cx, cy), (bw, bh), angle = cv2.minAreaRect(pts)
     m = cv2.moments(comp.mask, binaryImage=True)
     mx, my = m["m10"] / m["m00"], m["m01"] / m["m00"]
     theta = 0.5 * math.atan2(2 * m["mu11"], m["mu20"] - m["mu02"])
     ax, ay = math.cos(theta), math.sin(theta)
-    rel = pts - np.array([mx, my], np.float32)
-    along = rel @ np.array([ax, ay], np.float32)
-    across = rel @ np.array([-ay, ax], np.float32)
+    extent = np.ptp(pts @ np.array([[ax, -ay], [ay, ax]], np.float32), axis=0)  # along, across the axis
     return MarkerBox(
         colour=colour, rank=rank, area=comp.area,
         centroid=(comp.x + mx, comp.y + my),
         center=(comp.x + cx, comp.y + cy), size=(bw + 1, bh + 1), angle_deg=angle,
         axis=(ax, ay),
-        length=float(along.max() - along.min()) + 1.0,
-        width=float(across.max() - across.min()) + 1.0,
+        length=float(extent[0]) + 1.0, width=float(extent[1]) + 1.0,
     )
 
 
