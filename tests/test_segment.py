@@ -110,24 +110,28 @@ def test_cli_writes_seed_style_image(real, tmp_path, seed_dir, capsys):
 
 
 def test_calibration_finds_the_five_fabrics_of_the_real_frame(real):
+    """Five filters named as the seed's, each fabric found and little else: the warm wall and floor stay out."""
     frame, filtered = real
     table = calibrate(frame)
+    assert sorted(table.colours) == sorted(SEED.colours)
     labels = LabelLut(table, cache=False)(frame)
-    owners = []
+    fabrics = np.isin(filtered, [f.draw for f in SEED.filters])
     for f in SEED.filters:
-        region = filtered == f.draw
-        counts = np.bincount(labels[region], minlength=len(table.filters) + 1)[1:]
-        assert counts.max() >= 0.55 * region.sum(), f.colour
-        owners.append(int(counts.argmax()))
-    assert len(set(owners)) == 5  # five fabrics, five different filters
+        region, mine = filtered == f.draw, labels == table.colours.index(f.colour) + 1
+        assert np.count_nonzero(mine & region) >= 0.75 * region.sum(), f"{f.colour}: recall"
+        assert np.count_nonzero(mine & region) >= 0.75 * mine.sum(), f"{f.colour}: precision"
+    near = cv2.dilate(fabrics.astype(np.uint8), np.ones((11, 11), np.uint8)) > 0  # fabric edges and folds
+    assert np.count_nonzero((labels > 0) & ~fabrics) < 0.08 * fabrics.sum()
+    assert np.count_nonzero((labels > 0) & ~near) < 0.01 * fabrics.sum()  # nothing on the wall or the floor
 
 
-def test_calibration_on_a_synthetic_frame():
+@pytest.mark.parametrize("preset", ["mild", "hard"])
+def test_calibration_on_a_synthetic_frame(preset):
     from body.model import load_body
     from nodes.capture.sources import SyntheticSource
     from nodes.capture.synthetic import PRESETS
 
-    frame = SyntheticSource(load_body("full_body"), "wave", 30, 640, 480, PRESETS["mild"], 3).read().image
+    frame = SyntheticSource(load_body("full_body"), "wave", 30, 640, 480, PRESETS[preset], 3).read().image
     table = calibrate(frame)
     assert sorted(table.colours) == ["blue", "green", "pink", "red", "yellow"]
     from nodes.components.core import extract_markers
