@@ -33,10 +33,12 @@ def test_plain_clips_are_accurate(motion):
     assert r["identity_swaps"] == 0 and r["frames_member_missing"] == 0
 
 
-def test_hard_clip_within_targets():
-    r = run_clip("arms_up_down", PRESETS["hard"], frames=120)
+@pytest.mark.parametrize("motion", ["arms_up_down", "wave"])
+def test_hard_clip_within_targets(motion):
+    r = run_clip(motion, PRESETS["hard"], frames=140)  # half of forearm_left hidden in frames 40-48, 130-138
     assert r["mean_deg"] <= 2.5 and r["p95_deg"] <= 6.0, r
     assert r["identity_swaps"] == 0
+    assert r["occluded_max_deg"] is not None and r["occluded_max_deg"] <= 20.0, r
 
 
 def test_spurious_blobs_of_marker_colours_are_rejected():
@@ -49,9 +51,9 @@ def test_crossing_arms_keep_their_identities():
     assert r["identity_swaps"] == 0 and r["max_deg"] < 10, r
 
 
-@pytest.mark.parametrize("motion", ["wave", "arms_up_down", "walk", "cross_arms", "squat"])
+@pytest.mark.parametrize("motion", ["wave", "arms_up_down", "jumping_jack", "walk", "cross_arms", "squat", "turn"])
 def test_fully_occluded_member_stays_within_20_degrees(motion):
-    r = run_clip(motion, Realism(occlusion=1.0), frames=70)  # forearm_left hidden for frames 40-48
+    r = run_clip(motion, Realism(occlusion=1.0), frames=140)  # forearm_left hidden for frames 40-48, 130-138
     assert r["occluded_max_deg"] is not None and r["occluded_max_deg"] <= 20.0, r
     assert r["members"]["forearm_left"]["max"] <= 20.0
 

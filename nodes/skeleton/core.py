@@ -9,10 +9,12 @@ Per frame:
    by continuity with the previous angle, and by plausible size. The best
    assignment wins, so identities follow the chain, not blob size, and
    spurious blobs (nowhere near a joint) are left out;
-3. a member points away from its joint (resolves the box's 180 degrees); the
-   angle is the blob's principal axis when the blob is elongated, else the
-   direction from the joint to the blob centroid (foreshortened, wide blobs);
-4. a missing member keeps a predicted angle (damped velocity) and its
+3. a member points away from its joint (resolves the box's 180 degrees); its
+   angle is the box side (or, for a square blob, the joint-to-centroid line)
+   that best fits the chain, the box's shape and the motion so far, so
+   foreshortened, wide and half-hidden markers keep the member's direction;
+4. a missing member keeps a predicted angle (its angle to its father, with a
+   damped velocity, so a hidden forearm follows its upper arm) and its
    confidence falls by half each frame;
 5. One Euro smoothing of every angle (Casiez 2012).
 """
@@ -21,6 +23,7 @@ from __future__ import annotations
 
 import itertools
 import math
+from collections import deque
 from dataclasses import dataclass, field
 
 import cv2
@@ -28,11 +31,14 @@ import numpy as np
 
 from body.model import BodyModel, abs_angle, direction, wrap
 from messages import MarkerBox
+from nodes.skeleton.forecast import DECAY, forecast_gap
 
 MARKER_SPAN = (0.14, 0.86)  # fabric covers this part of a member (the marker layout of README)
 MISSING_COST = 0.9
-DECAY = 0.75  # per frame, of the velocity a hidden member keeps (a limb in mid-swing keeps swinging, then stops)
-ELONGATED = 1.25  # long/short side ratio above which the long side is trusted
+HISTORY = 150  # frames of each member's angle kept for forecasting a gap (5 s at 30 fps)
+MAX_GAP = 15  # frames a gap is forecast from the member's past
+ELONGATED = 1.25  # long/short side ratio above which the torso's long side is trusted
+SHORT_SIDE_COST = 0.6  # for taking a clearly elongated box's short side as the member's direction
 
 
 def side_angles(box: MarkerBox) -> list[float]:
@@ -88,6 +94,12 @@ class OneEuro:
 class MemberState:
     angle: float | None = None  # abs, degrees (unsmoothed estimate)
     velocity: float = 0.0  # deg per frame
+    rel: float | None = None  # angle to the father, degrees: a hidden forearm moves with its upper arm
+    rel_velocity: float = 0.0
+    seen_angle: float | None = None  # the last angle seen (abs)
+    history: deque[float] = field(default_factory=lambda: deque(maxlen=HISTORY))  # to father (root: abs); NaN unseen
+    gap_future: np.ndarray | None = None  # this gap's forecast from the member's own past (angle changes)
+    gap_rule: str = ""
     conf: float = 0.0
     missing: int = 0
 
@@ -150,48 +162,53 @@ class SkeletonSolver:
         return ranked[int(0.8 * (len(ranked) - 1))]  # occlusion only shortens the blob
 
     @staticmethod
-    def _box_angle(box: MarkerBox, joint: tuple[float, float] | None, prior: float | None) -> float:
-        """The member's direction: a box side, pointed away from its joint.
-
-        Clearly elongated boxes give their long side; near-square ones (a
-        member seen end-on, or mostly hidden) the side closest to the joint-to-
-        centroid direction, or to the previous angle for the root.
-        """
+    def _root_angle(box: MarkerBox, prior: float | None) -> float:
+        """The torso: the side nearest its previous angle (it never turns 90 degrees in a frame, and arms in
+        front cut its blob into any shape); at first, the long side that points up."""
         sides = side_angles(box)
-        ratio = box.length / max(1.0, box.width)
-        toward = None
-        if joint is not None:
-            vx, vy = box.centroid[0] - joint[0], box.centroid[1] - joint[1]
-            if math.hypot(vx, vy) > 1e-6:
-                toward = abs_angle(vx, vy)
-        reference = toward if toward is not None else (prior if prior is not None else 0.0)
-        if toward is None and prior is not None:
-            return _closest(sides, prior)  # the root never turns 90 degrees between frames
-        if ratio >= ELONGATED:
-            return _closest(sides[:2], reference)
-        if toward is not None and ratio < 1.1:
-            return toward
-        return _closest(sides, reference if prior is None or toward is not None else prior)
+        if prior is not None:
+            return _closest(sides, prior)
+        return _closest(sides[:2] if box.length / max(1.0, box.width) >= ELONGATED else sides, 0.0)
 
-    def _member_cost(self, name: str, box: MarkerBox, joint: tuple[float, float], scale: float) -> tuple[float, float]:
+    def _member_cost(self, name: str, box: MarkerBox, joint: tuple[float, float], scale: float,
+                     father_now: float | None) -> tuple[float, float]:
+        """Cost and angle of `box` as member `name` hanging from `joint`.
+
+        Every direction the box allows (its long sides, its short sides for a marker wider than long:
+        the visible stub of a mostly hidden one, or one seen end-on; the joint-to-centroid line for a
+        square one) is scored by how well the blob then lies along the member from its joint, by the
+        box's shape, and by continuity with the predicted angle; the cheapest wins. So a near-square
+        stub takes the side that agrees with the chain and the motion, not the one nearest a joint
+        estimate that may be off by a few pixels.
+        """
         m = self.body.members[name]
         prev = self.states[name]
         length = m.length * scale
-        angle = self._box_angle(box, joint, prev.angle)
-        dx, dy = direction(angle)
         vx, vy = box.centroid[0] - joint[0], box.centroid[1] - joint[1]
-        along = vx * dx + vy * dy
-        perp = abs(vx * dy - vy * dx)
         expected = 0.5 * length
-        cost = perp / length
-        cost += max(0.0, along - 1.25 * expected) / length + max(0.0, 0.15 * expected - along) / length
+        ratio = box.length / max(1.0, box.width)
+        sides = side_angles(box)
+        short_cost = SHORT_SIDE_COST * min(1.0, max(0.0, (ratio - 1.0) / 0.5))
+        candidates = [(sides[0], 0.0), (sides[1], 0.0), (sides[2], short_cost), (sides[3], short_cost)]
+        predicted = self._predict(name, father_now) if prev.missing < 5 else None
         area_ratio = box.area / max(1.0, (MARKER_SPAN[1] - MARKER_SPAN[0]) * length * 0.92 * m.width * scale)
+        stub = area_ratio < 0.6  # most of the marker hidden: its sides still follow the member, its centroid
+        if ratio < 1.1 and not stub and math.hypot(vx, vy) > 1e-6:  # sits too near the joint to aim by
+            candidates.append((abs_angle(vx, vy), 0.0))
+        continuity = 1.5 if stub else 0.5  # a stub says little about the direction: lean on the motion so far
+        best_cost, best_angle = math.inf, 0.0
+        for angle, cost in candidates:
+            dx, dy = direction(angle)
+            along = vx * dx + vy * dy
+            cost += abs(vx * dy - vy * dx) / length
+            cost += max(0.0, along - 1.25 * expected) / length + max(0.0, 0.15 * expected - along) / length
+            if predicted is not None:
+                cost += continuity * min(1.0, (wrap(angle - predicted) / 60) ** 2)
+            if cost < best_cost:
+                best_cost, best_angle = cost, angle
         if area_ratio > 2.5 or area_ratio < 0.08:
-            cost += 0.6
-        if prev.angle is not None and prev.missing < 5:
-            predicted = prev.angle + prev.velocity
-            cost += 0.5 * min(1.0, (wrap(angle - predicted) / 60) ** 2)
-        return cost, angle
+            best_cost += 0.6
+        return best_cost, best_angle
 
     # -- solving -------------------------------------------------------------------
     def solve(self, boxes: list[MarkerBox], stamp_ns: int) -> Solution:
@@ -213,10 +230,10 @@ class SkeletonSolver:
             self.torso_area = max(self.torso_area * 0.98, torso_box.area)
         scale = self._scale(torso_box)
         if torso_box is not None:
-            raw[root] = self._box_angle(torso_box, None, self.states[root].angle)
+            raw[root] = self._root_angle(torso_box, self.states[root].angle)
             assigned[root] = torso_idx
         joints: dict[str, tuple[tuple[float, float], tuple[float, float]]] = {}
-        torso_angle = raw.get(root) if raw.get(root) is not None else self._predict(root)
+        torso_angle = raw.get(root) if raw.get(root) is not None else self._predict(root, None)
         torso_len = body.members[root].length * scale
         partial = torso_box is not None and torso_box.area < 0.92 * self.torso_area
         if torso_box is not None and torso_angle is not None and not (partial and self.last_hips):
@@ -276,10 +293,11 @@ class SkeletonSolver:
                 joint = self._joint_of(name, local_abs, local_joints, scale)
                 if idx is None or joint is None:
                     cost += MISSING_COST if idx is None else 2.0
-                    angle = self._predict(name)
+                    angle = self._predict(name, local_abs.get(self.body.members[name].father or ""))
                     result[name] = (None, None)
                 else:
-                    c, angle = self._member_cost(name, boxes[idx], joint, scale)
+                    c, angle = self._member_cost(name, boxes[idx], joint, scale,
+                                                 local_abs.get(self.body.members[name].father or ""))
                     cost += c
                     result[name] = (idx, angle)
                 local_abs[name] = angle
@@ -296,12 +314,21 @@ class SkeletonSolver:
         joints.update({k: v for k, v in best_state[1].items() if k in chain})
         return best
 
-    def _predict(self, name: str) -> float | None:
+    def _predict(self, name: str, father_now: float | None) -> float | None:
+        """Where a member unseen since its last sighting is now (one more frame on): its angle to its
+        father kept (a hidden forearm moves with its upper arm), changing as the forecast from its own
+        past says (forecast.py); its own angle for the root."""
         s = self.states[name]
-        if s.angle is None:
+        if s.angle is None or s.seen_angle is None:
             return None
-        # constant velocity through a short gap (a limb in mid-swing keeps swinging), then it fades
-        return wrap(s.angle + s.velocity * DECAY ** s.missing)
+        ahead = s.missing + 1
+        has_father = self.body.members[name].father is not None
+        if has_father and (father_now is None or s.rel is None):  # no father to hang from: fading velocity
+            return wrap(s.seen_angle + s.velocity * (1 - DECAY ** ahead) / (1 - DECAY))
+        if s.gap_future is None:
+            s.gap_rule, s.gap_future = forecast_gap(np.asarray(s.history), MAX_GAP)
+        base = father_now + s.rel if has_father else s.seen_angle
+        return wrap(base + float(s.gap_future[min(ahead, MAX_GAP) - 1]))
 
     def _finish(self, raw: dict[str, float | None], assigned: dict[str, int],
                 joints: dict[str, tuple[tuple[float, float], tuple[float, float]]],
@@ -318,15 +345,23 @@ class SkeletonSolver:
                 abs_out[name] = value
                 conf[name] = conf.get(m.father, 0.0) * 0.5 if m.father else 0.0
                 continue
+            father_now = None
+            if m.father is not None:
+                father_now = self.states[m.father].angle if self.body.members[m.father].colour else abs_out[m.father]
             if seen is not None:
+                rel = wrap(seen - father_now) if father_now is not None else None
                 if s.angle is not None and s.missing == 0:
                     s.velocity = 0.5 * s.velocity + 0.5 * wrap(seen - s.angle)
+                    if rel is not None and s.rel is not None:
+                        s.rel_velocity = 0.5 * s.rel_velocity + 0.5 * wrap(rel - s.rel)
                 elif s.angle is not None:
-                    s.velocity = 0.0
-                s.angle, s.missing, s.conf = seen, 0, 1.0
+                    s.velocity = s.rel_velocity = 0.0
+                s.angle, s.seen_angle, s.rel, s.missing, s.conf, s.gap_future = seen, seen, rel, 0, 1.0, None
+                s.history.append(rel if rel is not None else (seen if m.father is None else math.nan))
             elif s.angle is not None:
+                s.angle = self._predict(name, father_now)
                 s.missing += 1
-                s.angle = self._predict(name)
+                s.history.append(math.nan)
                 s.conf *= 0.5
             if s.angle is None:
                 abs_out[name] = None
