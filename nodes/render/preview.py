@@ -17,7 +17,7 @@ import numpy as np
 PAGE = b"""<!doctype html>
 <html><head><meta charset="utf-8"><title>EasyMocap live</title>
 <style>body{background:#111;color:#ddd;font:14px sans-serif;margin:16px}
-img{width:48%;margin-right:1%;background:#000}table{border-collapse:collapse;margin-top:12px}
+img{width:48%;max-height:72vh;object-fit:contain;margin-right:1%;background:#000}table{border-collapse:collapse;margin-top:12px}
 td,th{padding:3px 10px;border-bottom:1px solid #333;text-align:right}th:first-child,td:first-child{text-align:left}
 </style></head><body>
 <h1>EasyMocap live</h1>
