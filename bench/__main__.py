@@ -273,25 +273,38 @@ def bench_accuracy() -> None:
     from tests.test_skeleton import run_clip
 
     body = load_body("full_body")
-    bvh = Path(tempfile.mkdtemp()) / "walk_turn.bvh"
-    m, w = Motion("jumping_jack", body), BvhWriter(bvh, body, 1 / 30, 480)
+    # a BVH file made of two motions (legs walking, arms waving), read back by the fake camera
+    bvh = Path(tempfile.mkdtemp()) / "walk_and_wave.bvh"
+    legs, arms, w = Motion("walk", body), Motion("wave", body), BvhWriter(bvh, body, 1 / 30, 480)
     for i in range(150):
-        p = m.pose(i / 30)
-        rel = {n: (p.abs_deg[n] - p.abs_deg[body.members[n].father]) if body.members[n].father else p.abs_deg[n]
+        lp, ap = legs.pose(i / 30), arms.pose(i / 30)
+        absd = {n: (ap if "arm" in n else lp).abs_deg[n] for n in body.members}
+        rel = {n: (absd[n] - absd[body.members[n].father]) if body.members[n].father else absd[n]
                for n in body.members}
-        w.write(p.root, rel)
+        w.write(lp.root, rel)
     w.close()
-    rows, totals = [], {}
+    rows, per_member = [], {}
     for preset in ("plain", "hard"):
         for motion in [*[k for k in SCRIPTED if k != "still"], str(bvh)]:
             r = run_clip(motion, PRESETS[preset], frames=150)
             name = "bvh:" + Path(motion).name if motion.endswith(".bvh") else motion
-            worst = max(r["members"].items(), key=lambda kv: kv[1]["p95"])
             rows.append([preset, name, r["mean_deg"], r["p95_deg"], r["max_deg"], r["identity_swaps"],
-                         r["frames_member_missing"], r["occluded_max_deg"] or "-", f"{worst[0]} {worst[1]['p95']}"])
-            totals.setdefault(preset, []).append(r)
-    _table("accuracy vs fake-camera truth, 150 frames each (targets plain mean <= 1, p95 <= 3; hard <= 2.5, <= 6)",
-           ["preset", "motion", "mean", "p95", "max", "swaps", "missing", "occluded max", "worst member p95"], rows)
+                         r["frames_member_missing"], r["occluded_max_deg"] or "-"])
+            for member, m in r["members"].items():
+                per_member.setdefault(member, {}).setdefault(preset, []).append(m)
+    _table("accuracy vs fake-camera truth, 150 frames each, degrees (targets plain mean <= 1, p95 <= 3; "
+           "hard <= 2.5, <= 6; 0 swaps; occluded <= 20)",
+           ["preset", "motion", "mean", "p95", "max", "swaps", "missing", "occluded max"], rows)
+    mrows = []
+    for member, by in per_member.items():
+        row: list[object] = [member]
+        for preset in ("plain", "hard"):
+            ms = by.get(preset, [])
+            row += [f"{np.mean([m['mean'] for m in ms]):.2f}", f"{max(m['p95'] for m in ms):.2f}",
+                    sum(m["missing"] for m in ms)]
+        mrows.append(row)
+    _table("per member over all clips: mean of the clip means, worst clip p95, frames missing",
+           ["member", "plain mean", "plain p95", "missing", "hard mean", "hard p95", "missing"], mrows)
 
 
 SECTIONS = {"transport": bench_transport, "vision": bench_vision, "render": bench_render,

@@ -277,47 +277,75 @@ class SkeletonSolver:
                      abs_now: dict[str, float | None],
                      joints: dict[str, tuple[tuple[float, float], tuple[float, float]]], scale: float
                      ) -> dict[str, tuple[int | None, float | None]]:
-        options = [[None, *by_colour.get(self.body.members[n].colour, [])] for n in chain]
-        best_cost = math.inf
-        best: dict[str, tuple[int | None, float | None]] = {n: (None, None) for n in chain}
-        best_state: tuple[dict, dict] = ({}, {})
+        """Every assignment of blobs to the chain's members, each blob used once; the cheapest wins.
+
+        A member's cost, angle and joints depend only on its own blob and its ancestors' blobs, so each
+        is worked out once per frame (memo) and an assignment only adds them up.
+        """
+        members = self.body.members
+        pos = {n: i for i, n in enumerate(chain)}
+        ancestors = []
+        for n in chain:
+            up, f = [], members[n].father
+            while f is not None:
+                if f in pos:
+                    up.append(pos[f])
+                f = members[f].father
+            ancestors.append(up)
+        memo: dict[tuple, tuple[float, float | None, tuple | None, bool]] = {}
+
+        def member(i: int, combo: tuple) -> tuple[float, float | None, tuple | None, bool]:
+            key = (i, combo[i], *[combo[a] for a in ancestors[i]])
+            got = memo.get(key)
+            if got is not None:
+                return got
+            name, idx = chain[i], combo[i]
+            father = members[name].father
+            if father in pos:
+                _c, f_angle, f_joints, _seen = member(pos[father], combo)
+                joint = self._joint_of(name, {father: f_angle}, {father: f_joints} if f_joints else {}, scale)
+            else:
+                f_angle = abs_now.get(father) if father else None
+                joint = self._joint_of(name, abs_now, joints, scale)
+            if idx is None or joint is None:
+                cost, angle = (MISSING_COST if idx is None else 2.0), self._predict(name, f_angle)
+            else:
+                cost, angle = self._member_cost(name, boxes[idx], joint, scale, f_angle)
+            ends = None
+            if joint is not None and angle is not None:
+                length = members[name].length * scale
+                dx, dy = direction(angle)
+                ends = (joint, (joint[0] + dx * length, joint[1] + dy * length))
+            memo[key] = (cost, angle, ends, idx is not None and joint is not None)
+            return memo[key]
+
+        options = [[None, *by_colour.get(members[n].colour, [])] for n in chain]
+        best_cost, best_combo = math.inf, tuple(None for _ in chain)
         for combo in itertools.product(*options):
             used = [i for i in combo if i is not None]
             if len(used) != len(set(used)):
                 continue
-            local_abs = dict(abs_now)
-            local_joints = dict(joints)
             cost = 0.0
-            result: dict[str, tuple[int | None, float | None]] = {}
-            for name, idx in zip(chain, combo, strict=True):
-                joint = self._joint_of(name, local_abs, local_joints, scale)
-                if idx is None or joint is None:
-                    cost += MISSING_COST if idx is None else 2.0
-                    angle = self._predict(name, local_abs.get(self.body.members[name].father or ""))
-                    result[name] = (None, None)
-                else:
-                    c, angle = self._member_cost(name, boxes[idx], joint, scale,
-                                                 local_abs.get(self.body.members[name].father or ""))
-                    cost += c
-                    result[name] = (idx, angle)
-                local_abs[name] = angle
-                if joint is not None and angle is not None:
-                    length = self.body.members[name].length * scale
-                    dx, dy = direction(angle)
-                    local_joints[name] = (joint, (joint[0] + dx * length, joint[1] + dy * length))
+            for i in range(len(chain)):
+                cost += member(i, combo)[0]
                 if cost >= best_cost:
                     break
             if cost < best_cost:
-                best_cost, best = cost, result
-                best_state = (local_abs, local_joints)
-        abs_now.update({k: v for k, v in best_state[0].items() if k in chain})
-        joints.update({k: v for k, v in best_state[1].items() if k in chain})
+                best_cost, best_combo = cost, combo
+        best: dict[str, tuple[int | None, float | None]] = {}
+        for i, name in enumerate(chain):
+            _c, angle, ends, seen = member(i, best_combo)
+            best[name] = (best_combo[i], angle) if seen else (None, None)
+            abs_now[name] = angle
+            if ends is not None:
+                joints[name] = ends
         return best
 
-    def _predict(self, name: str, father_now: float | None) -> float | None:
+    def _predict(self, name: str, father_now: float | None, commit: bool = False) -> float | None:
         """Where a member unseen since its last sighting is now (one more frame on): its angle to its
         father kept (a hidden forearm moves with its upper arm), changing as the forecast from its own
-        past says (forecast.py); its own angle for the root."""
+        past says (forecast.py); its own angle for the root. The forecast is made once a gap has begun
+        (`commit`: the member is missing in this frame's solution)."""
         s = self.states[name]
         if s.angle is None or s.seen_angle is None:
             return None
@@ -326,6 +354,8 @@ class SkeletonSolver:
         if has_father and (father_now is None or s.rel is None):  # no father to hang from: fading velocity
             return wrap(s.seen_angle + s.velocity * (1 - DECAY ** ahead) / (1 - DECAY))
         if s.gap_future is None:
+            if not commit:  # a hypothesis while solving, not yet a gap: this frame's velocity will do
+                return wrap(s.seen_angle + s.velocity) if not has_father else wrap(father_now + s.rel + s.rel_velocity)
             s.gap_rule, s.gap_future = forecast_gap(np.asarray(s.history), MAX_GAP)
         base = father_now + s.rel if has_father else s.seen_angle
         return wrap(base + float(s.gap_future[min(ahead, MAX_GAP) - 1]))
@@ -359,7 +389,7 @@ class SkeletonSolver:
                 s.angle, s.seen_angle, s.rel, s.missing, s.conf, s.gap_future = seen, seen, rel, 0, 1.0, None
                 s.history.append(rel if rel is not None else (seen if m.father is None else math.nan))
             elif s.angle is not None:
-                s.angle = self._predict(name, father_now)
+                s.angle = self._predict(name, father_now, commit=True)
                 s.missing += 1
                 s.history.append(math.nan)
                 s.conf *= 0.5
