@@ -14,7 +14,8 @@ TABLE = load_table("seed")
 LUT = LabelLut(TABLE)
 
 
-def run_clip(motion, realism, frames=90, body_name="full_body", spare=1):
+def run_clip(motion, realism, frames=90, body_name="full_body", spare=1, trace=None):
+    """The accuracy report of one fake-camera clip; `trace` (a list) gets (truth, solved, occluded) per frame."""
     body = load_body(body_name)
     keep = {c: n + spare for c, n in body.marker_counts().items()}
     src = SyntheticSource(body, motion, 30, 640, 480, realism, 0)
@@ -23,6 +24,8 @@ def run_clip(motion, realism, frames=90, body_name="full_body", spare=1):
         f = src.read()
         sol = solver.solve(extract_markers(LUT(f.image), TABLE.colours, keep, 40), int(i * 1e9 / 30))
         acc.update(f.truth.abs_deg, sol.abs_deg, f.truth.occluded)
+        if trace is not None:
+            trace.append((f.truth.abs_deg, sol.abs_deg, f.truth.occluded))
     return acc.report()
 
 
@@ -53,9 +56,17 @@ def test_crossing_arms_keep_their_identities():
 
 @pytest.mark.parametrize("motion", ["wave", "arms_up_down", "jumping_jack", "walk", "cross_arms", "squat", "turn"])
 def test_fully_occluded_member_stays_within_20_degrees(motion):
-    r = run_clip(motion, Realism(occlusion=1.0), frames=140)  # forearm_left hidden for frames 40-48, 130-138
+    trace = []
+    r = run_clip(motion, Realism(occlusion=1.0), frames=140, trace=trace)  # forearm_left hidden: 40-48, 130-138
     assert r["occluded_max_deg"] is not None and r["occluded_max_deg"] <= 20.0, r
     assert r["members"]["forearm_left"]["max"] <= 20.0
+    for first, back in ((40, 49), (130, 139)):  # on reappearance, no jump larger than the true motion:
+        assert all("forearm_left" in trace[i][2] for i in range(first, back))  # how far the hidden limb
+        assert "forearm_left" not in trace[back][2]  # really got from where it was last seen
+        seen_last = trace[first - 1][0]["forearm_left"]
+        true_motion = max(abs(wrap(trace[i][0]["forearm_left"] - seen_last)) for i in range(first, back + 1))
+        jump = abs(wrap(trace[back][1]["forearm_left"] - trace[back - 1][1]["forearm_left"]))
+        assert jump <= true_motion + 3.0, (first, jump, true_motion)
 
 
 def test_upper_body_model():
