@@ -37,7 +37,17 @@ def main(argv: list[str]) -> int:
         return 2
     cv2.setNumThreads(1)
     config = load_config(argv[0])
-    return run_node(node_class(config["module"]), config)
+    profile_dir = os.environ.get("EMC_PROFILE")  # EMC_PROFILE=DIR: each node writes DIR/<name>.prof (cProfile)
+    if not profile_dir:
+        return run_node(node_class(config["module"]), config)
+    import cProfile
+
+    profiler = cProfile.Profile()
+    try:
+        return profiler.runcall(run_node, node_class(config["module"]), config)
+    finally:
+        os.makedirs(profile_dir, exist_ok=True)
+        profiler.dump_stats(os.path.join(profile_dir, f"{config['name']}.prof"))
 
 
 if __name__ == "__main__":

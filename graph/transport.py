@@ -7,11 +7,12 @@ imposing its policy on the other:
 * `reliable`: XPUB_NODROP. When a subscriber's queue is full the send is
   retried until it fits (back-pressure), so nothing is dropped and order is
   kept.
-* `latest`: the subscriber's socket is ZMQ_CONFLATE: ZeroMQ's I/O thread
-  keeps reading in the background and holds only the newest sample, so a
-  busy node never works on a stale frame and the publisher never queues.
-  Conflation needs single-frame messages, so this socket sends the frames
-  packed into one (a copy; the reliable socket stays zero-copy).
+* `latest`: the publisher never waits (a full queue drops), and each read
+  drains everything that has arrived and keeps only the newest sample, so a
+  busy node never works on a stale frame. Both sockets send the same frames
+  zero-copy. (ZMQ_CONFLATE would do the keeping, but only for single-frame
+  messages, which costs a packing copy of every image: measured 1.15 ms vs
+  0.45 ms per VGA hop.)
 
 A subscriber has one socket per publisher, so end-of-stream markers from
 different publishers can never overwrite each other.
@@ -30,11 +31,10 @@ from typing import Any
 import zmq
 
 from messages import CodecError, Envelope, Message, decode, encode, encode_eos
-from messages.codec import pack, unpack
 
 DELIVERIES = ("reliable", "latest")
 RELIABLE_HWM = 16
-LATEST_HWM = 100  # the subscriber conflates; a deep send queue only keeps bursts from dropping the newest
+LATEST_HWM = 100  # deep enough that a burst reaches the subscriber, which keeps only its newest
 
 
 class Stopped(Exception):
@@ -115,15 +115,9 @@ class Publisher:
 
     def _send(self, frames: list[Any], eos: bool = False) -> None:
         for mode, sock in self.sockets.items():
-            if mode == "latest":
-                if not self.subscribers["latest"]:
-                    self.poll_subscriptions()
-                if not self.subscribers["latest"]:
-                    continue  # nobody watching: skip the packing copy
-                if not eos:
-                    sock.send(pack(frames), flags=zmq.NOBLOCK)
-                    continue
-                frames = [pack(frames)]
+            if mode == "latest" and not eos:
+                sock.send_multipart(frames, copy=False, flags=zmq.NOBLOCK)  # drops when full, never waits
+                continue
             delay = 20e-6
             started = 0.0
             while True:
@@ -170,10 +164,7 @@ class Subscriber:
         self.sockets = []
         for endpoint in self.endpoints:
             sock = self.ctx.socket(zmq.SUB)
-            if self.delivery == "latest":
-                sock.setsockopt(zmq.CONFLATE, 1)
-            else:
-                sock.setsockopt(zmq.RCVHWM, RELIABLE_HWM)
+            sock.setsockopt(zmq.RCVHWM, LATEST_HWM if self.delivery == "latest" else RELIABLE_HWM)
             sock.setsockopt(zmq.LINGER, 0)
             sock.setsockopt(zmq.SUBSCRIBE, b"")
             sock.connect(endpoint)
@@ -202,31 +193,41 @@ class Subscriber:
             sock.close()
 
     def receive(self, sock: zmq.Socket | None = None) -> list[Envelope]:
-        """The next sample of one publisher (in `latest` mode: its newest); [] if none or malformed."""
+        """The next sample of one publisher (in `latest` mode: the newest that has arrived, then its
+        end-of-stream if that has arrived too); [] if none or malformed."""
         sock = sock or self.sockets[0]
-        if sock.closed:
+        newest: Envelope | None = None
+        while not sock.closed:
+            try:
+                raw = sock.recv_multipart(copy=False, flags=zmq.NOBLOCK)
+            except zmq.Again:
+                break
+            try:
+                env = decode(raw, self.expected)
+            except CodecError as exc:
+                self.rejected += 1
+                self.last_error = str(exc)
+                if self.delivery == "latest":
+                    continue
+                break
+            if env.eos:
+                self.end_stream(self._endpoint_of[id(sock)])
+                return [*self._count(sock, newest), env]
+            newest = env  # a newer one makes the one before it stale
+            if self.delivery != "latest":
+                break
+        return self._count(sock, newest)
+
+    def _count(self, sock: zmq.Socket, env: Envelope | None) -> list[Envelope]:
+        if env is None:
             return []
-        try:
-            raw = sock.recv_multipart(copy=False, flags=zmq.NOBLOCK)
-        except zmq.Again:
-            return []
-        try:
-            frames = unpack(raw[0]) if self.delivery == "latest" else raw
-            env = decode(frames, self.expected)
-        except CodecError as exc:
-            self.rejected += 1
-            self.last_error = str(exc)
-            return []
-        if env.eos:
-            self.end_stream(self._endpoint_of[id(sock)])
-            return [env]
         self.received += 1
         if self.delivery == "latest":
             key = id(sock)
             seq = env.message.header.seq
             last = self._last_seq.get(key, -1)
             if seq > last + 1:
-                self.dropped += seq - last - 1  # conflated away (or lost before we joined)
+                self.dropped += seq - last - 1  # stale ones drained unhandled (or lost before we joined)
             self._last_seq[key] = seq
         return [env]
 
