@@ -14,6 +14,9 @@ imposing its policy on the other:
   messages, which costs a packing copy of every image: measured 1.15 ms vs
   0.45 ms per VGA hop.)
 
+On ipc, big array buffers go through shared memory (graph/shm.py), not
+through the sockets.
+
 A subscriber has one socket per publisher, so end-of-stream markers from
 different publishers can never overwrite each other.
 
@@ -30,6 +33,7 @@ from typing import Any
 
 import zmq
 
+from graph import shm
 from messages import CodecError, Envelope, Message, decode, encode, encode_eos
 
 DELIVERIES = ("reliable", "latest")
@@ -51,12 +55,17 @@ class Publisher:
     subscribers: dict[str, int] = field(default_factory=dict)
     sent: int = 0
     waited_s: float = 0.0
+    ring: shm.Ring | None = None
 
     def __post_init__(self) -> None:
+        if all(ep.startswith("ipc://") for ep in self.endpoints.values()) and shm.available():
+            self.ring = shm.Ring()
         for mode, endpoint in self.endpoints.items():
             sock = self.ctx.socket(zmq.XPUB)
             sock.setsockopt(zmq.XPUB_VERBOSER, 1)  # every (un)subscription, so subscribers can be counted
             sock.setsockopt(zmq.LINGER, 2000)
+            if self.ring is not None:
+                sock.setsockopt(zmq.SNDBUF, shm.SOCKET_BUFFER)
             if mode == "reliable":
                 sock.setsockopt(zmq.XPUB_NODROP, 1)
                 sock.setsockopt(zmq.SNDHWM, RELIABLE_HWM)
@@ -101,7 +110,8 @@ class Publisher:
                 sock.poll(10, zmq.POLLIN)
 
     def publish(self, msg: Message, origin_ns: int = 0, live: bool = False) -> None:
-        self._send(encode(self.topic, msg, origin_ns, live))
+        frames = encode(self.topic, msg, origin_ns, live)
+        self._send(self.ring.put(frames) if self.ring is not None else frames)
         self.sent += 1
 
     def end_of_stream(self) -> None:
@@ -138,6 +148,8 @@ class Publisher:
         for sock in self.sockets.values():
             sock.close()
         self.sockets.clear()
+        if self.ring is not None:
+            self.ring.close()
 
 
 @dataclass
@@ -166,11 +178,14 @@ class Subscriber:
             sock = self.ctx.socket(zmq.SUB)
             sock.setsockopt(zmq.RCVHWM, LATEST_HWM if self.delivery == "latest" else RELIABLE_HWM)
             sock.setsockopt(zmq.LINGER, 0)
+            if endpoint.startswith("ipc://") and shm.available():
+                sock.setsockopt(zmq.RCVBUF, shm.SOCKET_BUFFER)
             sock.setsockopt(zmq.SUBSCRIBE, b"")
             sock.connect(endpoint)
             self.sockets.append(sock)
         self._endpoint_of = {id(sock): ep for sock, ep in zip(self.sockets, self.endpoints, strict=True)}
         self._last_seq: dict[int, int] = {}
+        self._shm = shm.Reader()
 
     @property
     def socket(self) -> zmq.Socket:
@@ -203,8 +218,14 @@ class Subscriber:
             except zmq.Again:
                 break
             try:
+                if shm.Reader.carries(raw):
+                    frames = self._shm.take(raw)
+                    if frames is None:  # the publisher reused the slot before we read it: stale
+                        self.dropped += 1
+                        continue
+                    raw = frames
                 env = decode(raw, self.expected)
-            except CodecError as exc:
+            except (CodecError, ValueError) as exc:
                 self.rejected += 1
                 self.last_error = str(exc)
                 if self.delivery == "latest":
@@ -235,3 +256,4 @@ class Subscriber:
         for sock in self.sockets:
             if not sock.closed:
                 sock.close()
+        self._shm.close()

@@ -23,6 +23,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+from graph import shm
 from launch.plan import Plan, plan
 from launch.spec import LaunchDescription, LaunchError, parse
 from launch.supervisor import Supervisor
@@ -126,6 +127,8 @@ def run_description(desc: LaunchDescription, print_only: bool = False, mermaid: 
                     log_dir: Path | None = None, stamp: str | None = None) -> int:
     """Plan (validating every link) and, unless only printing, run the graph."""
     run_dir = Path(tempfile.mkdtemp(prefix="emc-"))  # mode 0700: private ipc endpoints
+    if shm.available():
+        shm.remove_orphans()
     try:
         try:
             graph: Plan = plan(desc, run_dir)
@@ -143,6 +146,7 @@ def run_description(desc: LaunchDescription, print_only: bool = False, mermaid: 
         return _run(desc, graph, run_dir, log_dir or Path("runs") / "logs" / stamp, quiet)
     finally:
         shutil.rmtree(run_dir, ignore_errors=True)
+        shm.remove_leftovers(run_dir.name)  # shared-memory rings of nodes that were killed
 
 
 def _run(desc: LaunchDescription, graph: Plan, run_dir: Path, log_dir: Path, quiet: bool) -> int:

@@ -48,15 +48,18 @@ launch:
   - node:
       name: evaluate
       module: nodes.skeleton.evaluator
+      nice: 5  # off the latency path: yields the CPU to capture -> skeleton
       params: {body: $(var body)}
   - node:
       name: render
       module: nodes.render
       if: $(var render)
+      nice: 10  # the heaviest node, off the pose latency path
       delivery: $(if $(var realtime) latest reliable)
       params: {body: $(var body), out: $(var out), preview: $(var preview)}
   - node:
       name: record
       module: nodes.record
       if: $(var record)
+      nice: 5
       params: {path: $(var out)/session.mcap}

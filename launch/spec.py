@@ -13,6 +13,7 @@ Format (modelled on ROS 2's YAML launch files):
           delivery: reliable           # default for inputs; per input: qos: {frame: latest}
           required: true
           respawn: false
+          nice: 0                      # 1-19: yields the CPU to the nodes on the latency path
           if: $(var capture)           # or unless:
       - include: {file: other.yaml, args: {x: "1"}}
       - group: {if: $(var record), launch: [...]}
@@ -75,6 +76,7 @@ class NodeSpec(Conditional):
     respawn_delay: float = Field(1.0, ge=0)
     max_respawns: int = Field(3, ge=0)
     required: bool = False
+    nice: int = Field(0, ge=0, le=19)  # CPU priority below the default: for nodes off the latency path
 
 
 class IncludeSpec(Conditional):

@@ -17,6 +17,7 @@ import subprocess
 import sys
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Any
@@ -28,10 +29,15 @@ from launch.plan import Plan, PlannedNode
 READY_TIMEOUT_S = 60.0
 
 
-def _die_with_parent() -> None:
-    import ctypes
+def _child_setup(nice: int) -> Callable[[], None]:
+    def setup() -> None:  # in the child, before exec
+        import ctypes
 
-    ctypes.CDLL("libc.so.6").prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
+        ctypes.CDLL("libc.so.6").prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG: die with the launcher
+        if nice:
+            os.nice(nice)
+
+    return setup
 
 
 @dataclass
@@ -104,11 +110,11 @@ class Supervisor:
 
     # -- processes -----------------------------------------------------------------
     def _spawn(self, child: Child) -> None:
-        env = dict(os.environ, PYTHONUNBUFFERED="1")
+        env = dict(os.environ, PYTHONUNBUFFERED="1", EMC_SHM_PREFIX=self.run_dir.name)  # its rings, ours to clean
         child.proc = subprocess.Popen(
             [sys.executable, "-u", "-m", "graph.run", str(child.config_path)],
             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
-            env=env, preexec_fn=_die_with_parent, process_group=0,
+            env=env, preexec_fn=_child_setup(child.spec.nice), process_group=0,
         )
         child.ready = False
         child.exit_code = None

@@ -7,6 +7,7 @@ import subprocess
 import sys
 import time
 
+from graph import shm
 from tests.conftest import ROOT, graph_processes, launch, write
 
 
@@ -94,15 +95,26 @@ def test_ctrl_c_stops_everything_and_flushes_outputs(tmp_path):
     assert len(seqs) > 50 and seqs == list(range(len(seqs)))
 
 
+def _rings_of(pids):
+    return [p for p in shm.SHM_DIR.glob("emc*.*.*.*") if int(p.name.split(".")[-3]) in pids]
+
+
 def test_sigkill_of_the_launcher_leaves_no_node_behind(tmp_path):
     proc = _start([str(chain(tmp_path, count=100000, rate=100.0))], tmp_path)
     _wait_started(proc, str(tmp_path))
+    pids = set(graph_processes(str(tmp_path)))
+    deadline = time.monotonic() + 20
+    while not _rings_of(pids) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert _rings_of(pids)  # 320x240 frames go through shared memory
     proc.kill()
     proc.wait()
     deadline = time.monotonic() + 5
     while graph_processes(str(tmp_path)) and time.monotonic() < deadline:
         time.sleep(0.1)
     assert not graph_processes(str(tmp_path))
+    shm.remove_orphans()  # what the next launch does first: the dead writers' rings go
+    assert not _rings_of(pids)
 
 
 def test_node_input_error_exits_2_with_one_line(tmp_path):

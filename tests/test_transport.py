@@ -102,3 +102,56 @@ def test_subscriber_leaving_is_seen_by_publisher(endpoints):
     sub.close()
     assert pub.wait_for_unsubscribed(lambda: False)
     pub.close()
+
+
+def vga(seq: int) -> Image:
+    data = np.zeros((480, 640, 3), np.uint8)
+    data[0, 0] = seq % 256
+    return Image(header=Header(seq=seq, stamp_ns=seq), data=data)
+
+
+def test_big_frames_through_shared_memory_reach_a_slow_lossless_reader_intact(endpoints):
+    import threading
+
+    from graph import shm
+
+    pub, sub = pair(endpoints, "reliable")
+    assert pub.ring is not None  # ipc on this machine: big buffers go through /dev/shm
+
+    def produce():
+        for i in range(400):
+            pub.publish(vga(i))
+        pub.end_of_stream()
+
+    t = threading.Thread(target=produce)
+    t.start()
+    seqs = []
+    while not sub.ended:
+        if sub.socket.poll(100):
+            for e in sub.receive():
+                if e.message is not None:
+                    assert int(e.message.data[0, 0, 0]) == e.message.header.seq % 256
+                    seqs.append(e.message.header.seq)
+                    time.sleep(0.001)  # slower than the writer: the queues fill, the ring must not lap us
+    t.join()
+    assert seqs == list(range(400)) and sub.dropped == 0
+    ring = pub.ring.path
+    assert ring is not None and ring.exists()
+    pub.close(), sub.close()
+    assert not ring.exists() and not list(shm.SHM_DIR.glob(ring.name.rsplit(".", 1)[0] + ".*"))
+
+
+def test_a_lapped_shared_memory_slot_reads_as_stale_not_torn():
+    from graph import shm
+    from messages import encode
+
+    ring, reader = shm.Ring(), shm.Reader()
+    try:
+        first = ring.put(encode("/t", vga(0)))
+        assert shm.Reader.carries(first) and reader.take(first) is not None
+        for i in range(1, shm.SLOTS + 1):  # the writer comes round to the same slot
+            last = ring.put(encode("/t", vga(i)))
+        assert reader.take(first) is None
+        assert reader.take(last) is not None
+    finally:
+        ring.close(), reader.close()
