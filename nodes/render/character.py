@@ -51,6 +51,9 @@ def load_character(name_or_path: str | Path) -> tuple[Character, Path]:
     return load_model(path, Character, CharacterError), path.parent
 
 
+DETAIL = {"rings": 4, "segments": 8}  # icing, eyes, buttons: a few pixels wide, 64 triangles do
+
+
 def gingy_part(member: str, length: float, width: float) -> Mesh:
     """A gingerbread member in pixels: rounded dough, icing zigzags, face and buttons."""
     r = width / 2
@@ -59,30 +62,31 @@ def gingy_part(member: str, length: float, width: float) -> Mesh:
         rx, ry = max(r, length * 0.45), length / 2
         parts = [ellipsoid((0, ry, 0), (rx, ry, rx * 0.55), DOUGH)]
         for sx in (-1, 1):
-            parts.append(ellipsoid((sx * rx * 0.38, ry * 1.2, rx * 0.5), (rx * 0.16, rx * 0.2, rx * 0.1), ICING))
+            parts.append(ellipsoid((sx * rx * 0.38, ry * 1.2, rx * 0.5), (rx * 0.16, rx * 0.2, rx * 0.1), ICING,
+                                   **DETAIL))
             parts.append(ellipsoid((sx * rx * 0.38, ry * 1.17, rx * 0.58), (rx * 0.07, rx * 0.09, rx * 0.05),
-                                   (0.1, 0.08, 0.08)))
+                                   (0.1, 0.08, 0.08), **DETAIL))
             parts.append(ellipsoid((sx * rx * 0.4, ry * 1.52, rx * 0.48), (rx * 0.22, rx * 0.05, rx * 0.05),
-                                   (0.35, 0.8, 0.85)))
+                                   (0.35, 0.8, 0.85), **DETAIL))
         for k in range(7):  # the smile
             a = -0.9 + 1.8 * k / 6
             parts.append(ellipsoid((rx * 0.42 * a, ry * (0.62 - 0.22 * (1 - a * a)), rx * 0.52),
-                                   (rx * 0.09,) * 2 + (rx * 0.05,), (0.85, 0.14, 0.2)))
+                                   (rx * 0.09,) * 2 + (rx * 0.05,), (0.85, 0.14, 0.2), **DETAIL))
         return Mesh.concat(parts)
     if member == "torso":
         parts = [ellipsoid((0, length / 2, 0), (r * 1.2, length * 0.58, r * 0.55), DOUGH)]
         for y in (0.45, 0.68):
-            parts.append(ellipsoid((0, length * y, r * 0.55), (r * 0.16, r * 0.2, r * 0.1), (0.42, 0.2, 0.55)))
+            parts.append(ellipsoid((0, length * y, r * 0.55), (r * 0.16, r * 0.2, r * 0.1), (0.42, 0.2, 0.55), **DETAIL))
         for k in range(9):  # zigzag icing at the waist
             x = -r * 0.8 + k * r * 0.2
             y = length * (0.14 if k % 2 else 0.19)
-            parts.append(ellipsoid((x, y, r * 0.52), (r * 0.12, r * 0.06, r * 0.06), ICING))
+            parts.append(ellipsoid((x, y, r * 0.52), (r * 0.12, r * 0.06, r * 0.06), ICING, **DETAIL))
         return Mesh.concat(parts)
     parts = [capsule(r, length, DOUGH)]
     for k in range(5):  # icing squiggle near the free end (wrists, ankles)
         x = -r * 0.6 + k * r * 0.3
         y = length * (0.82 if k % 2 else 0.87)
-        parts.append(ellipsoid((x, y, z), (r * 0.2, r * 0.08, r * 0.08), ICING))
+        parts.append(ellipsoid((x, y, z), (r * 0.2, r * 0.08, r * 0.08), ICING, **DETAIL))
     return Mesh.concat(parts)
 
 

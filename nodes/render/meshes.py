@@ -207,5 +207,6 @@ def cylinder(radius: float = 0.5, length: float = 1.0, colour: tuple[float, floa
 def capsule(radius: float, length: float, colour: tuple[float, float, float]) -> Mesh:
     body = cylinder(radius, max(length - 2 * radius, 1e-3), colour)
     body.positions[:, 1] += radius
-    return Mesh.concat([body, ellipsoid((0, radius, 0), (radius,) * 3, colour),
-                        ellipsoid((0, length - radius, 0), (radius,) * 3, colour)])
+    caps = {"rings": 8, "segments": 16}  # half of each end sphere is inside the cylinder
+    return Mesh.concat([body, ellipsoid((0, radius, 0), (radius,) * 3, colour, **caps),
+                        ellipsoid((0, length - radius, 0), (radius,) * 3, colour, **caps)])
