@@ -217,7 +217,10 @@ def _launch(args: list[str], out: Path) -> dict:
     return json.loads((out / "summary.json").read_text())
 
 
-def _single_process(frames: int, width: int = 640, height: int = 480) -> float:
+def _single_process(frames: int, width: int = 640, height: int = 480, body_name: str = "full_body",
+                    spurious: int = 0, stages: dict[str, float] | None = None) -> float:
+    """Frames/s of capture -> segment -> components -> skeleton run one after another in this process;
+    `stages` (if given) gets ms per frame of each stage and the markers found per frame."""
     from body.model import load_body
     from nodes.capture.sources import SyntheticSource
     from nodes.capture.synthetic import PRESETS
@@ -226,15 +229,29 @@ def _single_process(frames: int, width: int = 640, height: int = 480) -> float:
     from nodes.skeleton.core import SkeletonSolver
 
     cv2.setNumThreads(1)
-    body, table = load_body("full_body"), load_table("seed")
+    body, table = load_body(body_name), load_table("seed")
     lut, solver = LabelLut(table), SkeletonSolver(body)
-    keep = {c: n + 1 for c, n in body.marker_counts().items()}
-    src = SyntheticSource(body, "wave", 30, width, height, PRESETS["plain"], 0)
+    keep = {c: n + 1 + spurious for c, n in body.marker_counts().items()}
+    realism = PRESETS["plain"].model_copy(update={"spurious": spurious})
+    src = SyntheticSource(body, "wave", 30, width, height, realism, 0)
+    spent = {"capture": 0.0, "segment + components": 0.0, "skeleton": 0.0, "markers": 0.0}
     t0 = time.perf_counter()
     for i in range(frames):
+        t = time.perf_counter()
         f = src.read()
-        solver.solve(extract_markers(lut(f.image), table.colours, keep, 40), int(i * 1e9 / 30))
-    return frames / (time.perf_counter() - t0)
+        t1 = time.perf_counter()
+        boxes = extract_markers(lut(f.image), table.colours, keep, 40)
+        t2 = time.perf_counter()
+        solver.solve(boxes, int(i * 1e9 / 30))
+        t3 = time.perf_counter()
+        spent["capture"] += t1 - t
+        spent["segment + components"] += t2 - t1
+        spent["skeleton"] += t3 - t2
+        spent["markers"] += len(boxes) * 1e-3
+    rate = frames / (time.perf_counter() - t0)
+    if stages is not None:
+        stages.update({k: v / frames * 1e3 for k, v in spent.items()})
+    return rate
 
 
 def bench_pipeline() -> None:
@@ -260,8 +277,21 @@ def bench_pipeline() -> None:
     print(f"total resident: {sum(v['rss_mb'] for v in live['nodes'].values()):.0f} MB (target <= 1024)")
     srows = []
     for w, h in ((320, 240), (640, 480), (1280, 720)):
-        srows.append([f"{w}x{h}", f"{_single_process(120, w, h):.0f}"])
-    _table("cost with resolution (single process, capture+segment+components+skeleton)", ["size", "frames/s"], srows)
+        st: dict[str, float] = {}
+        rate = _single_process(120, w, h, stages=st)
+        srows.append([f"{w}x{h}", f"{st['capture']:.2f}", f"{st['segment + components']:.2f}",
+                      f"{st['skeleton']:.2f}", f"{rate:.0f}"])
+    _table("cost with resolution (single process, ms per frame)",
+           ["size", "capture", "segment + components", "skeleton", "frames/s"], srows)
+    mrows = []
+    for body_name, spurious in (("upper_body", 0), ("full_body", 0), ("full_body", 2), ("full_body", 4)):
+        st = {}
+        rate = _single_process(120, body_name=body_name, spurious=spurious, stages=st)
+        mrows.append([body_name, spurious, f"{st['markers']:.1f}", f"{st['segment + components']:.2f}",
+                      f"{st['skeleton']:.2f}", f"{rate:.0f}"])
+    _table("cost with the number of markers (VGA, single process, ms per frame; spurious = extra blobs of "
+           "marker colours in the scene)",
+           ["body", "spurious", "markers/frame", "segment + components", "skeleton", "frames/s"], mrows)
 
 
 # -- accuracy -------------------------------------------------------------------------
