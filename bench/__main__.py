@@ -271,10 +271,12 @@ def bench_pipeline() -> None:
            ["run", "frames/s", "wall s"], rows)
     print(f"graph / single process = {rate / single:.2f}x   (* render handles 4 messages per frame)")
     lrows = [[name, n_["frames_in"], n_["dropped"], f"{n_['latency_ms_p50'] or 0:.2f}", f"{n_['latency_ms_p99'] or 0:.2f}",
-              f"{n_['cpu_ms_per_frame'] or 0:.2f}", f"{n_['rss_mb']:.0f}"] for name, n_ in live["nodes"].items()]
+              f"{n_['cpu_ms_per_frame'] or 0:.2f}", f"{n_['rss_mb']:.0f}", f"{n_['pss_mb']:.0f}"]
+             for name, n_ in live["nodes"].items()]
     _table("live, realtime:=true at 30 fps: latency from capture (targets: pose p50 <= 5, p99 <= 10; render p50 <= 20)",
-           ["node", "in", "dropped", "lat p50 ms", "lat p99 ms", "cpu ms/msg", "rss MB"], lrows)
-    print(f"total resident: {sum(v['rss_mb'] for v in live['nodes'].values()):.0f} MB (target <= 1024)")
+           ["node", "in", "dropped", "lat p50 ms", "lat p99 ms", "cpu ms/msg", "rss MB", "pss MB"], lrows)
+    print(f"total resident: {sum(v['pss_mb'] for v in live['nodes'].values()):.0f} MB proportional (shared pages "
+          f"counted once), {sum(v['rss_mb'] for v in live['nodes'].values()):.0f} MB summed peak RSS (target <= 1024)")
     srows = []
     for w, h in ((320, 240), (640, 480), (1280, 720)):
         st: dict[str, float] = {}

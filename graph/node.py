@@ -227,6 +227,7 @@ class Node:
             latency_ms_p99=float(np.percentile(lat, 99)) if lat is not None else None,
             cpu_ms_per_msg=cpu_s * 1e3 / n if n else None,
             rss_mb=usage.ru_maxrss / 1024,
+            pss_mb=_pss_mb(),
             extra={**self._extra_stats, "handler_cpu_ms": self._cpu_s * 1e3 / max(self._handled, 1)},
         )
 
@@ -347,6 +348,18 @@ class Node:
 
     def on_message(self, msg: Message) -> None:  # pragma: no cover - replaced by on_<input>
         raise NotImplementedError
+
+
+def _pss_mb() -> float:
+    """Proportional resident size: shared pages (libraries, shared-memory rings) split among their users,
+    so the nodes' figures add up to what the graph really holds."""
+    try:
+        for line in open("/proc/self/smaps_rollup"):
+            if line.startswith("Pss:"):
+                return int(line.split()[1]) / 1024
+    except OSError:
+        pass
+    return 0.0
 
 
 def run_node(cls: type[Node], config: dict[str, Any]) -> int:

@@ -53,6 +53,7 @@ def node_summary(s: dict[str, Any]) -> dict[str, Any]:
         "latency_ms_p99": s["latency_ms_p99"],
         "cpu_ms_per_frame": s["cpu_ms_per_msg"],
         "rss_mb": s["rss_mb"],
+        "pss_mb": s.get("pss_mb", 0.0),
         **extra,
     }
 
@@ -62,12 +63,12 @@ def summary_table(nodes: dict[str, dict[str, Any]]) -> str:
         return f"{v:8.2f}" if v is not None else f"{'-':>8}"
 
     rows = [f"{'node':<12} {'in':>6} {'out':>6} {'drop':>5} {'rej':>4} {'rate/s':>8} {'lat p50':>8} "
-            f"{'lat p99':>8} {'cpu ms':>8} {'rss MB':>7}"]
+            f"{'lat p99':>8} {'cpu ms':>8} {'pss MB':>7}"]
     for name, n in nodes.items():
         rows.append(
             f"{name:<12} {n['frames_in']:>6} {n['frames_out']:>6} {n['dropped']:>5} {n['rejected']:>4} "
             f"{n['fps']:>8.1f} {ms(n['latency_ms_p50'])} {ms(n['latency_ms_p99'])} {ms(n['cpu_ms_per_frame'])} "
-            f"{n['rss_mb']:>7.0f}"
+            f"{n['pss_mb']:>7.0f}"
         )
     return "\n".join(rows)
 

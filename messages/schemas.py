@@ -167,7 +167,8 @@ class NodeStats(Message):
     latency_ms_p50: float | None = None
     latency_ms_p99: float | None = None
     cpu_ms_per_msg: float | None = None
-    rss_mb: float = 0.0
+    rss_mb: float = 0.0  # peak resident size, shared pages counted in full
+    pss_mb: float = 0.0  # resident size now, shared pages split among the processes using them
     extra: dict[str, float | int | str] = Field(default_factory=dict)
 
 
