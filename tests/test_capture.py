@@ -122,3 +122,18 @@ def test_write_cli_produces_frames_and_truth(tmp_path):
     assert len(list(tmp_path.glob("frame_*.png"))) == 12
     rows = read_motion_csv(tmp_path / "truth.csv")
     assert len(rows) == 12 and float(rows[5]["time_s"]) == pytest.approx(5 / 30, abs=1e-6)
+
+
+def test_write_cli_grabs_frames_of_a_real_video_for_calibration(tmp_path, seed_dir):
+    video = seed_dir / "images" / "real_capture_boxes.avi"
+    r = subprocess.run([sys.executable, "-m", "nodes.capture", "--source", str(video), "--frames", "2", "--write",
+                        str(tmp_path)], cwd=ROOT, capture_output=True, text=True, timeout=60)
+    assert r.returncode == 0, r.stderr
+    frames = sorted(tmp_path.glob("frame_*.png"))
+    assert len(frames) == 2 and not (tmp_path / "truth.csv").exists()  # no truth for a real video
+    cap = cv2.VideoCapture(str(video))
+    ok, first = cap.read()
+    assert ok and np.array_equal(cv2.imread(str(frames[0])), first)
+    r = subprocess.run([sys.executable, "-m", "nodes.capture", "--source", "37", "--write", str(tmp_path)],
+                       cwd=ROOT, capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2 and "no such camera" in r.stderr and "Traceback" not in r.stderr
