@@ -38,27 +38,34 @@ def drain(sub, until_eos=True, timeout=10.0):
     return got
 
 
-def test_reliable_delivers_everything_in_order_to_a_slow_subscriber(endpoints):
-    pub, sub = pair(endpoints, "reliable")
+def produce_and_read_slowly(pub, sub, make, n, delay_s, slow_for=None):
+    """`n` messages published as fast as possible from a thread; read here, sleeping `delay_s` after each of
+    the first `slow_for` (all by default). Returns the messages read."""
     import threading
 
     def produce():
-        for i in range(300):
-            pub.publish(img(i))
+        for i in range(n):
+            pub.publish(make(i))
         pub.end_of_stream()
 
     t = threading.Thread(target=produce)
     t.start()
-    seqs = []
+    got = []
     while not sub.ended:
         if sub.socket.poll(100):
             for e in sub.receive():
                 if e.message is not None:
-                    seqs.append(e.message.header.seq)
-                    if len(seqs) < 40:
-                        time.sleep(0.005)  # slow at first: the publisher must wait, not drop
+                    got.append(e.message)
+                    if slow_for is None or len(got) < slow_for:
+                        time.sleep(delay_s)
     t.join()
-    assert seqs == list(range(300))
+    return got
+
+
+def test_reliable_delivers_everything_in_order_to_a_slow_subscriber(endpoints):
+    pub, sub = pair(endpoints, "reliable")
+    got = produce_and_read_slowly(pub, sub, img, 300, 0.005, slow_for=40)  # slow at first: the publisher
+    assert [m.header.seq for m in got] == list(range(300))  # must wait, not drop
     assert pub.waited_s > 0  # back-pressure happened
     pub.close(), sub.close()
 
@@ -111,30 +118,13 @@ def vga(seq: int) -> Image:
 
 
 def test_big_frames_through_shared_memory_reach_a_slow_lossless_reader_intact(endpoints):
-    import threading
-
     from graph import shm
 
     pub, sub = pair(endpoints, "reliable")
     assert pub.ring is not None  # ipc on this machine: big buffers go through /dev/shm
-
-    def produce():
-        for i in range(400):
-            pub.publish(vga(i))
-        pub.end_of_stream()
-
-    t = threading.Thread(target=produce)
-    t.start()
-    seqs = []
-    while not sub.ended:
-        if sub.socket.poll(100):
-            for e in sub.receive():
-                if e.message is not None:
-                    assert int(e.message.data[0, 0, 0]) == e.message.header.seq % 256
-                    seqs.append(e.message.header.seq)
-                    time.sleep(0.001)  # slower than the writer: the queues fill, the ring must not lap us
-    t.join()
-    assert seqs == list(range(400)) and sub.dropped == 0
+    got = produce_and_read_slowly(pub, sub, vga, 400, 0.001)  # the queues fill: the ring must not lap us
+    assert all(int(m.data[0, 0, 0]) == m.header.seq % 256 for m in got)
+    assert [m.header.seq for m in got] == list(range(400)) and sub.dropped == 0
     ring = pub.ring.path
     assert ring is not None and ring.exists()
     pub.close(), sub.close()
