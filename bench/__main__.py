@@ -265,11 +265,13 @@ def bench_pipeline() -> None:
     rows = [
         ["offline, render off (lossless)", f"{rate:.0f}", f"{graph['wall_s']:.1f}"],
         ["single process, same four cores", f"{single:.0f}", "-"],
-        ["offline, render + record on", f"{full['nodes']['render']['fps'] / 4:.0f}*", f"{full['wall_s']:.1f}"],
+        ["offline, render + record on", f"{full['nodes']['skeleton']['fps']:.0f}", f"{full['wall_s']:.1f}"],
     ]
     _table(f"pipeline throughput, {n} VGA frames of the fake camera (targets >= 250, >= 1.5x single, >= 90)",
            ["run", "frames/s", "wall s"], rows)
-    print(f"graph / single process = {rate / single:.2f}x   (* render handles 4 messages per frame)")
+    render = full["nodes"]["render"]
+    print(f"graph / single process = {rate / single:.2f}x; with render on, the render node drew "
+          f"{render['fps'] * n / max(render['frames_in'], 1):.0f} frames/s (lossless: the graph runs at its pace)")
     lrows = [[name, n_["frames_in"], n_["dropped"], f"{n_['latency_ms_p50'] or 0:.2f}", f"{n_['latency_ms_p99'] or 0:.2f}",
               f"{n_['cpu_ms_per_frame'] or 0:.2f}", f"{n_['rss_mb']:.0f}", f"{n_['pss_mb']:.0f}"]
              for name, n_ in live["nodes"].items()]
