@@ -257,13 +257,13 @@ def _single_process(frames: int, width: int = 640, height: int = 480, body_name:
 def bench_pipeline() -> None:
     tmp = Path(tempfile.mkdtemp(prefix="emc-bench-"))
     n = 600
-    graph = _launch(["render:=false", f"frames:={n}"], tmp / "a")
+    graph = _launch(["render:=false", "evaluate:=false", f"frames:={n}"], tmp / "a")  # the four nodes alone
     single = _single_process(n)
     rate = graph["nodes"]["skeleton"]["fps"]
     full = _launch([f"frames:={n}", "record:=true"], tmp / "b")
     live = _launch(["realtime:=true", "frames:=300"], tmp / "c")
     rows = [
-        ["offline, render off (lossless)", f"{rate:.0f}", f"{graph['wall_s']:.1f}"],
+        ["offline, capture -> skeleton only (lossless)", f"{rate:.0f}", f"{graph['wall_s']:.1f}"],
         ["single process, same four cores", f"{single:.0f}", "-"],
         ["offline, render + record on", f"{full['nodes']['skeleton']['fps']:.0f}", f"{full['wall_s']:.1f}"],
     ]

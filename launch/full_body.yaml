@@ -16,6 +16,7 @@ launch:
   - arg: {name: frames, default: 0, description: "stop after N frames (0 = whole source; the fake camera: 300)"}
   - arg: {name: render, default: true, description: write render.mp4 and overlay.mp4}
   - arg: {name: record, default: false, description: "record every topic to session.mcap"}
+  - arg: {name: evaluate, default: true, description: "compare the pose with the source's truth (the fake camera, a log of it) in summary.json"}
   - arg: {name: preview, default: "off", description: "port for the live browser preview on 127.0.0.1, or off"}
   - arg: {name: motion, default: wave, description: "fake camera motion: wave, arms_up_down, jumping_jack, walk, cross_arms, squat, turn, or a .bvh file"}
   - arg: {name: preset, default: plain, description: "fake camera realism: plain, mild, hard"}
@@ -48,6 +49,7 @@ launch:
   - node:
       name: evaluate
       module: nodes.skeleton.evaluator
+      if: $(var evaluate)
       nice: 5  # off the latency path: yields the CPU to capture -> skeleton
       params: {body: $(var body)}
   - node:
