@@ -128,3 +128,35 @@ def test_sigkilled_recorder_leaves_a_readable_log(tmp_path):
     finally:
         proc.send_signal(signal.SIGINT)
         proc.wait(timeout=30)
+
+
+def test_a_video_file_runs_the_whole_graph_and_the_pose_follows_the_actor(tmp_path):
+    """The fake camera's frames as an MP4 (lossy, no truth attached): the graph still finds the actor."""
+    frames = tmp_path / "frames"
+    r = subprocess.run([sys.executable, "-m", "nodes.capture", "--motion", "arms_up_down", "--frames", "45",
+                        "--write", str(frames)], cwd=ROOT, capture_output=True, text=True, timeout=60)
+    assert r.returncode == 0, r.stderr
+    clip = tmp_path / "clip.mp4"
+    writer = cv2.VideoWriter(str(clip), cv2.VideoWriter_fourcc(*"mp4v"), 30.0, (640, 480))
+    for png in sorted(frames.glob("frame_*.png")):
+        writer.write(cv2.imread(str(png)))
+    writer.release()
+    out = tmp_path / "out"
+    r = launch("full_body.yaml", f"source:={clip}", f"out:={out}", "render:=false", timeout=120)
+    assert r.returncode == 0, r.stdout[-3000:]
+    rows, truth = read_motion_csv(out / "motion.csv"), read_motion_csv(frames / "truth.csv")
+    assert len(rows) == len(truth) == 45
+    errors = [abs((float(a[f"abs_{m}"]) - float(t[f"abs_{m}"]) + 180) % 360 - 180)
+              for a, t in zip(rows, truth, strict=True) for m in ("upper_arm_left", "forearm_right", "thigh_left")]
+    assert sum(errors) / len(errors) < 2.0 and max(errors) < 8.0  # mp4v blurs the colours a little
+    assert "accuracy" not in json.loads((out / "summary.json").read_text())  # a video has no truth
+
+
+def test_upper_body_launch_file_the_seeds_own_tests(tmp_path):
+    r = launch("upper_body.yaml", f"out:={tmp_path}", "frames:=45", timeout=120)
+    assert r.returncode == 0, r.stdout[-3000:]
+    rows = read_motion_csv(tmp_path / "motion.csv")
+    assert len(rows) == 45 and "abs_thigh_left" not in rows[0]  # torso and arms only
+    acc = json.loads((tmp_path / "summary.json").read_text())["accuracy"]
+    assert acc["mean_deg"] <= 1.0 and acc["identity_swaps"] == 0
+    assert video_frames(tmp_path / "render.mp4") == 45

@@ -46,6 +46,7 @@ def test_malformed_messages_are_counted_skipped_and_the_graph_goes_on(tmp_path):
         (["filters:={badtable}"], "outside 0-360"),
         (["body:={cycle}"], "cycle"),
         (["fames:=3"], "unknown argument 'fames'"),
+        (["source:=37"], "no such camera"),  # a device index no machine here has
     ],
 )
 def test_bad_inputs_exit_2_with_one_line(tmp_path, args, expected):
