@@ -77,6 +77,7 @@ class Node:
         self._hard_stop = False  # a second signal: exit without waiting for subscribers
         self._stop_at = 0.0
         self._latencies: deque[float] = deque(maxlen=LATENCY_WINDOW)  # bounded: nodes may run for hours
+        self._published_at: int | None = None
         self._cpu_s = 0.0
         self._cpu_at_start = 0.0
         self._handled = 0
@@ -104,6 +105,8 @@ class Node:
     def publish(self, output: str, msg: Message) -> None:
         origin = self._origin_ns or time.time_ns()
         self._pubs[output].publish(msg, origin, self.live)
+        if self._published_at is None:
+            self._published_at = time.time_ns()
 
     def begin_sample(self, header: Header, live: bool = False) -> None:
         """Sources: mark the start of a new sample (the source is the only clock reader)."""
@@ -193,11 +196,12 @@ class Node:
         self.now = msg.header.stamp_ns
         self._origin_ns = origin_ns
         self.live = live
+        self._published_at = None
         cpu0 = time.thread_time()
         handler(msg)
         self._cpu_s += time.thread_time() - cpu0
-        if origin_ns:
-            self._latencies.append((time.time_ns() - origin_ns) / 1e6)
+        if origin_ns:  # to this node's first output (what the next node waits for), or to the end of handling
+            self._latencies.append(((self._published_at or time.time_ns()) - origin_ns) / 1e6)
         self._count_handled()
 
     def _count_handled(self) -> None:

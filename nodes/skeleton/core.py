@@ -126,6 +126,7 @@ class SkeletonSolver:
     last_stamp: int | None = None
     torso_area: float = 0.0
     last_hips: tuple[float, float] | None = None
+    _sides: dict[int, list[float]] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         for n in self.body.members:
@@ -187,7 +188,7 @@ class SkeletonSolver:
         vx, vy = box.centroid[0] - joint[0], box.centroid[1] - joint[1]
         expected = 0.5 * length
         ratio = box.length / max(1.0, box.width)
-        sides = side_angles(box)
+        sides = self._sides.get(id(box)) or self._sides.setdefault(id(box), side_angles(box))
         short_cost = SHORT_SIDE_COST * min(1.0, max(0.0, (ratio - 1.0) / 0.5))
         candidates = [(sides[0], 0.0), (sides[1], 0.0), (sides[2], short_cost), (sides[3], short_cost)]
         predicted = self._predict(name, father_now) if prev.missing < 5 else None
@@ -214,6 +215,7 @@ class SkeletonSolver:
     def solve(self, boxes: list[MarkerBox], stamp_ns: int) -> Solution:
         dt = (stamp_ns - self.last_stamp) / 1e9 if self.last_stamp is not None else 0.0
         self.last_stamp = stamp_ns
+        self._sides = {}  # each box's side directions, worked out once per frame
         body = self.body
         root = body.root
         by_colour: dict[str, list[int]] = {}
@@ -319,19 +321,49 @@ class SkeletonSolver:
             memo[key] = (cost, angle, ends, idx is not None and joint is not None)
             return memo[key]
 
-        options = [[None, *by_colour.get(members[n].colour, [])] for n in chain]
-        best_cost, best_combo = math.inf, tuple(None for _ in chain)
-        for combo in itertools.product(*options):
-            used = [i for i in combo if i is not None]
-            if len(used) != len(set(used)):
-                continue
-            cost = 0.0
-            for i in range(len(chain)):
-                cost += member(i, combo)[0]
-                if cost >= best_cost:
-                    break
-            if cost < best_cost:
-                best_cost, best_combo = cost, combo
+        # the chain's limbs (a member and its descendants in the chain) are independent but for sharing
+        # blobs: each limb's assignments are costed on their own, then combined, each blob used once
+        limbs: list[list[int]] = []
+        for i in range(len(chain)):
+            home = next((limb for limb in limbs if any(a in limb for a in ancestors[i])), None)
+            if home is None:
+                limbs.append([i])
+            else:
+                home.append(i)
+        blank = [None] * len(chain)
+        choices = []
+        for limb in limbs:
+            scored = []
+            for picks in itertools.product(*([None, *by_colour.get(members[chain[i]].colour, [])] for i in limb)):
+                used = [b for b in picks if b is not None]
+                if len(used) != len(set(used)):
+                    continue
+                combo = list(blank)
+                for i, b in zip(limb, picks, strict=True):
+                    combo[i] = b
+                scored.append((sum(member(i, tuple(combo))[0] for i in limb), picks, set(used)))
+            scored.sort(key=lambda t: t[0])
+            choices.append(scored)
+        floor = [sum(c[0][0] for c in choices[k:]) for k in range(len(choices))] + [0.0]
+        best_cost, best_picks = math.inf, [c[0][1] for c in choices]
+
+        def combine(k: int, cost: float, used: set, picks: list) -> None:
+            nonlocal best_cost, best_picks
+            if k == len(choices):
+                best_cost, best_picks = cost, list(picks)
+                return
+            for c, pick, blobs in choices[k]:
+                if cost + c + floor[k + 1] >= best_cost:
+                    break  # sorted: nothing further in this limb can do better
+                if not blobs & used:
+                    combine(k + 1, cost + c, used | blobs, [*picks, pick])
+
+        combine(0, 0.0, set(), [])
+        best_combo = list(blank)
+        for limb, picks in zip(limbs, best_picks, strict=True):
+            for i, b in zip(limb, picks, strict=True):
+                best_combo[i] = b
+        best_combo = tuple(best_combo)
         best: dict[str, tuple[int | None, float | None]] = {}
         for i, name in enumerate(chain):
             _c, angle, ends, seen = member(i, best_combo)
