@@ -127,3 +127,20 @@ def test_node_input_error_exits_2_with_one_line(tmp_path):
     errors = [line for line in r.stdout.splitlines() if "error:" in line]
     assert errors and "missing.mp4: no such file or folder" in errors[0]
     assert "Traceback" not in r.stdout + r.stderr
+
+
+def test_nice_lowers_a_nodes_cpu_priority(tmp_path):
+    f = chain(tmp_path, count=100000, rate=100.0).read_text().replace(
+        "module: tests.nodes.relay", "module: tests.nodes.relay, nice: 7")
+    (tmp_path / "nice.yaml").write_text(f)
+    proc = _start([str(tmp_path / "nice.yaml")], tmp_path)
+    try:
+        _wait_started(proc, str(tmp_path))
+        nices = {}
+        for pid in graph_processes(str(tmp_path)):
+            cmd = open(f"/proc/{pid}/cmdline").read()
+            nices[cmd.rsplit("/", 1)[-1].split(".json")[0]] = int(open(f"/proc/{pid}/stat").read().rsplit(")", 1)[1].split()[16])
+        assert nices == {"ticker": 0, "relay": 7, "sink": 0}, nices
+    finally:
+        proc.send_signal(signal.SIGINT)
+        proc.communicate(timeout=20)
