@@ -20,8 +20,9 @@ $(BLENDER): requirements-blender.txt
 	.venv-blender/bin/python -m pip install --quiet --disable-pip-version-check -r requirements-blender.txt
 	touch $(BLENDER)
 
-# make run ARGS="source:=camera realtime:=true"  (the browser preview is on by default here)
-RUN_ARGS ?= preview:=8765
+# make run ARGS="source:=camera"  (here the browser preview is on, and the fake actor plays in real time,
+# 10 s, so there is something to watch; RUN_ARGS= runs it lossless, as fast as it goes, without preview)
+RUN_ARGS ?= preview:=8765 realtime:=true
 run: $(STAMP)
 	$(PY) -m launch full_body.yaml $(RUN_ARGS) $(ARGS)
 
