@@ -160,3 +160,36 @@ def test_upper_body_launch_file_the_seeds_own_tests(tmp_path):
     acc = json.loads((tmp_path / "summary.json").read_text())["accuracy"]
     assert acc["mean_deg"] <= 1.0 and acc["identity_swaps"] == 0
     assert video_frames(tmp_path / "render.mp4") == 45
+
+
+def _kill_node_mid_run(tmp_path, node: str, *args: str):
+    env = dict(os.environ, PYTHONPATH=str(ROOT), EMC_TEST_MARK=str(tmp_path))
+    proc = subprocess.Popen([sys.executable, "-m", "launch", "full_body.yaml", f"out:={tmp_path}", "realtime:=true",
+                             "frames:=150", *args], cwd=ROOT, env=env, stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True)
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline and not (tmp_path / "motion.csv").exists():
+        time.sleep(0.1)
+    time.sleep(1.0)
+    victim = [p for p in graph_processes(str(tmp_path)) if f"{node}.json".encode() in open(f"/proc/{p}/cmdline", "rb").read()]
+    assert victim, f"no {node} process"
+    os.kill(victim[0], signal.SIGKILL)
+    out, _ = proc.communicate(timeout=60)
+    return proc.returncode, out
+
+
+def test_sigkilled_required_node_stops_the_graph_with_a_clear_line_and_valid_outputs(tmp_path):
+    code, out = _kill_node_mid_run(tmp_path, "segment", "render:=false")
+    assert code == 1 and "required node 'segment'" in out and "Traceback" not in out, out[-3000:]
+    rows = read_motion_csv(tmp_path / "motion.csv")
+    assert 10 < len(rows) < 150 and [int(r["frame"]) for r in rows] == list(range(len(rows)))
+    assert read_bvh(tmp_path / "motion.bvh").motion.shape[0] == len(rows)  # closed, complete, readable
+    assert json.loads((tmp_path / "summary.json").read_text())["exit_code"] == 1
+
+
+def test_sigkilled_render_node_leaves_the_rest_of_the_graph_running(tmp_path):
+    code, out = _kill_node_mid_run(tmp_path, "render")
+    assert "node 'render' exited with status -9; the graph goes on without it" in out and "Traceback" not in out
+    assert code == 1  # the run still says something failed
+    assert len(read_motion_csv(tmp_path / "motion.csv")) == 150  # the pose chain never noticed
+    assert not (tmp_path / "render.mp4").exists()  # no half-written video under the final name
