@@ -33,6 +33,7 @@ SOCKET_BUFFER = 8192  # kernel buffers, kept small, and ZeroMQ's 8 KB I/O batche
 DESCRIPTOR_BYTES = 16384  # so that each of these holds one or two, and that bound holds (measured: 33)
 MAGIC = b"EMCSHM1"
 _HEADER = struct.Struct("<Q")  # a slot's generation: 0 while being written
+_LENGTH = struct.Struct("<I")  # of a descriptor's JSON
 
 
 def available() -> bool:
@@ -89,8 +90,8 @@ class Ring:
             out[i] = b""
             pos += size
         self.map[base:base + _HEADER.size] = _HEADER.pack(self.written)
-        desc = MAGIC + json.dumps({"f": self.path.name, "g": self.written, "h": base, "p": places}).encode()
-        return [*out, desc.ljust(DESCRIPTOR_BYTES, b" ")]
+        desc = json.dumps({"f": self.path.name, "g": self.written, "h": base, "p": places}).encode()
+        return [*out, (MAGIC + _LENGTH.pack(len(desc)) + desc).ljust(DESCRIPTOR_BYTES, b"\0")]
 
     def close(self) -> None:
         for path, m in [*self._retired, *([(self.path, self.map)] if self.path and self.map else [])]:
@@ -113,9 +114,11 @@ class Reader:
     def take(self, frames: list[Any]) -> list[Any] | None:
         """The frames with their buffers back; None if the writer reused the slot meanwhile (stale)."""
         try:
-            desc = json.loads(bytes(memoryview(frames[-1])[len(MAGIC):]))
+            raw = memoryview(frames[-1])
+            (n,) = _LENGTH.unpack_from(raw, len(MAGIC))  # the JSON only, not the padding
+            desc = json.loads(bytes(raw[len(MAGIC) + _LENGTH.size:len(MAGIC) + _LENGTH.size + n]))
             name, gen, head, places = desc["f"], int(desc["g"]), int(desc["h"]), desc["p"]
-        except (ValueError, KeyError, TypeError) as exc:
+        except (ValueError, KeyError, TypeError, struct.error) as exc:
             raise ValueError(f"bad shared-memory descriptor: {exc}") from None
         m = self.maps.get(name)
         if m is None:

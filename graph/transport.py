@@ -56,6 +56,7 @@ class Publisher:
     sent: int = 0
     waited_s: float = 0.0
     ring: shm.Ring | None = None
+    _next_poll: float = 0.0
 
     def __post_init__(self) -> None:
         if all(ep.startswith("ipc://") for ep in self.endpoints.values()) and shm.available():
@@ -126,7 +127,12 @@ class Publisher:
     def _send(self, frames: list[Any], eos: bool = False) -> None:
         for mode, sock in self.sockets.items():
             if mode == "latest" and not eos:
-                sock.send_multipart(frames, copy=False, flags=zmq.NOBLOCK)  # drops when full, never waits
+                now = time.monotonic()
+                if now >= self._next_poll:  # now and then: tools join and leave at any time
+                    self._next_poll = now + 0.05
+                    self.poll_subscriptions()
+                if self.subscribers["latest"]:
+                    sock.send_multipart(frames, copy=False, flags=zmq.NOBLOCK)  # drops when full, never waits
                 continue
             delay = 20e-6
             started = 0.0
