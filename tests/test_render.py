@@ -126,3 +126,13 @@ def test_playback_cli_renders_a_motion_file(tmp_path):
     r = subprocess.run([sys.executable, "-m", "nodes.render", str(tmp_path / "none.csv")], cwd=ROOT,
                        capture_output=True, text=True, timeout=60)
     assert r.returncode == 2 and "no such motion file" in r.stderr and "Traceback" not in r.stderr
+
+
+def test_no_egl_is_one_clear_line_naming_the_library(monkeypatch):
+    import ctypes.util
+
+    from nodes.render import renderer
+
+    monkeypatch.setattr(ctypes.util, "find_library", lambda name: None)
+    with pytest.raises(renderer.RenderError, match=r"libEGL\.so\.1 is missing"):
+        renderer.create_context()
