@@ -99,7 +99,6 @@ class MemberState:
     seen_angle: float | None = None  # the last angle seen (abs)
     history: deque[float] = field(default_factory=lambda: deque(maxlen=HISTORY))  # to father (root: abs); NaN unseen
     gap_future: np.ndarray | None = None  # this gap's forecast from the member's own past (angle changes)
-    gap_rule: str = ""
     conf: float = 0.0
     missing: int = 0
 
@@ -388,7 +387,7 @@ class SkeletonSolver:
         if s.gap_future is None:
             if not commit:  # a hypothesis while solving, not yet a gap: this frame's velocity will do
                 return wrap(s.seen_angle + s.velocity) if not has_father else wrap(father_now + s.rel + s.rel_velocity)
-            s.gap_rule, s.gap_future = forecast_gap(np.asarray(s.history), MAX_GAP)
+            _rule, s.gap_future = forecast_gap(np.asarray(s.history), MAX_GAP)
         base = father_now + s.rel if has_father else s.seen_angle
         return wrap(base + float(s.gap_future[min(ahead, MAX_GAP) - 1]))
 
