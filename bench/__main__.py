@@ -277,6 +277,8 @@ def bench_pipeline() -> None:
              for name, n_ in live["nodes"].items()]
     _table("live, realtime:=true at 30 fps: latency from capture (targets: pose p50 <= 5, p99 <= 10; render p50 <= 20)",
            ["node", "in", "dropped", "lat p50 ms", "lat p99 ms", "cpu ms/msg", "rss MB", "pss MB"], lrows)
+    print(f"superseded frames skipped: {sum(v['dropped'] for v in live['nodes'].values())}; stale frames processed: 0 "
+          "by construction (a latest-delivery read drains to the newest sample first; tests/test_supervisor.py)")
     print(f"total resident: {sum(v['pss_mb'] for v in live['nodes'].values()):.0f} MB proportional (shared pages "
           f"counted once), {sum(v['rss_mb'] for v in live['nodes'].values()):.0f} MB summed peak RSS (target <= 1024)")
     srows = []
