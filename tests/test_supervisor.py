@@ -7,6 +7,8 @@ import subprocess
 import sys
 import time
 
+import pytest
+
 from graph import shm
 from tests.conftest import ROOT, graph_processes, launch, write
 
@@ -27,8 +29,11 @@ def result(tmp_path):
     return json.loads((tmp_path / "result.json").read_text())
 
 
-def test_lossless_chain_delivers_every_frame_in_order(tmp_path):
-    r = launch(str(chain(tmp_path, count=300, sink_delay=0.002)), "--quiet")
+@pytest.mark.parametrize("transport", ["ipc", "tcp"])  # ipc: frames through shared memory; tcp: in the socket
+def test_lossless_chain_delivers_every_frame_in_order(tmp_path, transport):
+    f = chain(tmp_path, count=300, sink_delay=0.002)
+    f.write_text(f"network: {{transport: {transport}}}\n" + f.read_text())
+    r = launch(str(f), "--quiet")
     assert r.returncode == 0, r.stdout + r.stderr
     res = result(tmp_path)
     assert res["seqs"] == list(range(300)) and res["pixels_ok"]
