@@ -10,7 +10,10 @@ reads the message. A slot carries a generation number written before and
 after its data (a seqlock), so a reader that was lapped by the writer sees
 it and drops the sample instead of using torn data. The ring holds more
 samples than a reliable socket can have in flight (its queues, and its kernel
-buffers kept small), so a lossless reader is never lapped.
+buffers kept small), so a lossless reader is never lapped. (The generation
+check relies on stores becoming visible in program order, as on x86-64; on a
+weaker memory model a lapped slot could, rarely, go unnoticed by a `latest`
+reader.)
 
 Files are named `<prefix>.<writer pid>.<ring>.<n>`; the prefix comes from the
 launcher (EMC_SHM_PREFIX), which removes what a killed node leaves behind, and
