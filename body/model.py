@@ -15,6 +15,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
 
+import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from graph.yamlfile import find_builtin_or_file, load_model
@@ -122,6 +123,11 @@ def wrap(deg: float) -> float:
     elif d > 180.0:
         d -= 360.0
     return d
+
+
+def wrap_array(deg: np.ndarray) -> np.ndarray:
+    """`wrap` for arrays, into [-180, 180) (the two differ only at exactly 180)."""
+    return (np.asarray(deg, np.float64) + 180.0) % 360.0 - 180.0
 
 
 @dataclass(frozen=True)

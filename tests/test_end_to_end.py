@@ -12,6 +12,7 @@ import cv2
 import pytest
 
 from body.bvh import read_bvh
+from body.model import wrap
 from body.motion_csv import read_motion_csv
 from nodes.record.mcap_io import read_all
 from tests.conftest import ROOT, graph_processes, launch
@@ -146,7 +147,7 @@ def test_a_video_file_runs_the_whole_graph_and_the_pose_follows_the_actor(tmp_pa
     assert r.returncode == 0, r.stdout[-3000:]
     rows, truth = read_motion_csv(out / "motion.csv"), read_motion_csv(frames / "truth.csv")
     assert len(rows) == len(truth) == 45
-    errors = [abs((float(a[f"abs_{m}"]) - float(t[f"abs_{m}"]) + 180) % 360 - 180)
+    errors = [abs(wrap(float(a[f"abs_{m}"]) - float(t[f"abs_{m}"])))
               for a, t in zip(rows, truth, strict=True) for m in ("upper_arm_left", "forearm_right", "thigh_left")]
     assert sum(errors) / len(errors) < 2.0 and max(errors) < 8.0  # mp4v blurs the colours a little
     assert "accuracy" not in json.loads((out / "summary.json").read_text())  # a video has no truth

@@ -20,16 +20,13 @@ import cv2
 import numpy as np
 import yaml
 
+from body.model import wrap, wrap_array
 from nodes.segment.core import ColourTable, Filter, LabelLut, label_counts, seed_hsv
 
 NAMES = [(0, 17, "red"), (17, 66, "yellow"), (66, 150, "green"), (150, 255, "blue"), (255, 330, "pink"),
          (330, 360, "red")]
 DRAW = {"blue": 200, "red": 160, "pink": 120, "yellow": 80, "green": 40}
 PALE_RED_S = 200  # a red-hued fabric less saturated than this is pink (the seed's pink: S 135-155, red: 160+)
-
-
-def _hue_offsets(hue: np.ndarray, centre: float) -> np.ndarray:
-    return ((hue.astype(np.float64) - centre + 180) % 360) - 180
 
 
 def _circular_mean(hue: np.ndarray) -> float:
@@ -57,7 +54,7 @@ def _is_fabric(blob: np.ndarray, min_px: int, max_px: int, min_solidity: float) 
 
 def _same_fabric(part: dict, grown: np.ndarray, fabric: dict) -> bool:
     """One fabric in light and shade: blobs that touch and look alike, or a fold of like hue inside its outline."""
-    dh = abs((fabric["centre"] - part["centre"] + 180) % 360 - 180)
+    dh = abs(wrap(fabric["centre"] - part["centre"]))
     if dh >= 30 or not np.count_nonzero(grown & (fabric["blob"] > 0)):
         return False
     if dh < 20 and abs(fabric["s_med"] - part["s_med"]) < 45:
@@ -129,7 +126,7 @@ def calibrate(bgr: np.ndarray, min_fraction: float = 0.002, max_fraction: float 
     for m in merged:
         inside = (m["blob"] > 0) & mask
         centre = _circular_mean(h[inside])
-        offs = _hue_offsets(h[inside], centre)
+        offs = wrap_array(h[inside] - centre)
         lo = int(np.floor(centre + np.percentile(offs, 1))) - margin
         hi = int(np.ceil(centre + np.percentile(offs, 99))) + margin
         hue = (lo % 360, hi % 360)

@@ -15,6 +15,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from body.model import wrap_array
+
 DECAY = 0.75  # per frame, of the velocity a hidden member keeps
 REVERT = 0.1  # per frame, of the way back to the mean of the last second
 RECENT = 30  # frames: "lately" (one second at 30 fps)
@@ -22,10 +24,6 @@ WINDOW = 12  # frames matched by the analog rule
 TOLERANCE = 3.0  # degrees RMS, in shape, for a stretch of the past to count as alike
 TRIAL_HORIZON = 8  # frames forecast in each trial on the past
 TRIALS = 12  # trials on the past, spread over its last two seconds
-
-
-def wrap_array(a: np.ndarray) -> np.ndarray:
-    return (a + 180.0) % 360.0 - 180.0
 
 
 def _velocity(past: np.ndarray) -> float:
