@@ -31,7 +31,7 @@ import numpy as np
 
 from body.model import BodyModel, abs_angle, direction, wrap
 from messages import MarkerBox
-from nodes.skeleton.forecast import DECAY, forecast_gap
+from nodes.skeleton.forecast import forecast_gap, kept_velocity
 
 MARKER_SPAN = (0.14, 0.86)  # fabric covers this part of a member (the marker layout of README)
 MISSING_COST = 0.9
@@ -132,6 +132,7 @@ class SkeletonSolver:
             self.states[n] = MemberState()
             self.filters[n] = OneEuro(self.min_cutoff, self.beta, self.d_cutoff)
         self.chains = self._chains()
+        self.layouts = [self._layout(chain) for chain in self.chains]
 
     def _chains(self) -> list[list[str]]:
         """Marked members grouped into the chains that share reused colours."""
@@ -145,6 +146,28 @@ class SkeletonSolver:
             merged = {n}.union(*(groups[g] for g in linked)) if linked else {n}
             groups = [g for i, g in enumerate(groups) if i not in linked] + [merged]
         return [[n for n in self.body.order if n in g] for g in groups]
+
+    def _layout(self, chain: list[str]) -> tuple[dict[str, int], list[list[int]], list[list[int]]]:
+        """A chain's shape, fixed by the body: each member's position, the positions of its ancestors in the
+        chain, and its limbs (a member and its descendants in the chain)."""
+        members = self.body.members
+        pos = {n: i for i, n in enumerate(chain)}
+        ancestors = []
+        for n in chain:
+            up, f = [], members[n].father
+            while f is not None:
+                if f in pos:
+                    up.append(pos[f])
+                f = members[f].father
+            ancestors.append(up)
+        limbs: list[list[int]] = []
+        for i in range(len(chain)):
+            home = next((limb for limb in limbs if any(a in limb for a in ancestors[i])), None)
+            if home is None:
+                limbs.append([i])
+            else:
+                home.append(i)
+        return pos, ancestors, limbs
 
     def _same_limb(self, a: str, b: str) -> bool:
         m = self.body.members
@@ -250,8 +273,8 @@ class SkeletonSolver:
             dx, dy = direction(torso_angle)
             joints[root] = (hips, (hips[0] + dx * torso_len, hips[1] + dy * torso_len))
         abs_now: dict[str, float | None] = {root: torso_angle}
-        for chain in self.chains:
-            best = self._solve_chain(chain, boxes, by_colour, abs_now, joints, scale)
+        for chain, layout in zip(self.chains, self.layouts, strict=True):
+            best = self._solve_chain(chain, layout, boxes, by_colour, abs_now, joints, scale)
             for name, (idx, angle) in best.items():
                 if idx is not None:
                     raw[name] = angle
@@ -274,25 +297,19 @@ class SkeletonSolver:
         px, py = -dy, dx
         return (fj[0] + dx * t + px * m.offset * scale, fj[1] + dy * t + py * m.offset * scale)
 
-    def _solve_chain(self, chain: list[str], boxes: list[MarkerBox], by_colour: dict[str, list[int]],
+    def _solve_chain(self, chain: list[str], layout: tuple[dict[str, int], list[list[int]], list[list[int]]],
+                     boxes: list[MarkerBox], by_colour: dict[str, list[int]],
                      abs_now: dict[str, float | None],
                      joints: dict[str, tuple[tuple[float, float], tuple[float, float]]], scale: float
                      ) -> dict[str, tuple[int | None, float | None]]:
         """Every assignment of blobs to the chain's members, each blob used once; the cheapest wins.
 
         A member's cost, angle and joints depend only on its own blob and its ancestors' blobs, so each
-        is worked out once per frame (memo) and an assignment only adds them up.
+        is worked out once per frame (memo). The chain's limbs are independent but for sharing blobs: each
+        limb's assignments are costed on their own, then combined best-first, each blob used once.
         """
         members = self.body.members
-        pos = {n: i for i, n in enumerate(chain)}
-        ancestors = []
-        for n in chain:
-            up, f = [], members[n].father
-            while f is not None:
-                if f in pos:
-                    up.append(pos[f])
-                f = members[f].father
-            ancestors.append(up)
+        pos, ancestors, limbs = layout
         memo: dict[tuple, tuple[float, float | None, tuple | None, bool]] = {}
 
         def member(i: int, combo: tuple) -> tuple[float, float | None, tuple | None, bool]:
@@ -320,16 +337,14 @@ class SkeletonSolver:
             memo[key] = (cost, angle, ends, idx is not None and joint is not None)
             return memo[key]
 
-        # the chain's limbs (a member and its descendants in the chain) are independent but for sharing
-        # blobs: each limb's assignments are costed on their own, then combined, each blob used once
-        limbs: list[list[int]] = []
-        for i in range(len(chain)):
-            home = next((limb for limb in limbs if any(a in limb for a in ancestors[i])), None)
-            if home is None:
-                limbs.append([i])
-            else:
-                home.append(i)
-        blank = [None] * len(chain)
+        def assignment(parts: list[tuple[list[int], tuple]]) -> tuple:
+            """The blob of each chain position, from (limb, its picks) pairs; None elsewhere."""
+            combo: list[int | None] = [None] * len(chain)
+            for limb, picks in parts:
+                for i, b in zip(limb, picks, strict=True):
+                    combo[i] = b
+            return tuple(combo)
+
         choices = []
         for limb in limbs:
             scored = []
@@ -337,10 +352,8 @@ class SkeletonSolver:
                 used = [b for b in picks if b is not None]
                 if len(used) != len(set(used)):
                     continue
-                combo = list(blank)
-                for i, b in zip(limb, picks, strict=True):
-                    combo[i] = b
-                scored.append((sum(member(i, tuple(combo))[0] for i in limb), picks, set(used)))
+                combo = assignment([(limb, picks)])
+                scored.append((sum(member(i, combo)[0] for i in limb), picks, set(used)))
             scored.sort(key=lambda t: t[0])
             choices.append(scored)
         floor = [sum(c[0][0] for c in choices[k:]) for k in range(len(choices))] + [0.0]
@@ -358,11 +371,7 @@ class SkeletonSolver:
                     combine(k + 1, cost + c, used | blobs, [*picks, pick])
 
         combine(0, 0.0, set(), [])
-        best_combo = list(blank)
-        for limb, picks in zip(limbs, best_picks, strict=True):
-            for i, b in zip(limb, picks, strict=True):
-                best_combo[i] = b
-        best_combo = tuple(best_combo)
+        best_combo = assignment(list(zip(limbs, best_picks, strict=True)))
         best: dict[str, tuple[int | None, float | None]] = {}
         for i, name in enumerate(chain):
             _c, angle, ends, seen = member(i, best_combo)
@@ -383,7 +392,7 @@ class SkeletonSolver:
         ahead = s.missing + 1
         has_father = self.body.members[name].father is not None
         if has_father and (father_now is None or s.rel is None):  # no father to hang from: fading velocity
-            return wrap(s.seen_angle + s.velocity * (1 - DECAY ** ahead) / (1 - DECAY))
+            return wrap(s.seen_angle + s.velocity * kept_velocity(ahead))
         if s.gap_future is None:
             if not commit:  # a hypothesis while solving, not yet a gap: this frame's velocity will do
                 return wrap(s.seen_angle + s.velocity) if not has_father else wrap(father_now + s.rel + s.rel_velocity)

@@ -35,13 +35,14 @@ def _velocity(past: np.ndarray) -> float:
     return v
 
 
-def _fade(horizon: int) -> np.ndarray:
-    m = np.arange(1, horizon + 1)
-    return (1 - DECAY ** m) / (1 - DECAY)
+def kept_velocity(frames):
+    """How many frames' worth of its last velocity a hidden member has moved after `frames` frames (an int
+    or an array of them): it keeps DECAY of it each frame."""
+    return (1 - DECAY ** frames) / (1 - DECAY)
 
 
 def by_velocity(past: np.ndarray, horizon: int) -> np.ndarray:
-    return _velocity(past) * _fade(horizon)
+    return _velocity(past) * kept_velocity(np.arange(1, horizon + 1))
 
 
 def by_reverting(past: np.ndarray, horizon: int) -> np.ndarray:
