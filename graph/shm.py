@@ -43,6 +43,11 @@ def available() -> bool:
     return SHM_DIR.is_dir() and os.access(SHM_DIR, os.W_OK)
 
 
+def used_on(endpoint: str) -> bool:
+    """Whether big buffers on this endpoint go through shared memory (both ends ask the same question)."""
+    return endpoint.startswith("ipc://") and available()
+
+
 def prefix() -> str:
     return os.environ.get("EMC_SHM_PREFIX", "emc")
 
@@ -73,10 +78,11 @@ class Ring:
 
     def put(self, frames: list[Any]) -> list[Any]:
         """The frames to send: big buffers moved into the ring, a descriptor frame appended."""
-        big = [i for i, f in enumerate(frames) if i >= 2 and memoryview(f).nbytes >= MIN_BYTES]
+        nbytes = {i: memoryview(f).nbytes for i, f in enumerate(frames) if i >= 2}  # the array buffers
+        big = [i for i, n in nbytes.items() if n >= MIN_BYTES]
         if not big:
             return frames
-        sizes = [memoryview(frames[i]).nbytes for i in big]
+        sizes = [nbytes[i] for i in big]
         if self.map is None or sum(sizes) + _HEADER.size > self.slot_bytes:
             self._grow(sum(sizes))
         assert self.map is not None and self.path is not None

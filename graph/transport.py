@@ -59,7 +59,7 @@ class Publisher:
     _next_poll: float = 0.0
 
     def __post_init__(self) -> None:
-        if all(ep.startswith("ipc://") for ep in self.endpoints.values()) and shm.available():
+        if all(shm.used_on(ep) for ep in self.endpoints.values()):
             self.ring = shm.Ring()
         for mode, endpoint in self.endpoints.items():
             sock = self.ctx.socket(zmq.XPUB)
@@ -184,7 +184,7 @@ class Subscriber:
             sock = self.ctx.socket(zmq.SUB)
             sock.setsockopt(zmq.RCVHWM, LATEST_HWM if self.delivery == "latest" else RELIABLE_HWM)
             sock.setsockopt(zmq.LINGER, 0)
-            if endpoint.startswith("ipc://") and shm.available():
+            if shm.used_on(endpoint):
                 sock.setsockopt(zmq.RCVBUF, shm.SOCKET_BUFFER)
             sock.setsockopt(zmq.SUBSCRIBE, b"")
             sock.connect(endpoint)

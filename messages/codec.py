@@ -61,7 +61,7 @@ def encode_eos(topic: str) -> list[bytes]:
 
 
 def pack(frames: list[Any]) -> bytes:
-    """Several frames as one (for conflating sockets, which keep only whole single-frame messages)."""
+    """Several frames as one buffer (a log record holds one message as one buffer)."""
     sizes = [len(_buffer(f)) for f in frames]
     head = np.array([len(frames), *sizes], "<u8").tobytes()
     return b"".join([head, *(_buffer(f) for f in frames)])

@@ -38,6 +38,7 @@ from messages.codec import CodecError, pack, unpack
 FRAMES_ENCODING = "easymocap.frames"
 FRAMES_ZSTD_ENCODING = "easymocap.frames+zstd"
 ZSTD_LEVEL = 1
+_UNZSTD = zstandard.ZstdDecompressor()  # one for every message read
 FRAMES_DOC = ("easymocap.frames: u64le N, N x u64le sizes, then N frames: topic, envelope JSON "
               "{t: type, v: version, m: fields, a: [[field, dtype, shape], ...]}, then each array's bytes")
 
@@ -114,7 +115,7 @@ def _decode(schema_name: str, encoding: str, data: bytes, topic: str) -> Message
         raise LogError(f"channel {topic}: unknown schema {schema_name}")
     if encoding == FRAMES_ZSTD_ENCODING:
         try:
-            data = zstandard.ZstdDecompressor().decompress(data)
+            data = _UNZSTD.decompress(data)
         except zstandard.ZstdError as exc:
             raise CodecError(f"channel {topic}: bad zstd frame ({exc})") from None
     if encoding in (FRAMES_ENCODING, FRAMES_ZSTD_ENCODING):
