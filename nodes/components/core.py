@@ -93,9 +93,10 @@ def _label_image(labels: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _components_of(cc: np.ndarray, stats: np.ndarray, min_area: int):
+    """(x, y, area, mask over the bounding box) of each labelled component of `min_area` pixels or more."""
     for k in np.nonzero(stats[1:, cv2.CC_STAT_AREA] >= min_area)[0] + 1:
         x, y, w, h, area = (int(v) for v in stats[k])
-        yield x, y, w, h, area, (cc[y:y + h, x:x + w] == k).view(np.uint8)
+        yield x, y, area, (cc[y:y + h, x:x + w] == k).view(np.uint8)
 
 
 BLOCK = 8  # pixels per side of the coarse blocks that find where big components can be
@@ -140,7 +141,7 @@ def find_components(labels: np.ndarray, min_area: int = 1) -> list[Component]:
     """Every single-colour 8-connected component with at least `min_area` pixels."""
     out: list[Component] = []
     for ox, oy, part in _regions(labels, min_area):
-        for x, y, _w, _h, area, mask in _components_of(*_label_image(part), min_area):
+        for x, y, area, mask in _components_of(*_label_image(part), min_area):
             roi = part[y:y + mask.shape[0], x:x + mask.shape[1]]
             lo, hi, _, _ = cv2.minMaxLoc(roi, mask)
             if lo == hi:
@@ -158,7 +159,7 @@ def find_components(labels: np.ndarray, min_area: int = 1) -> list[Component]:
                     out.append(Component(int(c), int(counts[c]), ox + x + sx, oy + y + sy, sub))
                     continue
                 out.extend(Component(int(c), a, ox + x + sx + px, oy + y + sy + py, m)
-                           for px, py, _pw, _ph, a, m in _components_of(*_label_image(sub), min_area))
+                           for px, py, a, m in _components_of(*_label_image(sub), min_area))
     return out
 
 

@@ -40,6 +40,11 @@ def _biggest_blob(member: np.ndarray) -> np.ndarray | None:
     return (cc == 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))).astype(np.uint8) if n > 1 else None
 
 
+def _hull(blob: np.ndarray) -> np.ndarray:
+    contours, _ = cv2.findContours(blob, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+    return cv2.convexHull(np.concatenate(contours))
+
+
 def _is_fabric(blob: np.ndarray, min_px: int, max_px: int, min_solidity: float) -> bool:
     """Fabric-sized, solid, and wholly in view: what a wall, a floor or a speck of the same colour is not."""
     blob = cv2.morphologyEx(blob, cv2.MORPH_CLOSE, np.ones((5, 5), np.uint8))  # folds and speckle inside
@@ -47,8 +52,7 @@ def _is_fabric(blob: np.ndarray, min_px: int, max_px: int, min_solidity: float) 
     x, y, w, h = cv2.boundingRect(blob)
     if not min_px <= area <= max_px or x == 0 or y == 0 or x + w == blob.shape[1] or y + h == blob.shape[0]:
         return False
-    contours, _ = cv2.findContours(blob, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
-    hull = cv2.contourArea(cv2.convexHull(np.concatenate(contours)))
+    hull = cv2.contourArea(_hull(blob))
     return hull > 0 and area / hull >= min_solidity
 
 
@@ -59,8 +63,7 @@ def _same_fabric(part: dict, grown: np.ndarray, fabric: dict) -> bool:
         return False
     if dh < 20 and abs(fabric["s_med"] - part["s_med"]) < 45:
         return True
-    contours, _ = cv2.findContours(fabric["blob"], cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
-    outline = cv2.fillPoly(np.zeros_like(fabric["blob"]), [cv2.convexHull(np.concatenate(contours))], 1)
+    outline = cv2.fillPoly(np.zeros_like(fabric["blob"]), [_hull(fabric["blob"])], 1)
     return np.count_nonzero(outline & part["blob"]) >= 0.5 * np.count_nonzero(part["blob"])
 
 
@@ -110,14 +113,13 @@ def calibrate(bgr: np.ndarray, min_fraction: float = 0.002, max_fraction: float 
             blobs.append({"blob": blob, "n": int(inside.sum()), "centre": _circular_mean(h[inside]),
                           "s_med": float(np.median(s[inside]))})
     merged: list[dict] = []
-    for f in sorted(blobs, key=lambda x: -x["n"]):
+    for f in sorted(blobs, key=lambda x: -x["n"]):  # biggest first: a part joins the fabric it belongs to
         grown = cv2.dilate(f["blob"], np.ones((7, 7), np.uint8)) > 0
         twin = next((m for m in merged if _same_fabric(f, grown, m)), None)
         if twin is None:
             merged.append(f)
         else:
             twin["blob"] = cv2.bitwise_or(twin["blob"], f["blob"])
-            twin["n"] += f["n"]
     merged = [m for m in merged if _is_fabric(m["blob"], int(min_fraction * h.size), int(max_fraction * h.size),
                                               min_solidity)]
     if not merged:
