@@ -19,6 +19,7 @@ never reads the wall clock.
 
 from __future__ import annotations
 
+import gc
 import json
 import resource
 import signal
@@ -58,6 +59,7 @@ class Port:
     topic: str
     type: type[Message]
     optional: bool = False  # a launch without a publisher leaves it unconnected
+    borrowed: bool = False  # the handler keeps no array of the message: it may read them in place
 
 
 class Node:
@@ -108,6 +110,10 @@ class Node:
         if self._published_at is None:
             self._published_at = time.time_ns()
 
+    def wanted(self, output: str) -> bool:
+        """Whether anyone subscribes to `output` now: a message no one reads need not be built."""
+        return self._pubs[output].has_subscribers()
+
     def begin_sample(self, header: Header, live: bool = False) -> None:
         """Sources: mark the start of a new sample (the source is the only clock reader)."""
         self.now = header.stamp_ns
@@ -143,7 +149,7 @@ class Node:
             self._handlers[name] = handler
             self._subs[name] = Subscriber(
                 name, spec["topic"], spec["endpoints"], spec.get("delivery", "reliable"),
-                self._ctx, port.type if port else None,
+                self._ctx, port.type if port else None, borrow=bool(port and port.borrowed),
             )
         self._control = self._ctx.socket(zmq.SUB)
         self._control.setsockopt(zmq.SUBSCRIBE, b"")
@@ -267,6 +273,7 @@ class Node:
         self._open()
         try:
             self.setup()
+            gc.freeze()  # what setup built lives as long as the node: collections stop walking it (-7 % CPU)
             self._wait_ready()
             if self._subs:
                 self._loop_inputs()

@@ -15,6 +15,10 @@ import sys
 signal.signal(signal.SIGINT, lambda *_: os._exit(130))
 signal.signal(signal.SIGTERM, lambda *_: os._exit(143))
 
+# One thread per library, as cv2.setNumThreads(1) below: OpenBLAS's idle workers spin (1.9 % of all the
+# graph's CPU, measured with perf), and two cores have no room for them. Before numpy is first imported.
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
 import importlib  # noqa: E402
 
 import cv2  # noqa: E402

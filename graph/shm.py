@@ -6,37 +6,51 @@ and each piece wakes the receiver's I/O thread: on this 2-core machine that
 costs about 1.5 ms per hop in a running graph. Instead the publisher copies
 each big buffer once into a ring of slots in a file under /dev/shm and sends
 a small descriptor in its place; each subscriber copies it out when it
-reads the message. A slot carries a generation number written before and
-after its data (a seqlock), so a reader that was lapped by the writer sees
-it and drops the sample instead of using torn data. The ring holds more
-samples than a reliable socket can have in flight (its queues, and its kernel
-buffers kept small), so a lossless reader is never lapped. (The generation
-check relies on stores becoming visible in program order, as on x86-64; on a
-weaker memory model a lapped slot could, rarely, go unnoticed by a `latest`
-reader.)
+reads the message.
 
-Files are named `<prefix>.<writer pid>.<ring>.<n>`; the prefix comes from the
-launcher (EMC_SHM_PREFIX), which removes what a killed node leaves behind, and
-at start what any dead writer left (a launcher killed with SIGKILL).
+Two rules keep readers safe without any lock on the data path:
+
+* A slot carries a generation number written before and after its data (a
+  seqlock), so a `latest` reader that was lapped by the writer sees it and
+  drops the sample instead of using torn data. (This relies on stores
+  becoming visible in program order, as on x86-64.)
+* A lossless reader must never be lapped, so it keeps a cursor (the last
+  generation it has copied out) in the ring's control file, and the writer
+  reuses a slot only once every registered cursor has passed it and as many
+  readers have registered as the reliable socket has subscribers. That is
+  credit-based flow control: the bound no longer depends on how many
+  descriptors the sockets' queues and kernel buffers happen to hold, so
+  descriptors stay small (one socket write each) and the ring stays short.
+
+Files are named `<prefix>.<writer pid>.<ring>.<n>` (n = 0: the control file
+of reader cursors; 1, 2, ...: data, a new file when a sample outgrows the
+slots); the prefix comes from the launcher (EMC_SHM_PREFIX), which removes
+what a killed node leaves behind, and at start what any dead writer left (a
+launcher killed with SIGKILL).
 """
 
 from __future__ import annotations
 
+import fcntl
 import json
 import mmap
 import os
 import struct
+import time
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 SHM_DIR = Path("/dev/shm")
 MIN_BYTES = 64 * 1024  # smaller buffers ride in the message: copying them twice costs more than it saves
-SLOTS = 64  # > what can be in flight on a reliable socket: its queues (2 x 16 messages) and its
-SOCKET_BUFFER = 8192  # kernel buffers, kept small, and ZeroMQ's 8 KB I/O batches: descriptors are padded
-DESCRIPTOR_BYTES = 16384  # so that each of these holds one or two, and that bound holds (measured: 33)
-MAGIC = b"EMCSHM1"
+SLOTS = 16  # samples a lossless reader may fall behind before the writer waits for it
+READERS = 64  # cursor entries in a control file
+MAGIC = b"EMCSHM2"
 _HEADER = struct.Struct("<Q")  # a slot's generation: 0 while being written
+_CURSOR = struct.Struct("<QQ")  # a reader's pid (0 = free entry) and the last generation it copied out
 _LENGTH = struct.Struct("<I")  # of a descriptor's JSON
+_DEAD_CHECK_S = 0.05  # how often a waiting writer looks for readers that died without leaving
 
 
 def available() -> bool:
@@ -52,8 +66,17 @@ def prefix() -> str:
     return os.environ.get("EMC_SHM_PREFIX", "emc")
 
 
+def _create(path: Path, size: int) -> mmap.mmap:
+    fd = os.open(path, os.O_CREAT | os.O_EXCL | os.O_RDWR, 0o600)
+    try:
+        os.ftruncate(fd, size)
+        return mmap.mmap(fd, size)
+    finally:
+        os.close(fd)
+
+
 class Ring:
-    """The writing side: one per publisher, grown (a new file) when a sample outgrows its slots."""
+    """The writing side: one per publisher."""
 
     def __init__(self) -> None:
         self.path: Path | None = None
@@ -62,48 +85,81 @@ class Ring:
         self.written = 0
         self._retired: list[tuple[Path, mmap.mmap]] = []
         self._files = 0
+        self._stem = f"{prefix()}.{os.getpid()}.{id(self):x}"
+        self.control_path = SHM_DIR / f"{self._stem}.0"
+        self._control = _create(self.control_path, READERS * _CURSOR.size)
+        self._cursors = np.frombuffer(self._control, np.uint64).reshape(READERS, 2)
+        self._next_dead_check = 0.0
+        self._registered = 0
+        self._passed = 0  # the oldest generation every registered reader had copied out at the last look
 
     def _grow(self, need: int) -> None:
         if self.map is not None and self.path is not None:
+            del self._bytes
             self._retired.append((self.path, self.map))  # readers may still copy from it
         self._files += 1
         self.slot_bytes = max(need, 2 * self.slot_bytes) + _HEADER.size
-        self.path = SHM_DIR / f"{prefix()}.{os.getpid()}.{id(self):x}.{self._files}"
-        fd = os.open(self.path, os.O_CREAT | os.O_EXCL | os.O_RDWR, 0o600)
-        try:
-            os.ftruncate(fd, self.slot_bytes * SLOTS)
-            self.map = mmap.mmap(fd, self.slot_bytes * SLOTS)
-        finally:
-            os.close(fd)
+        self.path = SHM_DIR / f"{self._stem}.{self._files}"
+        self.map = _create(self.path, self.slot_bytes * SLOTS)
+        self._bytes = np.frombuffer(self.map, np.uint8)
+
+    @staticmethod
+    def big_buffers(frames: list[Any]) -> list[int]:
+        """Which frames go through the ring: the array buffers worth the copy."""
+        return [i for i, f in enumerate(frames) if i >= 2 and memoryview(f).nbytes >= MIN_BYTES]
+
+    def can_write(self, readers: int) -> bool:
+        """Whether the next sample's slot is free: `readers` lossless readers have registered and every
+        registered cursor has passed the sample that slot holds now."""
+        oldest = self.written + 1 - SLOTS  # the generation the next write overwrites
+        if oldest <= self._passed and self._registered >= readers:
+            return True  # cursors only move forward: what they had all passed, they still have
+        cursors = self._cursors.copy()
+        active = cursors[:, 0] != 0
+        self._registered = int(active.sum())
+        self._passed = int(cursors[active, 1].min()) if self._registered else 1 << 62
+        if oldest <= 0 or (oldest <= self._passed and self._registered >= readers):
+            return True
+        now = time.monotonic()
+        if now >= self._next_dead_check:
+            self._next_dead_check = now + _DEAD_CHECK_S
+            for i in np.flatnonzero(active):
+                if not _alive(int(cursors[i, 0])):
+                    self._cursors[i, 0] = 0  # a reader killed before it could leave
+        return False
 
     def put(self, frames: list[Any]) -> list[Any]:
-        """The frames to send: big buffers moved into the ring, a descriptor frame appended."""
-        nbytes = {i: memoryview(f).nbytes for i, f in enumerate(frames) if i >= 2}  # the array buffers
-        big = [i for i, n in nbytes.items() if n >= MIN_BYTES]
+        """The frames to send: the big buffers moved into the next slot (call once `can_write`), a
+        descriptor frame appended."""
+        big = self.big_buffers(frames)
         if not big:
             return frames
-        sizes = [nbytes[i] for i in big]
+        sizes = [memoryview(frames[i]).nbytes for i in big]
         if self.map is None or sum(sizes) + _HEADER.size > self.slot_bytes:
             self._grow(sum(sizes))
         assert self.map is not None and self.path is not None
         self.written += 1
-        slot = self.written % SLOTS
-        base = slot * self.slot_bytes
+        base = (self.written % SLOTS) * self.slot_bytes
         self.map[base:base + _HEADER.size] = _HEADER.pack(0)
         pos = base + _HEADER.size
         out = list(frames)
         places = []
         for i, size in zip(big, sizes, strict=True):
-            self.map[pos:pos + size] = memoryview(frames[i]).cast("B")
+            self._bytes[pos:pos + size] = np.frombuffer(frames[i], np.uint8)
             places.append([i, pos, size])
             out[i] = b""
             pos += size
         self.map[base:base + _HEADER.size] = _HEADER.pack(self.written)
-        desc = json.dumps({"f": self.path.name, "g": self.written, "h": base, "p": places}).encode()
-        return [*out, (MAGIC + _LENGTH.pack(len(desc)) + desc).ljust(DESCRIPTOR_BYTES, b"\0")]
+        desc = json.dumps({"c": self.control_path.name, "f": self.path.name, "g": self.written, "h": base,
+                           "p": places}, separators=(",", ":")).encode()
+        return [*out, MAGIC + _LENGTH.pack(len(desc)) + desc]
 
     def close(self) -> None:
-        for path, m in [*self._retired, *([(self.path, self.map)] if self.path and self.map else [])]:
+        del self._cursors
+        if self.map is not None:
+            del self._bytes
+        for path, m in [*self._retired, *([(self.path, self.map)] if self.path and self.map else []),
+                        (self.control_path, self._control)]:
             m.close()
             path.unlink(missing_ok=True)
         self._retired.clear()
@@ -111,48 +167,100 @@ class Ring:
 
 
 class Reader:
-    """The reading side: maps rings by name, copies buffers out, and says when a slot was overwritten."""
+    """The reading side: maps rings by name, copies buffers out, says when a slot was overwritten, and
+    (when `lossless`) keeps its cursor in each writer's control file."""
 
-    def __init__(self) -> None:
+    def __init__(self, lossless: bool = False) -> None:
+        self.lossless = lossless
         self.maps: dict[str, mmap.mmap] = {}
+        self.cursors: dict[str, tuple[mmap.mmap, int]] = {}  # control file -> (its map, our entry)
 
     @staticmethod
     def carries(frames: list[Any]) -> bool:
         return len(frames) > 2 and bytes(memoryview(frames[-1])[:len(MAGIC)]) == MAGIC
 
-    def take(self, frames: list[Any]) -> list[Any] | None:
-        """The frames with their buffers back; None if the writer reused the slot meanwhile (stale)."""
+    def take(self, frames: list[Any], borrow: bool = False) -> list[Any] | None:
+        """The frames with their buffers back; None if the writer reused the slot meanwhile (stale).
+
+        `borrow` (lossless readers only): the buffers are read-only views of the slot, not copies, valid
+        until the next take from the same writer, because our cursor holds the slot until then."""
         try:
             raw = memoryview(frames[-1])
-            (n,) = _LENGTH.unpack_from(raw, len(MAGIC))  # the JSON only, not the padding
+            (n,) = _LENGTH.unpack_from(raw, len(MAGIC))
             desc = json.loads(bytes(raw[len(MAGIC) + _LENGTH.size:len(MAGIC) + _LENGTH.size + n]))
-            name, gen, head, places = desc["f"], int(desc["g"]), int(desc["h"]), desc["p"]
+            control, name, gen, head, places = desc["c"], desc["f"], int(desc["g"]), int(desc["h"]), desc["p"]
         except (ValueError, KeyError, TypeError, struct.error) as exc:
             raise ValueError(f"bad shared-memory descriptor: {exc}") from None
-        m = self.maps.get(name)
+        if self.lossless and control not in self.cursors:
+            if not self._register(control, gen - 1):
+                return None
+        m = self.maps.get(name) or self._map(name)
         if m is None:
-            if "/" in name or name.startswith("."):
-                raise ValueError(f"bad shared-memory name {name!r}")
-            try:
-                fd = os.open(SHM_DIR / name, os.O_RDONLY)
-            except OSError:
-                return None  # the writer is gone and took its ring along
-            try:
-                m = self.maps[name] = mmap.mmap(fd, 0, prot=mmap.PROT_READ)
-            finally:
-                os.close(fd)
+            return None
         out = list(frames[:-1])
         if _HEADER.unpack_from(m, head)[0] != gen:
             return None
+        lend = borrow and self.lossless
+        view = memoryview(m) if lend else m
         for i, pos, size in places:
-            out[int(i)] = m[int(pos):int(pos) + int(size)]  # bytes: a copy, ours to keep
+            out[int(i)] = view[int(pos):int(pos) + int(size)]  # lent: a view; else bytes, a copy to keep
         if _HEADER.unpack_from(m, head)[0] != gen:
             return None  # overwritten while we copied
+        if self.lossless:
+            cmap, entry = self.cursors[control]
+            _CURSOR.pack_into(cmap, entry * _CURSOR.size, os.getpid(), gen - 1 if lend else gen)
         return out
 
+    def _map(self, name: str) -> mmap.mmap | None:
+        fd = self._fd(name, os.O_RDONLY)
+        if fd < 0:
+            return None  # the writer is gone and took its ring along
+        try:
+            m = self.maps[name] = mmap.mmap(fd, 0, prot=mmap.PROT_READ)
+        finally:
+            os.close(fd)
+        return m
+
+    def _register(self, control: str, last_read: int) -> bool:
+        """Claim a free entry in a writer's control file (one reader at a time, under its lock)."""
+        fd = self._fd(control, os.O_RDWR)
+        if fd < 0:
+            return False
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX)
+            cmap = mmap.mmap(fd, 0)
+            for entry in range(len(cmap) // _CURSOR.size):
+                pid, _ = _CURSOR.unpack_from(cmap, entry * _CURSOR.size)
+                if pid == 0 or not _alive(pid):
+                    _CURSOR.pack_into(cmap, entry * _CURSOR.size, 0, last_read)  # the cursor before the pid:
+                    _CURSOR.pack_into(cmap, entry * _CURSOR.size, os.getpid(), last_read)  # never seen unset
+                    self.cursors[control] = (cmap, entry)
+                    return True
+            cmap.close()
+            raise ValueError(f"shared-memory ring {control!r} has {READERS} lossless readers already")
+        finally:
+            fcntl.flock(fd, fcntl.LOCK_UN)
+            os.close(fd)
+
+    @staticmethod
+    def _fd(name: str, flags: int) -> int:
+        if "/" in name or name.startswith("."):
+            raise ValueError(f"bad shared-memory name {name!r}")
+        try:
+            return os.open(SHM_DIR / name, flags)
+        except OSError:
+            return -1
+
     def close(self) -> None:
+        for cmap, entry in self.cursors.values():
+            _CURSOR.pack_into(cmap, entry * _CURSOR.size, 0, 0)
+            cmap.close()
+        self.cursors.clear()
         for m in self.maps.values():
-            m.close()
+            try:
+                m.close()
+            except BufferError:
+                pass  # a lent view is still referenced: the map goes when the view does
         self.maps.clear()
 
 

@@ -39,6 +39,7 @@ from messages import CodecError, Envelope, Message, decode, encode, encode_eos
 DELIVERIES = ("reliable", "latest")
 RELIABLE_HWM = 16
 LATEST_HWM = 100  # deep enough that a burst reaches the subscriber, which keeps only its newest
+SEND_WAIT_MS = 20  # a blocked lossless send wakes this often to see whether the node must stop
 
 
 class Stopped(Exception):
@@ -57,6 +58,7 @@ class Publisher:
     waited_s: float = 0.0
     ring: shm.Ring | None = None
     _next_poll: float = 0.0
+    _last_wait: float = 40e-6
 
     def __post_init__(self) -> None:
         if all(shm.used_on(ep) for ep in self.endpoints.values()):
@@ -65,11 +67,10 @@ class Publisher:
             sock = self.ctx.socket(zmq.XPUB)
             sock.setsockopt(zmq.XPUB_VERBOSER, 1)  # every (un)subscription, so subscribers can be counted
             sock.setsockopt(zmq.LINGER, 2000)
-            if self.ring is not None:
-                sock.setsockopt(zmq.SNDBUF, shm.SOCKET_BUFFER)
             if mode == "reliable":
                 sock.setsockopt(zmq.XPUB_NODROP, 1)
                 sock.setsockopt(zmq.SNDHWM, RELIABLE_HWM)
+                sock.setsockopt(zmq.SNDTIMEO, SEND_WAIT_MS)  # a full queue: sleep until the reader reads
             else:
                 sock.setsockopt(zmq.SNDHWM, LATEST_HWM)
             sock.bind(endpoint)
@@ -88,6 +89,10 @@ class Publisher:
                     self.subscribers[mode] += 1
                 elif note[:1] == b"\x00":
                     self.subscribers[mode] = max(0, self.subscribers[mode] - 1)
+
+    def has_subscribers(self) -> bool:
+        self._poll_now_and_then()
+        return any(self.subscribers.values())
 
     def wait_for_subscribers(self, expected: dict[str, int], timeout_s: float) -> bool:
         deadline = time.monotonic() + timeout_s
@@ -112,7 +117,11 @@ class Publisher:
 
     def publish(self, msg: Message, origin_ns: int = 0, live: bool = False) -> None:
         frames = encode(self.topic, msg, origin_ns, live)
-        self._send(self.ring.put(frames) if self.ring is not None else frames)
+        ring = self.ring
+        if ring is not None and ring.big_buffers(frames):
+            self._wait_until(lambda: ring.can_write(self.subscribers["reliable"]), eos=False, pause=True)
+            frames = ring.put(frames)
+        self._send(frames)
         self.sent += 1
 
     def end_of_stream(self) -> None:
@@ -124,31 +133,41 @@ class Publisher:
         except Stopped:
             pass
 
+    def _poll_now_and_then(self) -> None:
+        now = time.monotonic()
+        if now >= self._next_poll:  # tools join and leave at any time
+            self._next_poll = now + 0.05
+            self.poll_subscriptions()
+
     def _send(self, frames: list[Any], eos: bool = False) -> None:
+        self._poll_now_and_then()
         for mode, sock in self.sockets.items():
             if mode == "latest" and not eos:
-                now = time.monotonic()
-                if now >= self._next_poll:  # now and then: tools join and leave at any time
-                    self._next_poll = now + 0.05
-                    self.poll_subscriptions()
                 if self.subscribers["latest"]:
                     sock.send_multipart(frames, copy=False, flags=zmq.NOBLOCK)  # drops when full, never waits
                 continue
-            delay = 20e-6
-            started = 0.0
-            while True:
-                try:
-                    sock.send_multipart(frames, copy=False, flags=zmq.NOBLOCK)
-                    break
-                except zmq.Again:
-                    if not started:
-                        started = time.perf_counter()
-                    if self.should_stop() and (eos or time.perf_counter() - started > 2.0):
-                        raise Stopped from None
-                    time.sleep(delay)
-                    delay = min(delay * 2, 1e-3)
-            if started:
-                self.waited_s += time.perf_counter() - started
+            self._wait_until(lambda sock=sock: _sent(sock, frames), eos, pause=False)
+
+    def _wait_until(self, done: Callable[[], bool], eos: bool, pause: bool) -> None:
+        """Back-pressure: retry `done` until it succeeds (time counted in waited_s), with a pause between
+        tries unless `done` waits itself; Stopped when the node is asked to stop and the wait is hopeless.
+        The first pause is half the last wait: the reader's pace decides, not a fixed 20 us spin."""
+        if done():
+            return
+        started = time.perf_counter()
+        delay = self._last_wait / 2
+        while True:
+            if self.should_stop() and (eos or time.perf_counter() - started > 2.0):
+                raise Stopped from None
+            if pause:
+                time.sleep(delay)
+                delay = min(delay * 2, 1e-3)
+            self._poll_now_and_then()  # subscribers that left no longer hold us back
+            if done():
+                break
+        waited = time.perf_counter() - started
+        self.waited_s += waited
+        self._last_wait = min(max(waited, 40e-6), 2e-3)
 
     def close(self) -> None:
         for sock in self.sockets.values():
@@ -156,6 +175,15 @@ class Publisher:
         self.sockets.clear()
         if self.ring is not None:
             self.ring.close()
+
+
+def _sent(sock: zmq.Socket, frames: list[Any]) -> bool:
+    """Send, waiting up to the socket's SNDTIMEO for room in a full queue."""
+    try:
+        sock.send_multipart(frames, copy=False)
+        return True
+    except zmq.Again:
+        return False
 
 
 @dataclass
@@ -168,6 +196,7 @@ class Subscriber:
     delivery: str
     ctx: zmq.Context
     expected: type[Message] | None = None
+    borrow: bool = False  # the handler keeps no array it is given: shared memory lends instead of copying
     sockets: list[zmq.Socket] = field(init=False)
     ended_endpoints: set[str] = field(default_factory=set)
     just_closed: list[zmq.Socket] = field(default_factory=list)  # for the owner's poller
@@ -184,14 +213,12 @@ class Subscriber:
             sock = self.ctx.socket(zmq.SUB)
             sock.setsockopt(zmq.RCVHWM, LATEST_HWM if self.delivery == "latest" else RELIABLE_HWM)
             sock.setsockopt(zmq.LINGER, 0)
-            if shm.used_on(endpoint):
-                sock.setsockopt(zmq.RCVBUF, shm.SOCKET_BUFFER)
             sock.setsockopt(zmq.SUBSCRIBE, b"")
             sock.connect(endpoint)
             self.sockets.append(sock)
         self._endpoint_of = {id(sock): ep for sock, ep in zip(self.sockets, self.endpoints, strict=True)}
         self._last_seq: dict[int, int] = {}
-        self._shm = shm.Reader()
+        self._shm = shm.Reader(lossless=self.delivery == "reliable")
 
     @property
     def socket(self) -> zmq.Socket:
@@ -225,7 +252,7 @@ class Subscriber:
                 break
             try:
                 if shm.Reader.carries(raw):
-                    frames = self._shm.take(raw)
+                    frames = self._shm.take(raw, self.borrow)
                     if frames is None:  # the publisher reused the slot before we read it: stale
                         self.dropped += 1
                         continue

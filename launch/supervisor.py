@@ -154,7 +154,9 @@ class Supervisor:
     def _signal_all(self, sig: int) -> None:
         for c in self._alive():
             try:
-                c.proc.send_signal(sig)
+                # a node still starting has nothing to flush, and SIGINT in the middle of Python's own
+                # imports (before any handler of ours exists) prints a KeyboardInterrupt traceback
+                c.proc.send_signal(signal.SIGTERM if sig == signal.SIGINT and not c.ready else sig)
             except ProcessLookupError:
                 pass
 

@@ -13,6 +13,8 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, PlainSerializer, PlainValidator, WithJsonSchema
 
 SCHEMA_VERSION = 1
+# extra=forbid: a misspelt field is an error, not data loss; NaN and infinities keep their value on the wire
+STRICT = ConfigDict(extra="forbid", ser_json_inf_nan="constants")
 
 
 class ArraySpec:
@@ -55,9 +57,9 @@ def array(dtype: str, ndim: int) -> Any:
 
 
 class Message(BaseModel):
-    """Base of every payload; `extra=forbid` so a misspelt field is an error, not data loss."""
+    """Base of every payload."""
 
-    model_config = ConfigDict(extra="forbid", arbitrary_types_allowed=True, frozen=False)
+    model_config = ConfigDict(**STRICT, arbitrary_types_allowed=True, frozen=False)
     version: ClassVar[int] = SCHEMA_VERSION
     header: Header
 
@@ -77,7 +79,7 @@ class Message(BaseModel):
 class Header(BaseModel):
     """Source time travels with every sample; nodes never read the wall clock for logic."""
 
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    model_config = ConfigDict(**STRICT, frozen=True)
     seq: int = Field(ge=0)
     stamp_ns: int = Field(ge=0, description="source timestamp (capture time) in ns")
     frame_id: str = "camera"
@@ -103,7 +105,7 @@ class LabelImage(Message):
 
 
 class MarkerBox(BaseModel):
-    model_config = ConfigDict(extra="forbid")
+    model_config = STRICT
     colour: str
     rank: int = Field(ge=0, description="0 = biggest component of this colour")
     area: int = Field(gt=0, description="pixels")
@@ -126,7 +128,7 @@ class MarkerSet(Message):
 
 
 class MemberPose(BaseModel):
-    model_config = ConfigDict(extra="forbid")
+    model_config = STRICT
     name: str
     abs_deg: float | None = Field(description="DESIGN.md convention; None = never seen")
     rel_deg: float | None
@@ -149,7 +151,7 @@ class GroundTruth(BodyPose):
 
 
 class InputStats(BaseModel):
-    model_config = ConfigDict(extra="forbid")
+    model_config = STRICT
     received: int = 0
     dropped: int = 0
     rejected: int = 0

@@ -44,6 +44,14 @@ def test_structured_messages_round_trip():
     assert decode(encode("/markers", ms)).message == ms
 
 
+def test_non_finite_numbers_keep_their_value_and_live_marks_the_stream():
+    pose = BodyPose(header=Header(seq=1, stamp_ns=2), root=(float("inf"), -float("inf")),
+                    members=[MemberPose(name="torso", abs_deg=float("nan"), rel_deg=None, conf=0.5)])
+    env = decode(encode("/body/pose", pose, origin_ns=7, live=True), BodyPose)
+    assert env.message.root == (float("inf"), -float("inf")) and env.live and env.origin_ns == 7
+    assert np.isnan(env.message.members[0].abs_deg) and env.message.members[0].rel_deg is None
+
+
 def test_end_of_stream_marker():
     env = decode(encode_eos("/markers"))
     assert env.eos and env.topic == "/markers"

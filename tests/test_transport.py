@@ -145,3 +145,80 @@ def test_a_lapped_shared_memory_slot_reads_as_stale_not_torn():
         assert reader.take(last) is not None
     finally:
         ring.close(), reader.close()
+
+
+def test_two_lossless_readers_at_different_paces_each_get_every_frame_intact(endpoints):
+    import threading
+
+    ctx = zmq.Context.instance()
+    pub = Publisher("/t", endpoints, ctx)
+    subs = [Subscriber(f"in{k}", "/t", [endpoints["reliable"]], "reliable", ctx, Image) for k in range(2)]
+    assert pub.wait_for_subscribers({"reliable": 2}, 5.0)
+    n = 200  # many times the ring's slots: the writer must wait for the slower cursor, not lap it
+
+    def produce():
+        for i in range(n):
+            pub.publish(vga(i))
+        pub.end_of_stream()
+
+    t = threading.Thread(target=produce)
+    t.start()
+    got: list[list[int]] = [[], []]
+    while not all(s.ended for s in subs):
+        for k, s in enumerate(subs):
+            if not s.ended and s.socket.poll(10):
+                for e in s.receive():
+                    if e.message is not None:
+                        assert int(e.message.data[0, 0, 0]) == e.message.header.seq % 256
+                        got[k].append(e.message.header.seq)
+                time.sleep(0.002 if k == 0 else 0.0)
+    t.join()
+    assert got == [list(range(n)), list(range(n))] and subs[0].dropped == subs[1].dropped == 0
+    assert pub.waited_s > 0
+    pub.close(), [s.close() for s in subs]
+
+
+def test_a_borrowed_frame_is_a_read_only_view_and_holds_its_slot(endpoints):
+    from graph import shm
+
+    ctx = zmq.Context.instance()
+    pub = Publisher("/t", endpoints, ctx)
+    sub = Subscriber("in", "/t", [endpoints["reliable"]], "reliable", ctx, Image, borrow=True)
+    assert pub.wait_for_subscribers({"reliable": 1}, 5.0)
+    pub.publish(vga(0))
+    assert sub.socket.poll(2000)
+    (env,) = sub.receive()
+    data = env.message.data
+    assert not data.flags.writeable and not data.flags.owndata  # lent from the ring, not copied
+    assert pub.ring is not None
+    for i in range(1, shm.SLOTS):
+        assert pub.ring.can_write(1)
+        pub.publish(vga(i))
+    assert not pub.ring.can_write(1)  # the next write would land on the slot we still read
+    assert int(data[0, 0, 0]) == 0
+    assert sub.socket.poll(2000)
+    (env,) = sub.receive()  # reading the next one gives that slot back
+    assert env.message.header.seq == 1 and pub.ring.can_write(1)
+    pub.close(), sub.close()
+
+
+def test_a_dead_lossless_reader_does_not_hold_the_writer_and_latest_readers_never_do(endpoints):
+    import struct
+
+    from graph import shm
+
+    pub, sub = pair(endpoints, "latest")  # never reads: a lossy reader takes no credit
+    ring = pub.ring
+    assert ring is not None
+    for i in range(3 * shm.SLOTS):
+        assert ring.can_write(0)
+        pub.publish(vga(i))
+    dead = 2**22 + 12345  # above this machine's pid_max: no such process
+    struct.pack_into("<QQ", ring._control, 0, dead, 0)  # a reader that registered, then was SIGKILLed
+    ring._passed = 0
+    assert not ring.can_write(1)
+    deadline = time.monotonic() + 2.0
+    while not ring.can_write(0) and time.monotonic() < deadline:
+        time.sleep(0.01)
+    assert ring.can_write(0)  # its entry was freed
+    pub.close(), sub.close()

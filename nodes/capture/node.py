@@ -96,9 +96,9 @@ class CaptureNode(Node):
             header = Header(seq=self.seq, stamp_ns=stamp)
         self.begin_sample(header, live=self.live)
         self.publish("image", Image(header=header, fps=self.source.fps, data=frame.image))
-        if frame.truth is not None:
+        if frame.truth is not None and self.wanted("truth"):
             self.publish("truth", truth_message(header, frame.truth, list(self.body.members)))
-        elif frame.truth_msg is not None:
+        elif frame.truth_msg is not None and self.wanted("truth"):
             self.publish("truth", frame.truth_msg)
         self.seq += 1
         return True

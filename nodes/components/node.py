@@ -26,7 +26,7 @@ class ComponentsParams(NodeParams):
 
 class ComponentsNode(Node):
     Params = ComponentsParams
-    inputs = {"labels": Port("/segment/labels", LabelImage)}
+    inputs = {"labels": Port("/segment/labels", LabelImage, borrowed=True)}
     outputs = {"markers": Port("/markers", MarkerSet)}
 
     def setup(self) -> None:

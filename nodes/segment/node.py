@@ -22,7 +22,7 @@ class SegmentParams(NodeParams):
 
 class SegmentNode(Node):
     Params = SegmentParams
-    inputs = {"frame": Port("/camera/image", Image)}
+    inputs = {"frame": Port("/camera/image", Image, borrowed=True)}
     outputs = {"labels": Port("/segment/labels", LabelImage)}
 
     def setup(self) -> None:
