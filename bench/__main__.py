@@ -218,9 +218,12 @@ def _launch(args: list[str], out: Path) -> dict:
 
 
 def _single_process(frames: int, width: int = 640, height: int = 480, body_name: str = "full_body",
-                    spurious: int = 0, stages: dict[str, float] | None = None) -> float:
+                    spurious: int = 0, stages: dict[str, float] | None = None,
+                    pace_s: float = 0.0) -> float:
     """Frames/s of capture -> segment -> components -> skeleton run one after another in this process;
-    `stages` (if given) gets ms per frame of each stage and the markers found per frame."""
+    `stages` (if given) gets ms per frame of each stage and the markers found per frame; with `pace_s`
+    each frame waits that long first (as a live camera makes it), and `stages` also gets the p50/p99 of
+    segment -> skeleton per frame: what one process with no messaging at all takes per live frame."""
     from body.model import load_body
     from nodes.capture.sources import SyntheticSource
     from nodes.capture.synthetic import PRESETS
@@ -235,8 +238,11 @@ def _single_process(frames: int, width: int = 640, height: int = 480, body_name:
     realism = PRESETS["plain"].model_copy(update={"spurious": spurious})
     src = SyntheticSource(body, "wave", 30, width, height, realism, 0)
     spent = {"capture": 0.0, "segment + components": 0.0, "skeleton": 0.0, "markers": 0.0}
+    chain: list[float] = []
     t0 = time.perf_counter()
     for i in range(frames):
+        if pace_s:
+            time.sleep(pace_s)
         t = time.perf_counter()
         f = src.read()
         t1 = time.perf_counter()
@@ -248,18 +254,25 @@ def _single_process(frames: int, width: int = 640, height: int = 480, body_name:
         spent["segment + components"] += t2 - t1
         spent["skeleton"] += t3 - t2
         spent["markers"] += len(boxes) * 1e-3
+        chain.append((t3 - t1) * 1e3)
     rate = frames / (time.perf_counter() - t0)
     if stages is not None:
         stages.update({k: v / frames * 1e3 for k, v in spent.items()})
+        stages["chain_p50"], stages["chain_p99"] = (float(x) for x in np.percentile(chain, [50, 99]))
     return rate
 
 
 def bench_pipeline() -> None:
     tmp = Path(tempfile.mkdtemp(prefix="emc-bench-"))
     n = 600
-    graph = _launch(["render:=false", "evaluate:=false", f"frames:={n}"], tmp / "a")  # the four nodes alone
-    single = _single_process(n)
-    rate = graph["nodes"]["skeleton"]["fps"]
+    # this shared machine's speed drifts by +-20 % from minute to minute: graph and single process are run
+    # in turns, three rounds, and the ratio is taken within each round
+    rounds = []
+    for r in range(3):
+        graph = _launch(["render:=false", "evaluate:=false", f"frames:={n}"], tmp / f"a{r}")  # the four alone
+        rounds.append((graph["nodes"]["skeleton"]["fps"], _single_process(n), graph))
+    rounds.sort(key=lambda x: x[0] / x[1])
+    rate, single, graph = rounds[1]  # the median round
     full = _launch([f"frames:={n}", "record:=true"], tmp / "b")
     live = _launch(["realtime:=true", "frames:=300"], tmp / "c")
     rows = [
@@ -267,16 +280,33 @@ def bench_pipeline() -> None:
         ["single process, same four cores", f"{single:.0f}", "-"],
         ["offline, render + record on", f"{full['nodes']['skeleton']['fps']:.0f}", f"{full['wall_s']:.1f}"],
     ]
-    _table(f"pipeline throughput, {n} VGA frames of the fake camera (targets >= 250, >= 1.5x single, >= 90)",
-           ["run", "frames/s", "wall s"], rows)
+    _table(f"pipeline throughput, {n} VGA frames of the fake camera, median of 3 rounds by ratio "
+           "(targets >= 250, >= 1.5x single, >= 90)", ["run", "frames/s", "wall s"], rows)
     render = full["nodes"]["render"]
-    print(f"graph / single process = {rate / single:.2f}x; with render on, the render node drew "
-          f"{render['fps'] * n / max(render['frames_in'], 1):.0f} frames/s (lossless: the graph runs at its pace)")
+    print(f"graph / single process = {rate / single:.2f}x (the three rounds: "
+          f"{', '.join(f'{g:.0f}/{s_:.0f} = {g / s_:.2f}x' for g, s_, _ in rounds)}); with render on, the render "
+          f"node drew {render['fps'] * n / max(render['frames_in'], 1):.0f} frames/s (lossless: the graph runs "
+          "at its pace)")
+    cpu = {k: v["cpu_ms_per_frame"] or 0.0 for k, v in graph["nodes"].items()}
+    warm: dict[str, float] = {}
+    _single_process(150, stages=warm)
+    alone = {k: warm[k] for k in ("capture", "segment + components", "skeleton")}
+    print(f"CPU per frame, graph (all threads of each process): {sum(cpu.values()):.2f} ms "
+          f"({', '.join(f'{k} {v:.2f}' for k, v in cpu.items())}); the same cores alone: "
+          f"{sum(alone.values()):.2f} ms ({', '.join(f'{k} {v:.2f}' for k, v in alone.items())}). Two cores "
+          f"give 1.5x only if the graph's overhead is at most a third of the work")
     lrows = [[name, n_["frames_in"], n_["dropped"], f"{n_['latency_ms_p50'] or 0:.2f}", f"{n_['latency_ms_p99'] or 0:.2f}",
               f"{n_['cpu_ms_per_frame'] or 0:.2f}", f"{n_['rss_mb']:.0f}", f"{n_['pss_mb']:.0f}"]
              for name, n_ in live["nodes"].items()]
+    paced: dict[str, float] = {}
+    _single_process(150, stages=paced, pace_s=1 / 30)
+    lrows.append(["(one process, no messages: segment -> skeleton paced at 30 fps)", 150, 0,
+                  f"{paced['chain_p50']:.2f}", f"{paced['chain_p99']:.2f}", "-", "-", "-"])
     _table("live, realtime:=true at 30 fps: latency from capture (targets: pose p50 <= 5, p99 <= 10; render p50 <= 20)",
            ["node", "in", "dropped", "lat p50 ms", "lat p99 ms", "cpu ms/msg", "rss MB", "pss MB"], lrows)
+    print(f"the last row is the floor of this machine: the same three cores, paced like a camera, in one process "
+          f"take {paced['chain_p50']:.2f} ms (p50) per frame, back to back {warm['segment + components'] + warm['skeleton']:.2f}"
+          " ms (caches go cold between frames)")
     print(f"superseded frames skipped: {sum(v['dropped'] for v in live['nodes'].values())}; stale frames processed: 0 "
           "by construction (a latest-delivery read drains to the newest sample first; tests/test_supervisor.py)")
     print(f"total resident: {sum(v['pss_mb'] for v in live['nodes'].values()):.0f} MB proportional (shared pages "

@@ -16,8 +16,11 @@ signal.signal(signal.SIGINT, lambda *_: os._exit(130))
 signal.signal(signal.SIGTERM, lambda *_: os._exit(143))
 
 # One thread per library, as cv2.setNumThreads(1) below: OpenBLAS's idle workers spin (1.9 % of all the
-# graph's CPU, measured with perf), and two cores have no room for them. Before numpy is first imported.
+# graph's CPU, measured with perf), and two cores have no room for them; llvmpipe rasterizing in the render
+# node's own thread (0 helpers) ran the render + record graph 8-9 % faster than with 1 or 2 helper threads,
+# measured in turns. Set before numpy or GL are first loaded; an explicit setting wins.
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+os.environ.setdefault("LP_NUM_THREADS", "0")
 
 import importlib  # noqa: E402
 
