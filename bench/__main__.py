@@ -295,15 +295,18 @@ def bench_pipeline() -> None:
           f"({', '.join(f'{k} {v:.2f}' for k, v in cpu.items())}); the same cores alone: "
           f"{sum(alone.values()):.2f} ms ({', '.join(f'{k} {v:.2f}' for k, v in alone.items())}). Two cores "
           f"give 1.5x only if the graph's overhead is at most a third of the work")
-    lrows = [[name, n_["frames_in"], n_["dropped"], f"{n_['latency_ms_p50'] or 0:.2f}", f"{n_['latency_ms_p99'] or 0:.2f}",
+    lrows = [[name, n_["frames_in"], n_["dropped"], f"{n_.get('arrival_ms_p50', 0):.2f}",
+              f"{n_['latency_ms_p50'] or 0:.2f}", f"{n_['latency_ms_p99'] or 0:.2f}",
               f"{n_['cpu_ms_per_frame'] or 0:.2f}", f"{n_['rss_mb']:.0f}", f"{n_['pss_mb']:.0f}"]
              for name, n_ in live["nodes"].items()]
     paced: dict[str, float] = {}
     _single_process(150, stages=paced, pace_s=1 / 30)
-    lrows.append(["(one process, no messages: segment -> skeleton paced at 30 fps)", 150, 0,
+    lrows.append(["(one process, no messages: segment -> skeleton paced at 30 fps)", 150, 0, "0.00",
                   f"{paced['chain_p50']:.2f}", f"{paced['chain_p99']:.2f}", "-", "-", "-"])
-    _table("live, realtime:=true at 30 fps: latency from capture (targets: pose p50 <= 5, p99 <= 10; render p50 <= 20)",
-           ["node", "in", "dropped", "lat p50 ms", "lat p99 ms", "cpu ms/msg", "rss MB", "pss MB"], lrows)
+    _table("live, realtime:=true at 30 fps: latency from capture to the handler's start (arrival) and to the "
+           "node's output (targets: pose p50 <= 5, p99 <= 10; render p50 <= 20)",
+           ["node", "in", "dropped", "arrival p50", "lat p50 ms", "lat p99 ms", "cpu ms/msg", "rss MB", "pss MB"],
+           lrows)
     print(f"the last row is the floor of this machine: the same three cores, paced like a camera, in one process "
           f"take {paced['chain_p50']:.2f} ms (p50) per frame, back to back {warm['segment + components'] + warm['skeleton']:.2f}"
           " ms (caches go cold between frames)")

@@ -79,6 +79,7 @@ class Node:
         self._hard_stop = False  # a second signal: exit without waiting for subscribers
         self._stop_at = 0.0
         self._latencies: deque[float] = deque(maxlen=LATENCY_WINDOW)  # bounded: nodes may run for hours
+        self._arrivals: deque[float] = deque(maxlen=LATENCY_WINDOW)  # capture -> this handler's start
         self._published_at: int | None = None
         self._cpu_s = 0.0
         self._cpu_at_start = 0.0
@@ -203,6 +204,8 @@ class Node:
         self._origin_ns = origin_ns
         self.live = live
         self._published_at = None
+        if origin_ns:
+            self._arrivals.append((time.time_ns() - origin_ns) / 1e6)
         cpu0 = time.thread_time()
         handler(msg)
         self._cpu_s += time.thread_time() - cpu0
@@ -238,7 +241,8 @@ class Node:
             cpu_ms_per_msg=cpu_s * 1e3 / n if n else None,
             rss_mb=usage.ru_maxrss / 1024,
             pss_mb=_pss_mb(),
-            extra={**self._extra_stats, "handler_cpu_ms": self._cpu_s * 1e3 / max(self._handled, 1)},
+            extra={**self._extra_stats, "handler_cpu_ms": self._cpu_s * 1e3 / max(self._handled, 1),
+                   **({"arrival_ms_p50": float(np.percentile(self._arrivals, 50))} if self._arrivals else {})},
         )
 
     def _publish_stats(self, final: bool = False) -> NodeStats:

@@ -74,6 +74,11 @@ class CaptureNode(Node):
     def step(self) -> bool:
         if self.limit and self.seq >= self.limit:
             return False
+        if self.params.realtime and not self.source.live and self.seq:
+            # wait first, then make the frame: published at once, while its pixels are still in the cache
+            delay = self.t0 + self.seq / self.source.fps - time.monotonic()
+            if delay > 0:
+                time.sleep(delay)
         frame = self.source.read()
         if frame is None:
             if self.source.note:
@@ -85,10 +90,6 @@ class CaptureNode(Node):
         elif frame.image.shape != self.shape:
             raise NodeError(f"capture: frame {self.seq} is {frame.image.shape[1]}x{frame.image.shape[0]}, "
                             f"earlier frames were {self.shape[1]}x{self.shape[0]}; a stream keeps one frame size")
-        if self.params.realtime and not self.source.live:
-            delay = self.t0 + self.seq / self.source.fps - time.monotonic()
-            if delay > 0:
-                time.sleep(delay)
         if frame.header is not None:
             header = frame.header  # a log keeps its recorded seq and stamp: replay is bit-identical
         else:
