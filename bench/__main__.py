@@ -266,13 +266,13 @@ def bench_pipeline() -> None:
     tmp = Path(tempfile.mkdtemp(prefix="emc-bench-"))
     n = 600
     # this shared machine's speed drifts by +-20 % from minute to minute: graph and single process are run
-    # in turns, three rounds, and the ratio is taken within each round
+    # in turns, five rounds, and the ratio is taken within each round
     rounds = []
-    for r in range(3):
+    for r in range(5):
         graph = _launch(["render:=false", "evaluate:=false", f"frames:={n}"], tmp / f"a{r}")  # the four alone
         rounds.append((graph["nodes"]["skeleton"]["fps"], _single_process(n), graph))
     rounds.sort(key=lambda x: x[0] / x[1])
-    rate, single, graph = rounds[1]  # the median round
+    rate, single, graph = rounds[2]  # the median round
     full = _launch([f"frames:={n}", "record:=true"], tmp / "b")
     live = _launch(["realtime:=true", "frames:=300"], tmp / "c")
     rows = [
@@ -280,10 +280,10 @@ def bench_pipeline() -> None:
         ["single process, same four cores", f"{single:.0f}", "-"],
         ["offline, render + record on", f"{full['nodes']['skeleton']['fps']:.0f}", f"{full['wall_s']:.1f}"],
     ]
-    _table(f"pipeline throughput, {n} VGA frames of the fake camera, median of 3 rounds by ratio "
+    _table(f"pipeline throughput, {n} VGA frames of the fake camera, median of 5 rounds by ratio "
            "(targets >= 250, >= 1.5x single, >= 90)", ["run", "frames/s", "wall s"], rows)
     render = full["nodes"]["render"]
-    print(f"graph / single process = {rate / single:.2f}x (the three rounds: "
+    print(f"graph / single process = {rate / single:.2f}x (the five rounds: "
           f"{', '.join(f'{g:.0f}/{s_:.0f} = {g / s_:.2f}x' for g, s_, _ in rounds)}); with render on, the render "
           f"node drew {render['fps'] * n / max(render['frames_in'], 1):.0f} frames/s (lossless: the graph runs "
           "at its pace)")
