@@ -148,7 +148,7 @@ class Publisher:
     def _poll_now_and_then(self) -> None:
         now = time.monotonic()
         if now >= self._next_poll:  # tools join and leave at any time
-            self._next_poll = now + 0.05
+            self._next_poll = now + 0.01
             self.poll_subscriptions()
 
     def _send(self, frames: list[Any], eos: bool = False) -> None:

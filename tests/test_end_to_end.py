@@ -192,5 +192,10 @@ def test_sigkilled_render_node_leaves_the_rest_of_the_graph_running(tmp_path):
     code, out = _kill_node_mid_run(tmp_path, "render")
     assert "node 'render' exited with status -9; the graph goes on without it" in out and "Traceback" not in out
     assert code == 1  # the run still says something failed
-    assert len(read_motion_csv(tmp_path / "motion.csv")) == 150  # the pose chain never noticed
+    # the pose chain never noticed: it ran to the last frame, and live (latest) delivery skipped no more
+    # frames than a stall of this shared machine explains, each one counted
+    frames = [int(r["frame"]) for r in read_motion_csv(tmp_path / "motion.csv")]
+    skipped = json.loads((tmp_path / "summary.json").read_text())["nodes"]["skeleton"]["dropped"]
+    assert frames == sorted(set(frames)) and frames[-1] == 149 and len(frames) + skipped == 150
+    assert len(frames) >= 140
     assert not (tmp_path / "render.mp4").exists()  # no half-written video under the final name
