@@ -38,9 +38,8 @@ def drain(sub, until_eos=True, timeout=10.0):
     return got
 
 
-def produce_and_read_slowly(pub, sub, make, n, delay_s, slow_for=None):
-    """`n` messages published as fast as possible from a thread; read here, sleeping `delay_s` after each of
-    the first `slow_for` (all by default). Returns the messages read."""
+def publish_in_background(pub, make, n):
+    """`make(0..n-1)` published as fast as possible from a thread, then end of stream."""
     import threading
 
     def produce():
@@ -50,6 +49,13 @@ def produce_and_read_slowly(pub, sub, make, n, delay_s, slow_for=None):
 
     t = threading.Thread(target=produce)
     t.start()
+    return t
+
+
+def produce_and_read_slowly(pub, sub, make, n, delay_s, slow_for=None):
+    """`n` messages published as fast as possible from a thread; read here, sleeping `delay_s` after each of
+    the first `slow_for` (all by default). Returns the messages read."""
+    t = publish_in_background(pub, make, n)
     got = []
     while not sub.ended:
         if sub.socket.poll(100):
@@ -148,21 +154,12 @@ def test_a_lapped_shared_memory_slot_reads_as_stale_not_torn():
 
 
 def test_two_lossless_readers_at_different_paces_each_get_every_frame_intact(endpoints):
-    import threading
-
     ctx = zmq.Context.instance()
     pub = Publisher("/t", endpoints, ctx)
     subs = [Subscriber(f"in{k}", "/t", [endpoints["reliable"]], "reliable", ctx, Image) for k in range(2)]
     assert pub.wait_for_subscribers({"reliable": 2}, 5.0)
     n = 200  # many times the ring's slots: the writer must wait for the slower cursor, not lap it
-
-    def produce():
-        for i in range(n):
-            pub.publish(vga(i))
-        pub.end_of_stream()
-
-    t = threading.Thread(target=produce)
-    t.start()
+    t = publish_in_background(pub, vga, n)
     got: list[list[int]] = [[], []]
     while not all(s.ended for s in subs):
         for k, s in enumerate(subs):
