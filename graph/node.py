@@ -111,11 +111,6 @@ class Node:
         if self._published_at is None:
             self._published_at = time.time_ns()
 
-    def loan(self, output: str, shape: tuple[int, ...], dtype: Any = np.uint8) -> np.ndarray:
-        """Where to build the next message's array for `output`: publishing a message that carries this
-        very array skips the copy into shared memory. Waits, like publish, while subscribers are behind."""
-        return self._pubs[output].loan(shape, dtype)
-
     def wanted(self, output: str) -> bool:
         """Whether anyone subscribes to `output` now: a message no one reads need not be built."""
         return self._pubs[output].has_subscribers()

@@ -91,12 +91,10 @@ class Ring:
         self._cursors = np.frombuffer(self._control, np.uint64).reshape(READERS, 2)
         self._next_dead_check = 0.0
         self._registered = 0
-        self._loaned: np.ndarray | None = None
         self._passed = 0  # the oldest generation every registered reader had copied out at the last look
 
     def _grow(self, need: int) -> None:
         if self.map is not None and self.path is not None:
-            self._loaned = None
             del self._bytes
             self._retired.append((self.path, self.map))  # readers may still copy from it
         self._files += 1
@@ -130,16 +128,6 @@ class Ring:
                     self._cursors[i, 0] = 0  # a reader killed before it could leave
         return False
 
-    def loan(self, nbytes: int) -> np.ndarray:
-        """The next slot's buffer (call once `can_write`), for a producer to fill in place: a sample whose
-        first big buffer is this one is then published without copying it (ROS 2's loaned messages)."""
-        if self.map is None or nbytes + _HEADER.size > self.slot_bytes:
-            self._grow(nbytes)
-        base = ((self.written + 1) % SLOTS) * self.slot_bytes
-        self._bytes[base:base + _HEADER.size] = 0  # being written: a lossy reader of its old sample drops it
-        self._loaned = self._bytes[base + _HEADER.size:base + _HEADER.size + nbytes]
-        return self._loaned
-
     def put(self, frames: list[Any]) -> list[Any]:
         """The frames to send: the big buffers moved into the next slot (call once `can_write`), a
         descriptor frame appended."""
@@ -147,10 +135,8 @@ class Ring:
         if not big:
             return frames
         sizes = [memoryview(frames[i]).nbytes for i in big]
-        loaned, self._loaned = self._loaned, None
         if self.map is None or sum(sizes) + _HEADER.size > self.slot_bytes:
             self._grow(sum(sizes))
-            loaned = None
         assert self.map is not None and self.path is not None
         self.written += 1
         base = (self.written % SLOTS) * self.slot_bytes
@@ -159,11 +145,7 @@ class Ring:
         out = list(frames)
         places = []
         for i, size in zip(big, sizes, strict=True):
-            data = np.frombuffer(frames[i], np.uint8)
-            in_place = (loaned is not None and pos == base + _HEADER.size and size == loaned.size
-                        and data.ctypes.data == loaned.ctypes.data)
-            if not in_place:
-                self._bytes[pos:pos + size] = data
+            self._bytes[pos:pos + size] = np.frombuffer(frames[i], np.uint8)
             places.append([i, pos, size])
             out[i] = b""
             pos += size
@@ -174,13 +156,12 @@ class Ring:
 
     def close(self) -> None:
         del self._cursors
-        self._loaned = None
         if self.map is not None:
             del self._bytes
         for path, m in [*self._retired, *([(self.path, self.map)] if self.path and self.map else []),
                         (self.control_path, self._control)]:
+            m.close()
             path.unlink(missing_ok=True)
-            _close(m)
         self._retired.clear()
         self.path, self.map = None, None
 
@@ -276,15 +257,11 @@ class Reader:
             cmap.close()
         self.cursors.clear()
         for m in self.maps.values():
-            _close(m)
+            try:
+                m.close()
+            except BufferError:
+                pass  # a lent view is still referenced: the map goes when the view does
         self.maps.clear()
-
-
-def _close(m: mmap.mmap) -> None:
-    try:
-        m.close()
-    except BufferError:
-        pass  # a lent or loaned array still points into it: the mapping goes when the array does
 
 
 def remove_leftovers(launch_prefix: str) -> int:

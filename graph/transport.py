@@ -31,7 +31,6 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
-import numpy as np
 import zmq
 
 from graph import shm
@@ -115,17 +114,6 @@ class Publisher:
                 return False
             for sock in self.sockets.values():
                 sock.poll(10, zmq.POLLIN)
-
-    def loan(self, shape: tuple[int, ...], dtype: Any) -> np.ndarray:
-        """A buffer for the next sample's (first) array: filled in place, it reaches the subscribers
-        without a copy on shared memory; elsewhere it is a plain new array."""
-        ring = self.ring
-        dt = np.dtype(dtype)
-        nbytes = int(np.prod(shape)) * dt.itemsize
-        if ring is None or nbytes < shm.MIN_BYTES:
-            return np.empty(shape, dt)
-        self._wait_until(lambda: ring.can_write(self.subscribers["reliable"]), eos=False, pause=True)
-        return ring.loan(nbytes).view(dt).reshape(shape)
 
     def publish(self, msg: Message, origin_ns: int = 0, live: bool = False) -> None:
         frames = encode(self.topic, msg, origin_ns, live)

@@ -34,15 +34,6 @@ def test_fake_camera_is_deterministic_and_knows_the_truth():
     assert not np.array_equal(synth(seed=6, realism=PRESETS["hard"]).read().image, synth(seed=5).read().image)
 
 
-@pytest.mark.parametrize("preset", ["plain", "hard"])
-def test_a_frame_drawn_into_a_given_buffer_is_the_same_frame(preset):
-    a, b = synth(realism=PRESETS[preset]), synth(realism=PRESETS[preset])
-    out = np.full((480, 640, 3), 7, np.uint8)
-    for _ in range(2):
-        fa, fb = a.read(), b.read(out)
-        assert fb.image is out and np.array_equal(fa.image, out)  # filled where asked, bit for bit
-
-
 def test_fabric_colours_sit_inside_the_seed_filters_with_margin():
     table = {f.colour: f for f in load_table("seed").filters}
     for colour, bgr in FABRIC_BGR.items():

@@ -219,25 +219,3 @@ def test_a_dead_lossless_reader_does_not_hold_the_writer_and_latest_readers_neve
         time.sleep(0.01)
     assert ring.can_write(0)  # its entry was freed
     pub.close(), sub.close()
-
-
-@pytest.mark.parametrize("delivery", ["reliable", "latest"])
-def test_a_loaned_buffer_filled_in_place_arrives_and_other_arrays_are_still_copied(endpoints, delivery):
-    pub, sub = pair(endpoints, delivery)
-    assert pub.ring is not None
-    got = []
-    for i in range(40):  # more than the ring's slots
-        buf = pub.loan((480, 640, 3), np.uint8)
-        buf[:] = i % 256
-        if i % 3 == 2:  # a loan not used: the message carries another array, which is copied as usual
-            msg = vga(i)
-        else:
-            msg = Image(header=Header(seq=i, stamp_ns=i), data=buf)
-        pub.publish(msg)
-        assert sub.socket.poll(2000)
-        for e in sub.receive():
-            data = e.message.data
-            want = 0 if i % 3 == 2 else i % 256
-            got.append(int(data[0, 0, 0]) == i % 256 and int(data[479, 639, 2]) == want)
-    assert got == [True] * 40
-    pub.close(), sub.close()

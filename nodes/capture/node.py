@@ -79,8 +79,7 @@ class CaptureNode(Node):
             delay = self.t0 + self.seq / self.source.fps - time.monotonic()
             if delay > 0:
                 time.sleep(delay)
-        # the frame is made straight into the message's shared-memory slot when the source can
-        frame = self.source.read(self.loan("image", self.shape) if self.shape is not None else None)
+        frame = self.source.read()
         if frame is None:
             if self.source.note:
                 self.log(self.source.note)

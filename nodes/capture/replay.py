@@ -4,8 +4,6 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import numpy as np
-
 from messages import GroundTruth, Image
 from nodes.capture.sources import Frame, Source, SourceError
 from nodes.record.mcap_io import LogError, read_all, read_log
@@ -33,7 +31,7 @@ class McapSource(Source):
                 return Frame(img.data, header=img.header, truth_msg=self.truths.get(img.header.seq))
         return None
 
-    def read(self, out: np.ndarray | None = None) -> Frame | None:
+    def read(self) -> Frame | None:
         if self._first is not None:
             frame, self._first = self._first, None
         else:

@@ -49,9 +49,7 @@ class Source:
     live: bool = False
     note: str = ""  # why the stream ended early, if it did
 
-    def read(self, out: np.ndarray | None = None) -> Frame | None:
-        """The next frame, or None at the end; `out` is a buffer of the last frame's size that the source
-        may fill (a loaned message) or ignore."""
+    def read(self) -> Frame | None:
         raise NotImplementedError
 
     def close(self) -> None:
@@ -67,8 +65,8 @@ class CameraSource(Source):
             raise SourceError(f"camera {index}: no such camera (check the device index, or use source:=VIDEO)")
         self.fps = self.cap.get(cv2.CAP_PROP_FPS) or 30.0
 
-    def read(self, out: np.ndarray | None = None) -> Frame | None:
-        ok, img = self.cap.read(out)
+    def read(self) -> Frame | None:
+        ok, img = self.cap.read()
         if not ok:
             self.note = f"camera stopped delivering after {self.frames_read} frames"
             return None
@@ -93,11 +91,11 @@ class VideoSource(Source):
         self.fps = fps if fps and 1 <= fps <= 1000 else 30.0
         self.expected = int(self.cap.get(cv2.CAP_PROP_FRAME_COUNT) or 0)
 
-    def read(self, out: np.ndarray | None = None) -> Frame | None:
+    def read(self) -> Frame | None:
         if self._first is not None:
             img, self._first = self._first, None
         else:
-            ok, img = self.cap.read(out)
+            ok, img = self.cap.read()
             if not ok:
                 if self.expected and self.frames_read < self.expected - 1:
                     self.note = f"{self.path}: truncated or corrupt after {self.frames_read} of {self.expected} frames"
@@ -121,7 +119,7 @@ class FolderSource(Source):
         self.files = files
         self.fps = fps
 
-    def read(self, out: np.ndarray | None = None) -> Frame | None:
+    def read(self) -> Frame | None:
         if self.frames_read >= len(self.files):
             return None
         path = self.files[self.frames_read]
@@ -145,12 +143,12 @@ class SyntheticSource(Source):
         self.fps = fps
         self.length = round(self.motion.duration * fps) if self.motion.duration else None
 
-    def read(self, out: np.ndarray | None = None) -> Frame | None:
+    def read(self) -> Frame | None:
         i = self.frames_read
         if self.length is not None and i >= self.length:
             return None
         pose = self.motion.pose(i / self.fps)
-        img, occluded, segs = self.renderer.draw(pose, i, out)
+        img, occluded, segs = self.renderer.draw(pose, i)
         absd = {n: s.abs_deg for n, s in segs.items()}
         truth = Truth(absd, relative_from_absolute(self.body, absd), segs[self.body.root].joint, occluded,
                       {n: (s.joint, s.end) for n, s in segs.items()})

@@ -138,17 +138,10 @@ class ActorRenderer:
         root = ((pose.root[0] - x0) * self.scale + self.width / 2, (pose.root[1] - y0) * self.scale + y0 * self.scale)
         return forward_kinematics(self.body, rel, root, self.scale, factor)
 
-    def draw(self, pose: Pose, frame: int, out: np.ndarray | None = None
-             ) -> tuple[np.ndarray, list[str], dict[str, Segment]]:
-        """The frame (drawn into `out` when given: a loaned message buffer), the occluded members and
-        every member's segment."""
+    def draw(self, pose: Pose, frame: int) -> tuple[np.ndarray, list[str], dict[str, Segment]]:
         r = self.realism
         rng = np.random.default_rng((self.seed, frame))
-        if out is not None and out.shape == self.background.shape and out.dtype == self.background.dtype:
-            img = out
-            np.copyto(img, self.background)
-        else:
-            img = self.background.copy()
+        img = self.background.copy()
         for centre, radius, colour in self._spurious:
             cv2.circle(img, centre, radius, colour, -1, cv2.LINE_AA)
         segs = self.segments(pose, frame)
@@ -178,11 +171,8 @@ class ActorRenderer:
             start = MARKER_SPAN[1] - r.occlusion * (MARKER_SPAN[1] - MARKER_SPAN[0]) - (0.05 if r.occlusion >= 1 else 0)
             cv2.fillConvexPoly(img, np.round(_quad(seg, start, 1.1, 60 * self.scale)).astype(np.int32), (90, 96, 100))
             occluded.append(OCCLUDED_MEMBER)
-        done = self._camera(img, frame, rng)
-        if done is not img and img is out:
-            np.copyto(img, done)  # blur and noise made a new array; the frame still lands where it was asked
-            done = img
-        return done, occluded, segs
+        img = self._camera(img, frame, rng)
+        return img, occluded, segs
 
     def _fabric(self, img: np.ndarray, poly: np.ndarray, bgr: tuple[int, int, int], rng: np.random.Generator) -> None:
         pts = np.round(poly * 16).astype(np.int32)
