@@ -4,9 +4,9 @@ Every output binds two XPUB sockets, one per delivery mode, so that a lossy
 live viewer and a lossless recorder can watch the same topic without one
 imposing its policy on the other:
 
-* `reliable`: XPUB_NODROP. When a subscriber's queue is full the send is
-  retried until it fits (back-pressure), so nothing is dropped and order is
-  kept.
+* `reliable`: XPUB_NODROP. When a subscriber's queue is full the send waits
+  inside ZeroMQ until it fits (back-pressure, woken by the reader, not by
+  polling), so nothing is dropped and order is kept.
 * `latest`: the publisher never waits (a full queue drops), and each read
   drains everything that has arrived and keeps only the newest sample, so a
   busy node never works on a stale frame. Both sockets send the same frames
@@ -15,7 +15,8 @@ imposing its policy on the other:
   0.45 ms per VGA hop.)
 
 On ipc, big array buffers go through shared memory (graph/shm.py), not
-through the sockets.
+through the sockets; a lossless reader's cursor there is a second
+back-pressure, and a `borrow`ing subscriber reads the buffers in place.
 
 A subscriber has one socket per publisher, so end-of-stream markers from
 different publishers can never overwrite each other.
