@@ -270,9 +270,10 @@ def bench_pipeline() -> None:
     rounds = []
     for r in range(5):
         graph = _launch(["render:=false", "evaluate:=false", f"frames:={n}"], tmp / f"a{r}")  # the four alone
-        rounds.append((graph["nodes"]["skeleton"]["fps"], _single_process(n), graph))
+        warm: dict[str, float] = {}
+        rounds.append((graph["nodes"]["skeleton"]["fps"], _single_process(n, stages=warm), graph, warm))
     rounds.sort(key=lambda x: x[0] / x[1])
-    rate, single, graph = rounds[2]  # the median round
+    rate, single, graph, warm = rounds[len(rounds) // 2]  # the median round
     full = _launch([f"frames:={n}", "record:=true"], tmp / "b")
     live = _launch(["realtime:=true", "frames:=300"], tmp / "c")
     rows = [
@@ -284,12 +285,10 @@ def bench_pipeline() -> None:
            "(targets >= 250, >= 1.5x single, >= 90)", ["run", "frames/s", "wall s"], rows)
     render = full["nodes"]["render"]
     print(f"graph / single process = {rate / single:.2f}x (the five rounds: "
-          f"{', '.join(f'{g:.0f}/{s_:.0f} = {g / s_:.2f}x' for g, s_, _ in rounds)}); with render on, the render "
+          f"{', '.join(f'{g:.0f}/{s_:.0f} = {g / s_:.2f}x' for g, s_, _, _ in rounds)}); with render on, the render "
           f"node drew {render['fps'] * n / max(render['frames_in'], 1):.0f} frames/s (lossless: the graph runs "
           "at its pace)")
     cpu = {k: v["cpu_ms_per_frame"] or 0.0 for k, v in graph["nodes"].items()}
-    warm: dict[str, float] = {}
-    _single_process(150, stages=warm)
     alone = {k: warm[k] for k in ("capture", "segment + components", "skeleton")}
     print(f"CPU per frame, graph (all threads of each process): {sum(cpu.values()):.2f} ms "
           f"({', '.join(f'{k} {v:.2f}' for k, v in cpu.items())}); the same cores alone: "

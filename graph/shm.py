@@ -112,13 +112,13 @@ class Ring:
         """Whether the next sample's slot is free: `readers` lossless readers have registered and every
         registered cursor has passed the sample that slot holds now."""
         oldest = self.written + 1 - SLOTS  # the generation the next write overwrites
-        if oldest <= self._passed and self._registered >= readers:
-            return True  # cursors only move forward: what they had all passed, they still have
+        if oldest <= 0 or (oldest <= self._passed and self._registered >= readers):
+            return True  # a slot never used; or cursors only move forward: what they had all passed, they still have
         cursors = self._cursors.copy()
         active = cursors[:, 0] != 0
         self._registered = int(active.sum())
         self._passed = int(cursors[active, 1].min()) if self._registered else 1 << 62
-        if oldest <= 0 or (oldest <= self._passed and self._registered >= readers):
+        if oldest <= self._passed and self._registered >= readers:
             return True
         now = time.monotonic()
         if now >= self._next_dead_check:
@@ -128,10 +128,10 @@ class Ring:
                     self._cursors[i, 0] = 0  # a reader killed before it could leave
         return False
 
-    def put(self, frames: list[Any]) -> list[Any]:
-        """The frames to send: the big buffers moved into the next slot (call once `can_write`), a
-        descriptor frame appended."""
-        big = self.big_buffers(frames)
+    def put(self, frames: list[Any], big: list[int] | None = None) -> list[Any]:
+        """The frames to send: the big buffers (`big_buffers`, unless the caller has them) moved into the
+        next slot (call once `can_write`), a descriptor frame appended."""
+        big = self.big_buffers(frames) if big is None else big
         if not big:
             return frames
         sizes = [memoryview(frames[i]).nbytes for i in big]

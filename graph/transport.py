@@ -119,9 +119,10 @@ class Publisher:
     def publish(self, msg: Message, origin_ns: int = 0, live: bool = False) -> None:
         frames = encode(self.topic, msg, origin_ns, live)
         ring = self.ring
-        if ring is not None and ring.big_buffers(frames):
+        big = ring.big_buffers(frames) if ring is not None else []
+        if ring is not None and big:
             self._wait_until(lambda: ring.can_write(self.subscribers["reliable"]), eos=False, pause=True)
-            frames = ring.put(frames)
+            frames = ring.put(frames, big)
         self._send(frames)
         self.sent += 1
 
