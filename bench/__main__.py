@@ -9,6 +9,7 @@ from __future__ import annotations
 import json
 import multiprocessing as mp
 import resource
+import shutil
 import subprocess
 import sys
 import tempfile
@@ -220,16 +221,18 @@ def _launch(args: list[str], out: Path) -> dict:
 def _single_process(frames: int, width: int = 640, height: int = 480, body_name: str = "full_body",
                     spurious: int = 0, stages: dict[str, float] | None = None,
                     pace_s: float = 0.0) -> float:
-    """Frames/s of capture -> segment -> components -> skeleton run one after another in this process;
+    """Frames/s of capture -> segment -> components -> skeleton (solve, relative angles, motion.csv and
+    motion.bvh: the skeleton node's work) run one after another in this process;
     `stages` (if given) gets ms per frame of each stage and the markers found per frame; with `pace_s`
     each frame waits that long first (as a live camera makes it), and `stages` also gets the p50/p99 of
     segment -> skeleton per frame: what one process with no messaging at all takes per live frame."""
-    from body.model import load_body
+    from body.model import load_body, relative_from_absolute
     from nodes.capture.sources import SyntheticSource
     from nodes.capture.synthetic import PRESETS
     from nodes.components.core import extract_markers
     from nodes.segment.core import LabelLut, load_table
     from nodes.skeleton.core import SkeletonSolver
+    from nodes.skeleton.export import MotionFiles
 
     cv2.setNumThreads(1)
     body, table = load_body(body_name), load_table("seed")
@@ -237,6 +240,7 @@ def _single_process(frames: int, width: int = 640, height: int = 480, body_name:
     keep = {c: n + 1 + spurious for c, n in body.marker_counts().items()}
     realism = PRESETS["plain"].model_copy(update={"spurious": spurious})
     src = SyntheticSource(body, "wave", 30, width, height, realism, 0)
+    files = MotionFiles(Path(tempfile.mkdtemp(prefix="emc-single-")), body)
     spent = {"capture": 0.0, "segment + components": 0.0, "skeleton": 0.0, "markers": 0.0}
     chain: list[float] = []
     t0 = time.perf_counter()
@@ -248,7 +252,8 @@ def _single_process(frames: int, width: int = 640, height: int = 480, body_name:
         t1 = time.perf_counter()
         boxes = extract_markers(lut(f.image), table.colours, keep, 40)
         t2 = time.perf_counter()
-        solver.solve(boxes, int(i * 1e9 / 30))
+        sol = solver.solve(boxes, int(i * 1e9 / 30))
+        files.write(i, int(i * 1e9 / 30), 30.0, height, sol, relative_from_absolute(body, sol.abs_deg))
         t3 = time.perf_counter()
         spent["capture"] += t1 - t
         spent["segment + components"] += t2 - t1
@@ -256,6 +261,8 @@ def _single_process(frames: int, width: int = 640, height: int = 480, body_name:
         spent["markers"] += len(boxes) * 1e-3
         chain.append((t3 - t1) * 1e3)
     rate = frames / (time.perf_counter() - t0)
+    files.close()
+    shutil.rmtree(files.out)
     if stages is not None:
         stages.update({k: v / frames * 1e3 for k, v in spent.items()})
         stages["chain_p50"], stages["chain_p99"] = (float(x) for x in np.percentile(chain, [50, 99]))

@@ -24,36 +24,42 @@ launch:
   - arg: {name: body, default: full_body, description: "body model: full_body, upper_body, or a YAML file"}
   - node:
       name: capture
+      scheduling: $(if $(var realtime) normal batch)
       module: nodes.capture
       required: true
       params: {source: $(var source), realtime: $(var realtime), frames: $(var frames), motion: $(var motion),
                preset: $(var preset), body: $(var body)}
   - node:
       name: segment
+      scheduling: $(if $(var realtime) normal batch)
       module: nodes.segment
       required: true
       delivery: $(if $(var realtime) latest reliable)
       params: {filters: $(var filters)}
   - node:
       name: components
+      scheduling: $(if $(var realtime) normal batch)
       module: nodes.components
       required: true
       delivery: $(if $(var realtime) latest reliable)
       params: {body: $(var body), spare: 1}
   - node:
       name: skeleton
+      scheduling: $(if $(var realtime) normal batch)
       module: nodes.skeleton
       required: true
       delivery: $(if $(var realtime) latest reliable)
       params: {body: $(var body), out: $(var out)}
   - node:
       name: evaluate
+      scheduling: $(if $(var realtime) normal batch)
       module: nodes.skeleton.evaluator
       if: $(var evaluate)
       nice: 5  # off the latency path: yields the CPU to capture -> skeleton
       params: {body: $(var body)}
   - node:
       name: render
+      scheduling: $(if $(var realtime) normal batch)
       module: nodes.render
       if: $(var render)
       nice: 10  # the heaviest node, off the pose latency path
@@ -61,6 +67,7 @@ launch:
       params: {body: $(var body), out: $(var out), preview: $(var preview)}
   - node:
       name: record
+      scheduling: $(if $(var realtime) normal batch)
       module: nodes.record
       if: $(var record)
       nice: 5

@@ -14,6 +14,7 @@ Format (modelled on ROS 2's YAML launch files):
           required: true
           respawn: false
           nice: 0                      # 1-19: yields the CPU to the nodes on the latency path
+          scheduling: normal           # or batch: for lossless runs, where every core is busy
           if: $(var capture)           # or unless:
       - include: {file: other.yaml, args: {x: "1"}}
       - group: {if: $(var record), launch: [...]}
@@ -77,6 +78,9 @@ class NodeSpec(Conditional):
     max_respawns: int = Field(3, ge=0)
     required: bool = False
     nice: int = Field(0, ge=0, le=19)  # CPU priority below the default: for nodes off the latency path
+    # Linux policy; batch: a woken process does not preempt a running one, so when every core is busy (a
+    # lossless run) each handler finishes its sample before the next process gets the core
+    scheduling: Literal["normal", "batch"] = "normal"
 
 
 class IncludeSpec(Conditional):

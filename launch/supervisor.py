@@ -29,13 +29,18 @@ from launch.plan import Plan, PlannedNode
 READY_TIMEOUT_S = 60.0
 
 
-def _child_setup(nice: int) -> Callable[[], None]:
+POLICIES = {"normal": os.SCHED_OTHER, "batch": os.SCHED_BATCH}
+
+
+def _child_setup(nice: int, scheduling: str) -> Callable[[], None]:
     def setup() -> None:  # in the child, before exec
         import ctypes
 
         ctypes.CDLL("libc.so.6").prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG: die with the launcher
         if nice:
             os.nice(nice)
+        if scheduling != "normal":
+            os.sched_setscheduler(0, POLICIES[scheduling], os.sched_param(0))
 
     return setup
 
@@ -114,7 +119,7 @@ class Supervisor:
         child.proc = subprocess.Popen(
             [sys.executable, "-u", "-m", "graph.run", str(child.config_path)],
             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
-            env=env, preexec_fn=_child_setup(child.spec.nice), process_group=0,
+            env=env, preexec_fn=_child_setup(child.spec.nice, child.spec.scheduling), process_group=0,
         )
         child.ready = False
         child.exit_code = None

@@ -134,18 +134,20 @@ def test_node_input_error_exits_2_with_one_line(tmp_path):
     assert "Traceback" not in r.stdout + r.stderr
 
 
-def test_nice_lowers_a_nodes_cpu_priority(tmp_path):
+def test_nice_and_scheduling_policy_apply_per_node(tmp_path):
     f = chain(tmp_path, count=100000, rate=100.0).read_text().replace(
-        "module: tests.nodes.relay", "module: tests.nodes.relay, nice: 7")
+        "module: tests.nodes.relay", "module: tests.nodes.relay, nice: 7, scheduling: batch")
     (tmp_path / "nice.yaml").write_text(f)
     proc = _start([str(tmp_path / "nice.yaml")], tmp_path)
     try:
         _wait_started(proc, str(tmp_path))
-        nices = {}
+        nices, policies = {}, {}
         for pid in graph_processes(str(tmp_path)):
-            cmd = open(f"/proc/{pid}/cmdline").read()
-            nices[cmd.rsplit("/", 1)[-1].split(".json")[0]] = int(open(f"/proc/{pid}/stat").read().rsplit(")", 1)[1].split()[16])
+            name = open(f"/proc/{pid}/cmdline").read().rsplit("/", 1)[-1].split(".json")[0]
+            nices[name] = int(open(f"/proc/{pid}/stat").read().rsplit(")", 1)[1].split()[16])
+            policies[name] = os.sched_getscheduler(pid)
         assert nices == {"ticker": 0, "relay": 7, "sink": 0}, nices
+        assert policies == {"ticker": os.SCHED_OTHER, "relay": os.SCHED_BATCH, "sink": os.SCHED_OTHER}, policies
     finally:
         proc.send_signal(signal.SIGINT)
         proc.communicate(timeout=20)

@@ -10,12 +10,11 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from body.bvh import BvhWriter
 from body.model import BodyError, load_body, relative_from_absolute
-from body.motion_csv import MotionCsvWriter
 from graph import Node, NodeError, NodeParams, Port
 from messages import BodyPose, MarkerSet, MemberPose
 from nodes.skeleton.core import SkeletonSolver
+from nodes.skeleton.export import MotionFiles
 
 
 class SkeletonParams(NodeParams):
@@ -39,19 +38,7 @@ class SkeletonNode(Node):
         except BodyError as exc:
             raise NodeError(str(exc)) from None
         self.solver = SkeletonSolver(self.body, p.min_cutoff, p.beta, p.d_cutoff, p.smoothing)
-        self.csv: MotionCsvWriter | None = None
-        self.bvh: BvhWriter | None = None
-        self.first_stamp: int | None = None
-        self.last_stamp = 0
-
-    def _open_outputs(self, msg: MarkerSet, fps: float) -> None:
-        out = Path(self.params.out)
-        try:
-            out.mkdir(parents=True, exist_ok=True)
-            self.csv = MotionCsvWriter(out / "motion.csv", self.body, flush_every=max(1, int(fps)))
-            self.bvh = BvhWriter(out / "motion.bvh", self.body, 1.0 / fps, msg.height)
-        except OSError as exc:
-            raise NodeError(f"skeleton: cannot write into {out}: {exc.strerror}") from None
+        self.files = MotionFiles(Path(p.out), self.body) if p.out else None
 
     def on_markers(self, msg: MarkerSet) -> None:
         sol = self.solver.solve(msg.boxes, msg.header.stamp_ns)
@@ -63,20 +50,13 @@ class SkeletonNode(Node):
             for n in self.body.members
         ]
         self.publish("pose", BodyPose(header=msg.header, root=sol.root, members=members))
-        if self.first_stamp is None:
-            self.first_stamp = msg.header.stamp_ns
-        if self.params.out:
-            if self.csv is None:
-                self._open_outputs(msg, msg.fps)
-            t = (msg.header.stamp_ns - self.first_stamp) / 1e9
-            self.csv.write(msg.header.seq, t, sol.root, sol.abs_deg, rel, sol.conf)
-            self.bvh.write(sol.root, rel)
-            if self.bvh.frames % self.csv.flush_every == 0:
-                self.bvh.flush()
+        if self.files is not None:
+            try:
+                self.files.write(msg.header.seq, msg.header.stamp_ns, msg.fps, msg.height, sol, rel)
+            except OSError as exc:
+                raise NodeError(f"skeleton: cannot write into {self.params.out}: {exc.strerror}") from None
 
     def on_end(self) -> None:
-        for w in (self.csv, self.bvh):
-            if w is not None:
-                w.close()
-        if self.csv is not None:
-            self.log(f"wrote {self.csv.rows} frames to {self.params.out}/motion.csv and motion.bvh")
+        if self.files is not None and self.files.rows:
+            self.files.close()
+            self.log(f"wrote {self.files.rows} frames to {self.params.out}/motion.csv and motion.bvh")

@@ -1,0 +1,49 @@
+"""motion.csv and motion.bvh, written as the poses are solved.
+
+Part of the skeleton's work (DESIGN.md's outputs), so it lives beside the
+solver: the node and the bench's single-process loop write the same files
+through this one class.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from body.bvh import BvhWriter
+from body.model import BodyModel
+from body.motion_csv import MotionCsvWriter
+from nodes.skeleton.core import Solution
+
+
+class MotionFiles:
+    """Opened on the first pose (its frame rate and image height fix the BVH header); flushed once a second
+    of motion, so a killed run leaves whole rows behind."""
+
+    def __init__(self, out: Path, body: BodyModel) -> None:
+        self.out = out
+        self.body = body
+        self.csv: MotionCsvWriter | None = None
+        self.bvh: BvhWriter | None = None
+        self.first_stamp = 0
+
+    def write(self, seq: int, stamp_ns: int, fps: float, height: int, sol: Solution,
+              rel: dict[str, float | None]) -> None:
+        """Raises OSError when the folder cannot be written."""
+        if self.csv is None or self.bvh is None:
+            self.out.mkdir(parents=True, exist_ok=True)
+            self.csv = MotionCsvWriter(self.out / "motion.csv", self.body, flush_every=max(1, int(fps)))
+            self.bvh = BvhWriter(self.out / "motion.bvh", self.body, 1.0 / fps, height)
+            self.first_stamp = stamp_ns
+        self.csv.write(seq, (stamp_ns - self.first_stamp) / 1e9, sol.root, sol.abs_deg, rel, sol.conf)
+        self.bvh.write(sol.root, rel)
+        if self.bvh.frames % self.csv.flush_every == 0:
+            self.bvh.flush()
+
+    @property
+    def rows(self) -> int:
+        return self.csv.rows if self.csv is not None else 0
+
+    def close(self) -> None:
+        for w in (self.csv, self.bvh):
+            if w is not None:
+                w.close()
