@@ -45,6 +45,7 @@ class BvhWriter:
         self._frames_pos = self.fh.tell() - FRAMES_FIELD - 1
         self.fh.write(f"Frame Time: {frame_time:.9f}\n")
         self.fh.flush()
+        self._channels = self._order()  # the members in the hierarchy's order, once: write() runs per frame
 
     def _joint(self, name: str, depth: int, lines: list[str], root: bool = False) -> None:
         pad = "  " * depth
@@ -64,7 +65,7 @@ class BvhWriter:
 
     def write(self, root: tuple[float, float], rel: dict[str, float | None]) -> None:
         vals = [root[0], self.height - root[1], 0.0]
-        for name in self._order():
+        for name in self._channels:
             r = rel.get(name)
             vals += [r if r is not None else self.body.members[name].angle, 0.0, 0.0]
         self.fh.write(" ".join(f"{v:.6f}" for v in vals) + "\n")

@@ -107,7 +107,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--graph", choices=["mermaid"], help="print the graph as Mermaid text and exit")
     parser.add_argument("--quiet", action="store_true", help="do not echo node output (it is still logged)")
     parser.add_argument("--log-dir", type=Path, default=None, help="node logs (default runs/logs/<stamp>)")
-    ns = parser.parse_args(argv)
+    ns = parser.parse_intermixed_args(argv)  # options may come between the arguments
     files, values = _split_args(ns.items)
     if len(files) != 1:
         parser.print_usage(sys.stderr)

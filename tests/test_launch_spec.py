@@ -130,6 +130,8 @@ def test_cli_show_args_and_print(tmp_path):
     assert r.returncode == 0 and "count" in r.stdout and "how many" in r.stdout
     r = launch("--print", str(f), "count:=4")
     assert r.returncode == 0 and "param count = 4" in r.stdout
+    r = launch(str(f), "--print", "count:=5")  # options between the arguments, as users type them
+    assert r.returncode == 0 and "param count = 5" in r.stdout, r.stderr
     assert "ticker" in r.stdout and "/test/frames" in r.stdout
 
 

@@ -70,9 +70,11 @@ def create_context():
 
 
 def _ortho(width: float, height: float) -> np.ndarray:
+    """World pixels to clip space, upside down: OpenGL reads rows bottom first, so the framebuffer's first
+    row must be the image's top one (a flipped copy after every read cost 0.1 ms)."""
     m = np.eye(4, dtype=np.float32)
-    m[0, 0], m[1, 1], m[2, 2] = 2 / width, 2 / height, -1 / 1000
-    m[0, 3], m[1, 3] = -1, -1
+    m[0, 0], m[1, 1], m[2, 2] = 2 / width, -2 / height, -1 / 1000
+    m[0, 3], m[1, 3] = -1, 1
     return m
 
 
@@ -107,6 +109,7 @@ class CharacterRenderer:
         self.fbo = self.ctx.simple_framebuffer((width, height), samples=samples)
         self.resolve = self.ctx.simple_framebuffer((width, height)) if samples else self.fbo
         self.identity = np.eye(4, dtype=np.float32).tobytes()
+        self._rgba = np.empty((height, width, 4), np.uint8)
 
     def segments_from_pose(self, pose: BodyPose, frame_size: tuple[int, int] | None = None
                            ) -> dict[str, tuple[tuple[float, float], float]]:
@@ -141,9 +144,9 @@ class CharacterRenderer:
             vao.render()
         if self.resolve is not self.fbo:
             self.ctx.copy_framebuffer(self.resolve, self.fbo)
-        raw = self.resolve.read(components=3, alignment=1)
-        rgb = np.frombuffer(raw, np.uint8).reshape(self.height, self.width, 3)
-        return cv2.cvtColor(rgb[::-1], cv2.COLOR_RGB2BGR)
+        # RGBA is the framebuffer's own layout: Mesa copies it out 4-5x quicker than it packs RGB
+        self.resolve.read_into(self._rgba, components=4)
+        return cv2.cvtColor(self._rgba, cv2.COLOR_RGBA2BGR)
 
     def rest_segments(self) -> dict[str, tuple[tuple[float, float], float]]:
         fk = forward_kinematics(self.body, {})
