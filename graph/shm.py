@@ -21,10 +21,14 @@ Two rules keep readers safe without any lock on the data path:
   credit-based flow control: the bound no longer depends on how many
   descriptors the sockets' queues and kernel buffers happen to hold, so
   descriptors stay small (one socket write each) and the ring stays short.
+  A writer out of credit sleeps on a FIFO beside the ring that lossless
+  readers write a byte to after each move of their cursor: it wakes when a
+  slot frees, not by polling (a sleep loop cost the fake camera 0.5 ms of
+  CPU a frame while the renderer held the graph back).
 
 Files are named `<prefix>.<writer pid>.<ring>.<n>` (n = 0: the control file
-of reader cursors; 1, 2, ...: data, a new file when a sample outgrows the
-slots); the prefix comes from the launcher (EMC_SHM_PREFIX), which removes
+of reader cursors; w: the credit FIFO; 1, 2, ...: data, a new file when a
+sample outgrows the slots); the prefix comes from the launcher (EMC_SHM_PREFIX), which removes
 what a killed node leaves behind, and at start what any dead writer left (a
 launcher killed with SIGKILL).
 """
@@ -35,6 +39,7 @@ import fcntl
 import json
 import mmap
 import os
+import select
 import struct
 import time
 from pathlib import Path
@@ -46,7 +51,7 @@ SHM_DIR = Path("/dev/shm")
 MIN_BYTES = 64 * 1024  # smaller buffers ride in the message: copying them twice costs more than it saves
 SLOTS = 16  # samples a lossless reader may fall behind before the writer waits for it
 READERS = 64  # cursor entries in a control file
-MAGIC = b"EMCSHM2"
+MAGIC = b"EMCSHM3"
 _HEADER = struct.Struct("<Q")  # a slot's generation: 0 while being written
 _CURSOR = struct.Struct("<QQ")  # a reader's pid (0 = free entry) and the last generation it copied out
 _LENGTH = struct.Struct("<I")  # of a descriptor's JSON
@@ -60,6 +65,11 @@ def available() -> bool:
 def used_on(endpoint: str) -> bool:
     """Whether big buffers on this endpoint go through shared memory (both ends ask the same question)."""
     return endpoint.startswith("ipc://") and available()
+
+
+def _credit_path(control: str) -> Path:
+    """The credit FIFO beside a control file `<stem>.0`."""
+    return SHM_DIR / f"{control.rsplit('.', 1)[0]}.w"
 
 
 def prefix() -> str:
@@ -89,6 +99,10 @@ class Ring:
         self.control_path = SHM_DIR / f"{self._stem}.0"
         self._control = _create(self.control_path, READERS * _CURSOR.size)
         self._cursors = np.frombuffer(self._control, np.uint64).reshape(READERS, 2)
+        self.credit_path = _credit_path(self.control_path.name)
+        os.mkfifo(self.credit_path, 0o600)
+        self._credit = os.open(self.credit_path, os.O_RDONLY | os.O_NONBLOCK)
+        self._credit_hold = os.open(self.credit_path, os.O_WRONLY | os.O_NONBLOCK)  # no reader open: no EOF
         self._next_dead_check = 0.0
         self._registered = 0
         self._passed = 0  # the oldest generation every registered reader had copied out at the last look
@@ -128,6 +142,18 @@ class Ring:
                     self._cursors[i, 0] = 0  # a reader killed before it could leave
         return False
 
+    def wait_for_credit(self, readers: int, timeout_s: float) -> bool:
+        """`can_write`, sleeping up to `timeout_s` for a reader to move its cursor if not yet."""
+        try:
+            while os.read(self._credit, 4096):  # what readers said before this look is in the look
+                pass
+        except BlockingIOError:
+            pass
+        if self.can_write(readers):
+            return True
+        select.select([self._credit], [], [], timeout_s)
+        return self.can_write(readers)
+
     def put(self, frames: list[Any], big: list[int] | None = None) -> list[Any]:
         """The frames to send: the big buffers (`big_buffers`, unless the caller has them) moved into the
         next slot (call once `can_write`), a descriptor frame appended."""
@@ -162,6 +188,9 @@ class Ring:
                         (self.control_path, self._control)]:
             m.close()
             path.unlink(missing_ok=True)
+        os.close(self._credit)
+        os.close(self._credit_hold)
+        self.credit_path.unlink(missing_ok=True)
         self._retired.clear()
         self.path, self.map = None, None
 
@@ -172,8 +201,9 @@ class Reader:
 
     def __init__(self, lossless: bool = False) -> None:
         self.lossless = lossless
+        self._pid = os.getpid()
         self.maps: dict[str, mmap.mmap] = {}
-        self.cursors: dict[str, tuple[mmap.mmap, int]] = {}  # control file -> (its map, our entry)
+        self.cursors: dict[str, tuple[mmap.mmap, int, int]] = {}  # control file -> (its map, our entry, credit fd)
 
     @staticmethod
     def carries(frames: list[Any]) -> bool:
@@ -207,8 +237,13 @@ class Reader:
         if _HEADER.unpack_from(m, head)[0] != gen:
             return None  # overwritten while we copied
         if self.lossless:
-            cmap, entry = self.cursors[control]
-            _CURSOR.pack_into(cmap, entry * _CURSOR.size, os.getpid(), gen - 1 if lend else gen)
+            cmap, entry, credit = self.cursors[control]
+            _CURSOR.pack_into(cmap, entry * _CURSOR.size, self._pid, gen - 1 if lend else gen)
+            if credit >= 0:
+                try:
+                    os.write(credit, b"\x01")  # wakes a writer waiting for this slot
+                except OSError:
+                    pass  # full (the writer is not waiting, so it will look anyway), or the writer is gone
         return out
 
     def _map(self, name: str) -> mmap.mmap | None:
@@ -233,8 +268,12 @@ class Reader:
                 pid, _ = _CURSOR.unpack_from(cmap, entry * _CURSOR.size)
                 if pid == 0 or not _alive(pid):
                     _CURSOR.pack_into(cmap, entry * _CURSOR.size, 0, last_read)  # the cursor before the pid:
-                    _CURSOR.pack_into(cmap, entry * _CURSOR.size, os.getpid(), last_read)  # never seen unset
-                    self.cursors[control] = (cmap, entry)
+                    _CURSOR.pack_into(cmap, entry * _CURSOR.size, self._pid, last_read)  # never seen unset
+                    try:
+                        credit = os.open(_credit_path(control), os.O_WRONLY | os.O_NONBLOCK)
+                    except OSError:
+                        credit = -1  # the writer has gone meanwhile
+                    self.cursors[control] = (cmap, entry, credit)
                     return True
             cmap.close()
             raise ValueError(f"shared-memory ring {control!r} has {READERS} lossless readers already")
@@ -252,9 +291,11 @@ class Reader:
             return -1
 
     def close(self) -> None:
-        for cmap, entry in self.cursors.values():
+        for cmap, entry, credit in self.cursors.values():
             _CURSOR.pack_into(cmap, entry * _CURSOR.size, 0, 0)
             cmap.close()
+            if credit >= 0:
+                os.close(credit)
         self.cursors.clear()
         for m in self.maps.values():
             try:

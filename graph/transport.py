@@ -41,6 +41,7 @@ DELIVERIES = ("reliable", "latest")
 RELIABLE_HWM = 16
 LATEST_HWM = 100  # deep enough that a burst reaches the subscriber, which keeps only its newest
 SEND_WAIT_MS = 20  # a blocked lossless send wakes this often to see whether the node must stop
+CREDIT_WAIT_S = 0.01  # likewise a writer waiting for a free slot, and to see subscribers come and go
 
 
 class Stopped(Exception):
@@ -59,7 +60,6 @@ class Publisher:
     waited_s: float = 0.0
     ring: shm.Ring | None = None
     _next_poll: float = 0.0
-    _last_wait: float = 40e-6
 
     def __post_init__(self) -> None:
         if all(shm.used_on(ep) for ep in self.endpoints.values()):
@@ -121,7 +121,7 @@ class Publisher:
         ring = self.ring
         big = ring.big_buffers(frames) if ring is not None else []
         if ring is not None and big:
-            self._wait_until(lambda: ring.can_write(self.subscribers["reliable"]), eos=False, pause=True)
+            self._wait_until(lambda: ring.wait_for_credit(self.subscribers["reliable"], CREDIT_WAIT_S), eos=False)
             frames = ring.put(frames, big)
         self._send(frames)
         self.sent += 1
@@ -148,28 +148,21 @@ class Publisher:
                 if self.subscribers["latest"]:
                     sock.send_multipart(frames, copy=False, flags=zmq.NOBLOCK)  # drops when full, never waits
                 continue
-            self._wait_until(lambda sock=sock: _sent(sock, frames), eos, pause=False)
+            self._wait_until(lambda sock=sock: _sent(sock, frames), eos)
 
-    def _wait_until(self, done: Callable[[], bool], eos: bool, pause: bool) -> None:
-        """Back-pressure: retry `done` until it succeeds (time counted in waited_s), with a pause between
-        tries unless `done` waits itself; Stopped when the node is asked to stop and the wait is hopeless.
-        The first pause is half the last wait: the reader's pace decides, not a fixed 20 us spin."""
+    def _wait_until(self, done: Callable[[], bool], eos: bool) -> None:
+        """Back-pressure: retry `done`, which itself waits a while for the reader, until it succeeds (time
+        counted in waited_s); Stopped when the node is asked to stop and the wait is hopeless."""
         if done():
             return
         started = time.perf_counter()
-        delay = self._last_wait / 2
         while True:
             if self.should_stop() and (eos or time.perf_counter() - started > 2.0):
                 raise Stopped from None
-            if pause:
-                time.sleep(delay)
-                delay = min(delay * 2, 1e-3)
             self._poll_now_and_then()  # subscribers that left no longer hold us back
             if done():
                 break
-        waited = time.perf_counter() - started
-        self.waited_s += waited
-        self._last_wait = min(max(waited, 40e-6), 2e-3)
+        self.waited_s += time.perf_counter() - started
 
     def close(self) -> None:
         for sock in self.sockets.values():

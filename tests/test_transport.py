@@ -199,6 +199,29 @@ def test_a_borrowed_frame_is_a_read_only_view_and_holds_its_slot(endpoints):
     pub.close(), sub.close()
 
 
+def test_a_writer_out_of_credit_wakes_when_the_reader_moves_on(endpoints):
+    import threading
+
+    from graph import shm
+
+    pub, sub = pair(endpoints, "reliable")
+    ring = pub.ring
+    assert ring is not None
+    for i in range(shm.SLOTS):
+        pub.publish(vga(i))
+    assert sub.socket.poll(2000) and sub.receive()  # registers the reader's cursor: seq 0 read
+    pub.publish(vga(shm.SLOTS))  # reuses slot 0, which the reader has passed
+    assert not ring.wait_for_credit(1, 0.0)  # slot 1 is still unread
+    reader = threading.Timer(0.2, lambda: sub.receive())
+    t0 = time.monotonic()
+    reader.start()
+    assert ring.wait_for_credit(1, 5.0)
+    waited = time.monotonic() - t0
+    assert 0.15 < waited < 1.0, waited  # woken by the read, long before the timeout
+    reader.join()
+    pub.close(), sub.close()
+
+
 def test_a_dead_lossless_reader_does_not_hold_the_writer_and_latest_readers_never_do(endpoints):
     import struct
 
