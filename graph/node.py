@@ -104,6 +104,10 @@ class Node:
     def on_end(self) -> None:
         """All inputs ended (or the node was stopped): flush and close outputs."""
 
+    def before_stats(self) -> None:
+        """Just before each `/stats` message (once a second, and the final one): the place for figures too
+        costly to recompute per sample; `set_stat` them here."""
+
     # -- API for subclasses --------------------------------------------------------
     def publish(self, output: str, msg: Message) -> None:
         origin = self._origin_ns or time.time_ns()
@@ -220,6 +224,7 @@ class Node:
         self._last_wall = now
 
     def _stats(self, final: bool = False) -> NodeStats:
+        self.before_stats()
         lat = np.array(self._latencies) if self._latencies else None
         span = self._last_wall - self._first_wall
         usage = resource.getrusage(resource.RUSAGE_SELF)

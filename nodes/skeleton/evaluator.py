@@ -46,6 +46,9 @@ class EvaluatorNode(Node):
                                 {m.name: m.abs_deg for m in pose.members}, truth.occluded)
             for old in [s for s in self.truths if s < seq - 300]:  # truths of frames dropped upstream
                 del self.truths[old]
+
+    def before_stats(self) -> None:
+        if self.tracker.frames:  # the report walks every error so far: once a second, not once a frame
             report = self.tracker.report()
             self.set_stat("accuracy_json", json.dumps(report))
             self.set_stat("mean_error_deg", report["mean_deg"])
