@@ -33,6 +33,8 @@ def test_seed_rtg_meshes_load(seed_dir):
         mesh = load_rtg(path)
         assert mesh.triangles > 0 and np.isfinite(mesh.positions).all()
         assert np.allclose(np.linalg.norm(mesh.normals, axis=1), 1, atol=1e-3)
+        vertices, indices = mesh.indexed()  # what the renderer draws: the same corners, shared ones once
+        assert np.array_equal(vertices[indices], mesh.interleaved()) and len(vertices) < len(indices)
         sizes[path.stem] = mesh.triangles
     assert set(sizes) == {"arm", "forearm", "head", "leg", "shin_left", "shin_right", "torso"}
     head = load_rtg(seed_dir / "rtg" / "gingy" / "head.rtg")

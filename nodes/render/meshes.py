@@ -40,6 +40,16 @@ class Mesh:
     def interleaved(self) -> np.ndarray:
         return np.hstack([self.positions, self.normals, self.colours]).astype(np.float32)
 
+    def indexed(self) -> tuple[np.ndarray, np.ndarray]:
+        """(unique interleaved vertices in order of first use, uint32 index per corner): triangles share
+        corners five times over in the seed's meshes, and llvmpipe shades a shared vertex once."""
+        corners = self.interleaved()
+        unique, first, inverse = np.unique(corners, axis=0, return_index=True, return_inverse=True)
+        order = np.argsort(first)
+        rank = np.empty_like(order)
+        rank[order] = np.arange(len(order))
+        return unique[order], rank[inverse.ravel()].astype(np.uint32)
+
 
 def _fan(indices: list[int]) -> list[tuple[int, int, int]]:
     return [(indices[0], indices[i], indices[i + 1]) for i in range(1, len(indices) - 1)]

@@ -98,8 +98,10 @@ class CharacterRenderer:
         self.prog["mvp"].write(_ortho(width, height).T.copy().tobytes())
         self.vaos = {}
         for name, mesh in meshes.items():
-            vbo = self.ctx.buffer(mesh.interleaved().tobytes())
-            self.vaos[name] = self.ctx.vertex_array(self.prog, [(vbo, "3f 3f 3f", "in_pos", "in_norm", "in_col")])
+            vertices, indices = mesh.indexed()
+            self.vaos[name] = self.ctx.vertex_array(
+                self.prog, [(self.ctx.buffer(vertices.tobytes()), "3f 3f 3f", "in_pos", "in_norm", "in_col")],
+                index_buffer=self.ctx.buffer(indices.tobytes()), index_element_size=4)
         ground = np.array([[0, 0, -300], [width, 0, -300], [width, height * 0.07, -300],
                            [0, 0, -300], [width, height * 0.07, -300], [0, height * 0.07, -300]], np.float32)
         g = np.hstack([ground, np.tile([0, 0, 1], (6, 1)), np.tile(np.array(self.character.background) * 1.8 + 0.05,
