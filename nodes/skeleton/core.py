@@ -125,7 +125,7 @@ class SkeletonSolver:
     last_stamp: int | None = None
     torso_area: float = 0.0
     last_hips: tuple[float, float] | None = None
-    _sides: dict[int, list[float]] = field(default_factory=dict)
+    _sides: dict[int, list[tuple[float, float, float]]] = field(default_factory=dict)  # (angle, its direction)
 
     def __post_init__(self) -> None:
         for n in self.body.members:
@@ -210,18 +210,18 @@ class SkeletonSolver:
         vx, vy = box.centroid[0] - joint[0], box.centroid[1] - joint[1]
         expected = 0.5 * length
         ratio = box.length / max(1.0, box.width)
-        sides = self._sides.get(id(box)) or self._sides.setdefault(id(box), side_angles(box))
+        sides = self._sides.get(id(box)) or self._sides.setdefault(id(box), [(a, *direction(a)) for a in side_angles(box)])
         short_cost = SHORT_SIDE_COST * min(1.0, max(0.0, (ratio - 1.0) / 0.5))
-        candidates = [(sides[0], 0.0), (sides[1], 0.0), (sides[2], short_cost), (sides[3], short_cost)]
+        candidates = [(*sides[0], 0.0), (*sides[1], 0.0), (*sides[2], short_cost), (*sides[3], short_cost)]
         predicted = self._predict(name, father_now) if prev.missing < 5 else None
         area_ratio = box.area / max(1.0, (MARKER_SPAN[1] - MARKER_SPAN[0]) * length * 0.92 * m.width * scale)
         stub = area_ratio < 0.6  # most of the marker hidden: its sides still follow the member, its centroid
         if ratio < 1.1 and not stub and math.hypot(vx, vy) > 1e-6:  # sits too near the joint to aim by
-            candidates.append((abs_angle(vx, vy), 0.0))
+            toward = abs_angle(vx, vy)
+            candidates.append((toward, *direction(toward), 0.0))
         continuity = 1.5 if stub else 0.5  # a stub says little about the direction: lean on the motion so far
         best_cost, best_angle = math.inf, 0.0
-        for angle, cost in candidates:
-            dx, dy = direction(angle)
+        for angle, dx, dy, cost in candidates:
             along = vx * dx + vy * dy
             cost += abs(vx * dy - vy * dx) / length
             cost += max(0.0, along - 1.25 * expected) / length + max(0.0, 0.15 * expected - along) / length
@@ -237,7 +237,7 @@ class SkeletonSolver:
     def solve(self, boxes: list[MarkerBox], stamp_ns: int) -> Solution:
         dt = (stamp_ns - self.last_stamp) / 1e9 if self.last_stamp is not None else 0.0
         self.last_stamp = stamp_ns
-        self._sides = {}  # each box's side directions, worked out once per frame
+        self._sides = {}  # each box's side angles and their directions, worked out once per frame
         body = self.body
         root = body.root
         by_colour: dict[str, list[int]] = {}
