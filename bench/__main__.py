@@ -269,13 +269,15 @@ def _single_process(frames: int, width: int = 640, height: int = 480, body_name:
     return rate
 
 
+ROUNDS = 7  # of graph and single process in turns: this shared machine's speed drifts 20-30 % within seconds
+
+
 def bench_pipeline() -> None:
     tmp = Path(tempfile.mkdtemp(prefix="emc-bench-"))
     n = 600
-    # this shared machine's speed drifts by +-20 % from minute to minute: graph and single process are run
-    # in turns, five rounds, and the ratio is taken within each round
+    # the ratio is taken within each round, and the median round reported
     rounds = []
-    for r in range(5):
+    for r in range(ROUNDS):
         graph = _launch(["render:=false", "evaluate:=false", f"frames:={n}"], tmp / f"a{r}")  # the four alone
         warm: dict[str, float] = {}
         rounds.append((graph["nodes"]["skeleton"]["fps"], _single_process(n, stages=warm), graph, warm))
@@ -288,10 +290,10 @@ def bench_pipeline() -> None:
         ["single process, same four cores", f"{single:.0f}", "-"],
         ["offline, render + record on", f"{full['nodes']['skeleton']['fps']:.0f}", f"{full['wall_s']:.1f}"],
     ]
-    _table(f"pipeline throughput, {n} VGA frames of the fake camera, median of 5 rounds by ratio "
+    _table(f"pipeline throughput, {n} VGA frames of the fake camera, median of {ROUNDS} rounds by ratio "
            "(targets >= 250, >= 1.5x single, >= 90)", ["run", "frames/s", "wall s"], rows)
     render = full["nodes"]["render"]
-    print(f"graph / single process = {rate / single:.2f}x (the five rounds: "
+    print(f"graph / single process = {rate / single:.2f}x (the {ROUNDS} rounds: "
           f"{', '.join(f'{g:.0f}/{s_:.0f} = {g / s_:.2f}x' for g, s_, _, _ in rounds)}); with render on, the render "
           f"node drew {render['fps'] * n / max(render['frames_in'], 1):.0f} frames/s (lossless: the graph runs "
           "at its pace)")

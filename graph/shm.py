@@ -144,8 +144,10 @@ class Ring:
 
     def wait_for_credit(self, readers: int, timeout_s: float) -> bool:
         """`can_write`, sleeping up to `timeout_s` for a reader to move its cursor if not yet."""
+        if self.can_write(readers):
+            return True
         try:
-            while os.read(self._credit, 4096):  # what readers said before this look is in the look
+            while os.read(self._credit, 4096):  # what readers said before the next look is in that look
                 pass
         except BlockingIOError:
             pass
