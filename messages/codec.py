@@ -13,10 +13,12 @@ measure latency without putting non-deterministic data into its outputs.
 from __future__ import annotations
 
 import json
+import math
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+import pydantic_core
 from pydantic import ValidationError
 
 from messages.schemas import MESSAGE_TYPES, Message
@@ -98,8 +100,8 @@ def decode(frames: list[Any], expected: type[Message] | None = None) -> Envelope
         raise CodecError(f"message of {size} bytes exceeds the {MAX_MESSAGE_BYTES} byte limit")
     try:
         topic = bytes(_buffer(frames[0])).decode()
-        env = json.loads(bytes(_buffer(frames[1])))
-    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+        env = pydantic_core.from_json(bytes(_buffer(frames[1])))  # twice as quick as json.loads on floats
+    except ValueError as exc:
         raise CodecError(f"unreadable envelope: {exc}") from None
     if not isinstance(env, dict):
         raise CodecError("envelope is not a JSON object")
@@ -120,7 +122,7 @@ def decode(frames: list[Any], expected: type[Message] | None = None) -> Envelope
     for (name, dtype, shape), frame in zip(spec, frames[2:], strict=True):
         try:
             dt = np.dtype(dtype)
-            count = int(np.prod(shape, dtype=np.int64))
+            count = math.prod(int(n) for n in shape)
         except (TypeError, ValueError) as exc:
             raise CodecError(f"bad array spec for {name!r}: {exc}") from None
         buf = _buffer(frame)
