@@ -278,9 +278,11 @@ def bench_pipeline() -> None:
     # the ratio is taken within each round, and the median round reported
     rounds = []
     for r in range(ROUNDS):
-        graph = _launch(["render:=false", "evaluate:=false", f"frames:={n}"], tmp / f"a{r}")  # the four alone
         warm: dict[str, float] = {}
-        rounds.append((graph["nodes"]["skeleton"]["fps"], _single_process(n, stages=warm), graph, warm))
+        single = _single_process(n, stages=warm) if r % 2 else 0.0  # which goes first alternates too
+        graph = _launch(["render:=false", "evaluate:=false", f"frames:={n}"], tmp / f"a{r}")  # the four alone
+        single = single or _single_process(n, stages=warm)
+        rounds.append((graph["nodes"]["skeleton"]["fps"], single, graph, warm))
     rounds.sort(key=lambda x: x[0] / x[1])
     rate, single, graph, warm = rounds[len(rounds) // 2]  # the median round
     full = _launch([f"frames:={n}", "record:=true"], tmp / "b")
