@@ -42,6 +42,17 @@ class PlannedNode:
         }
 
 
+def _process_settings(node: PlannedNode) -> str:
+    """How the supervisor runs it, where that differs from the defaults."""
+    spec = node.source.spec if node.source else None
+    if spec is None:
+        return ""
+    flags = [("required", spec.required), (f"respawn (up to {spec.max_respawns})", spec.respawn),
+             (f"nice {spec.nice}", spec.nice), (f"scheduling {spec.scheduling}", spec.scheduling != "normal")]
+    shown = [text for text, on in flags if on]
+    return f"  [{', '.join(shown)}]" if shown else ""
+
+
 @dataclass
 class Plan:
     nodes: list[PlannedNode]
@@ -50,7 +61,7 @@ class Plan:
     def describe(self) -> str:
         out = ["nodes:"]
         for n in self.nodes:
-            out.append(f"  {n.name}  ({n.module})")
+            out.append(f"  {n.name}  ({n.module}){_process_settings(n)}")
             for k, v in n.params.items():
                 out.append(f"      param {k} = {v!r}")
             for k, v in n.inputs.items():

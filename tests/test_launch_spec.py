@@ -139,3 +139,8 @@ def test_launch_file_found_by_name_in_launch_dir():
     r = launch("--print", "full_body", "frames:=3")
     assert r.returncode == 0, r.stderr
     assert "skeleton" in r.stdout and Path("launch/full_body.yaml").name in r.stdout
+    # a lossless run schedules its nodes for throughput, a live one keeps the default policy
+    assert "render  (nodes.render)  [nice 10, scheduling batch]" in r.stdout
+    assert "capture  (nodes.capture)  [required, scheduling batch]" in r.stdout
+    live = launch("--print", "full_body", "realtime:=true")
+    assert "render  (nodes.render)  [nice 10]" in live.stdout and "scheduling" not in live.stdout
