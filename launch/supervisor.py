@@ -40,7 +40,10 @@ def _child_setup(nice: int, scheduling: str) -> Callable[[], None]:
         if nice:
             os.nice(nice)
         if scheduling != "normal":
-            os.sched_setscheduler(0, POLICIES[scheduling], os.sched_param(0))
+            try:
+                os.sched_setscheduler(0, POLICIES[scheduling], os.sched_param(0))
+            except OSError:
+                pass  # a sandbox that forbids it: the policy only tunes throughput
 
     return setup
 
