@@ -73,6 +73,13 @@ def summary_table(nodes: dict[str, dict[str, Any]]) -> str:
     return "\n".join(rows)
 
 
+def accuracy_line(acc: dict[str, Any]) -> str:
+    """The error against the source's truth, under the table."""
+    return (f"error against the source's truth over {acc['frames']} frames: mean {acc['mean_deg']:.2f} deg, "
+            f"p95 {acc['p95_deg']:.2f}, max {acc['max_deg']:.2f}, identity swaps {acc['identity_swaps']}, "
+            f"member-frames missing {acc['frames_member_missing']}")
+
+
 def build_summary(stats: dict[str, dict[str, Any]], wall_s: float, code: int) -> dict[str, Any]:
     out: dict[str, Any] = {"exit_code": code, "wall_s": round(wall_s, 3),
                            "nodes": {name: node_summary(s) for name, s in stats.items()}}
@@ -172,6 +179,8 @@ def _run(desc: LaunchDescription, graph: Plan, run_dir: Path, log_dir: Path, qui
     summary = build_summary(stats, time.monotonic() - started, code)
     if stats:
         print(summary_table(summary["nodes"]), flush=True)
+    if "accuracy" in summary:
+        print(accuracy_line(summary["accuracy"]), flush=True)
     if desc.summary:
         write_json_atomic(Path(desc.summary), summary)
         print(f"summary: {desc.summary}")

@@ -54,6 +54,7 @@ def test_every_output_lands_and_is_valid(run):
     acc = summary["accuracy"]
     assert acc["frames"] == 60 and acc["mean_deg"] <= 1.0 and acc["identity_swaps"] == 0
     assert "summary" in r.stdout and "skeleton" in r.stdout
+    assert f"error against the source's truth over 60 frames: mean {acc['mean_deg']:.2f} deg" in r.stdout
 
 
 def test_blender_imports_motion_bvh_with_the_angles_of_motion_csv(run):
