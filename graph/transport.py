@@ -81,11 +81,8 @@ class Publisher:
     def poll_subscriptions(self) -> None:
         """Read pending (un)subscribe notifications to keep subscriber counts current."""
         for mode, sock in self.sockets.items():
-            while True:
-                try:
-                    note = sock.recv(zmq.NOBLOCK)
-                except zmq.Again:
-                    break
+            while sock.getsockopt(zmq.EVENTS) & zmq.POLLIN:  # a look, not a recv that raises when empty
+                note = sock.recv(zmq.NOBLOCK)
                 if note[:1] == b"\x01":
                     self.subscribers[mode] += 1
                 elif note[:1] == b"\x00":
@@ -142,13 +139,16 @@ class Publisher:
             self.poll_subscriptions()
 
     def _send(self, frames: list[Any], eos: bool = False) -> None:
-        self._poll_now_and_then()
         for mode, sock in self.sockets.items():
             if mode == "latest" and not eos:
                 if self.subscribers["latest"]:
                     sock.send_multipart(frames, copy=False, flags=zmq.NOBLOCK)  # drops when full, never waits
                 continue
+            # always sent, even to no counted subscriber: one that joined since the last look must get a
+            # sample to register its cursor on, or the ring would wait for it forever
             self._wait_until(lambda sock=sock: _sent(sock, frames), eos)
+        # after the send, off the sample's path: a subscriber that joined since gets the next one
+        self._poll_now_and_then()
 
     def _wait_until(self, done: Callable[[], bool], eos: bool) -> None:
         """Back-pressure: retry `done`, which itself waits a while for the reader, until it succeeds (time
@@ -240,11 +240,8 @@ class Subscriber:
         end-of-stream if that has arrived too); [] if none or malformed."""
         sock = sock or self.sockets[0]
         newest: Envelope | None = None
-        while not sock.closed:
-            try:
-                raw = sock.recv_multipart(copy=False, flags=zmq.NOBLOCK)
-            except zmq.Again:
-                break
+        while not sock.closed and sock.getsockopt(zmq.EVENTS) & zmq.POLLIN:  # a look: no raising recv at the end
+            raw = sock.recv_multipart(copy=False, flags=zmq.NOBLOCK)
             try:
                 if shm.Reader.carries(raw):
                     frames = self._shm.take(raw, self.borrow)
