@@ -139,6 +139,8 @@ class Publisher:
             self.poll_subscriptions()
 
     def _send(self, frames: list[Any], eos: bool = False) -> None:
+        if "latest" in self.sockets and not self.subscribers["latest"]:
+            self.poll_subscriptions()  # a viewer that has just joined (a tool on /stats) gets this very sample
         for mode, sock in self.sockets.items():
             if mode == "latest" and not eos:
                 if self.subscribers["latest"]:
