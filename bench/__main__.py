@@ -253,11 +253,12 @@ def _single_process(frames: int, width: int = 640, height: int = 480, body_name:
         boxes = extract_markers(lut(f.image), table.colours, keep, 40)
         t2 = time.perf_counter()
         sol = solver.solve(boxes, int(i * 1e9 / 30))
+        t3 = time.perf_counter()  # where the skeleton node publishes the pose: its latency ends here
         files.write(i, int(i * 1e9 / 30), 30.0, height, sol, relative_from_absolute(body, sol.abs_deg))
-        t3 = time.perf_counter()
+        t4 = time.perf_counter()
         spent["capture"] += t1 - t
         spent["segment + components"] += t2 - t1
-        spent["skeleton"] += t3 - t2
+        spent["skeleton"] += t4 - t2
         spent["markers"] += len(boxes) * 1e-3
         chain.append((t3 - t1) * 1e3)
     rate = frames / (time.perf_counter() - t0)

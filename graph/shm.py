@@ -28,9 +28,9 @@ Two rules keep readers safe without any lock on the data path:
 
 Files are named `<prefix>.<writer pid>.<ring>.<n>` (n = 0: the control file
 of reader cursors; w: the credit FIFO; 1, 2, ...: data, a new file when a
-sample outgrows the slots); the prefix comes from the launcher (EMC_SHM_PREFIX), which removes
-what a killed node leaves behind, and at start what any dead writer left (a
-launcher killed with SIGKILL).
+sample outgrows the slots); the prefix comes from the launcher
+(EMC_SHM_PREFIX), which removes what a killed node leaves behind, and at
+start what any dead writer left (a launcher killed with SIGKILL).
 """
 
 from __future__ import annotations

@@ -97,10 +97,9 @@ class CaptureNode(Node):
             header = Header(seq=self.seq, stamp_ns=stamp)
         self.begin_sample(header, live=self.live)
         self.publish("image", Image(header=header, fps=self.source.fps, data=frame.image))
-        if frame.truth is not None and self.wanted("truth"):
-            self.publish("truth", truth_message(header, frame.truth, list(self.body.members)))
-        elif frame.truth_msg is not None and self.wanted("truth"):
-            self.publish("truth", frame.truth_msg)
+        if (frame.truth is not None or frame.truth_msg is not None) and self.wanted("truth"):
+            self.publish("truth", truth_message(header, frame.truth, list(self.body.members))
+                         if frame.truth is not None else frame.truth_msg)
         self.seq += 1
         return True
 
