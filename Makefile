@@ -7,9 +7,10 @@ BLENDER := .venv-blender/.installed
 
 .PHONY: setup run test lint bench bench-accuracy clean
 
-$(STAMP): requirements.txt
+$(STAMP): requirements.txt requirements-data.txt
 	test -x $(PY) || python3.11 -m venv $(VENV) || python3 -m venv $(VENV)
 	$(PY) -m pip install --quiet --disable-pip-version-check -r requirements.txt
+	$(PY) -m pip install --quiet --disable-pip-version-check --no-deps -r requirements-data.txt
 	touch $(STAMP)
 
 setup: $(STAMP)

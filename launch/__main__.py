@@ -75,9 +75,9 @@ def summary_table(nodes: dict[str, dict[str, Any]]) -> str:
 
 def accuracy_line(acc: dict[str, Any]) -> str:
     """The error against the source's truth, under the table."""
-    return (f"error against the source's truth over {acc['frames']} frames: mean {acc['mean_deg']:.2f} deg, "
-            f"p95 {acc['p95_deg']:.2f}, max {acc['max_deg']:.2f}, identity swaps {acc['identity_swaps']}, "
-            f"member-frames missing {acc['frames_member_missing']}")
+    from nodes.skeleton.accuracy import describe
+
+    return "error against the source's truth " + describe(acc)
 
 
 def build_summary(stats: dict[str, dict[str, Any]], wall_s: float, code: int) -> dict[str, Any]:

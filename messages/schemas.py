@@ -148,6 +148,8 @@ class GroundTruth(BodyPose):
     """Exact pose the fake camera drew (`/camera/truth`), same seq as its frame."""
 
     occluded: list[str] = Field(default_factory=list)
+    visible: dict[str, float] = Field(default_factory=dict, description=(
+        "share of each member's true length seen on screen (foreshortening, frame edges); absent = 1"))
 
 
 class InputStats(BaseModel):

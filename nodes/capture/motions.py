@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from body.bvh import BvhError, bvh_member_angles, read_bvh
-from body.model import BodyModel, forward_kinematics
+from body.model import BodyModel, Segment, forward_kinematics
 
 TAU = 2 * math.pi
 
@@ -24,6 +24,12 @@ class Pose:
     root: tuple[float, float]
     turn: float = 0.0  # sideways turn in degrees: widths shrink by cos(turn)
     length_factor: dict[str, float] = field(default_factory=dict)
+    # a 3-D motion (real motion capture, projected by a camera) gives its members' image segments directly,
+    # in 640x480 body-model pixels; the renderer scales them to its frame and draws far members first
+    segments: dict[str, Segment] | None = None
+    depth: dict[str, float] = field(default_factory=dict)  # camera distance of each member's middle, metres
+    visible: dict[str, float] = field(default_factory=dict)  # share of the member's true length on screen
+    width_factor: dict[str, float] = field(default_factory=dict)  # apparent width vs the model's (turns, depth)
 
 
 def _s(t: float, hz: float, phase: float = 0.0) -> float:

@@ -40,7 +40,7 @@ SYNTHETIC_DEFAULT_FRAMES = 300
 
 def truth_message(header: Header, truth: Truth, members: list[str]) -> GroundTruth:
     return GroundTruth(
-        header=header, root=truth.root, occluded=truth.occluded,
+        header=header, root=truth.root, occluded=truth.occluded, visible=truth.visible,
         members=[MemberPose(name=n, abs_deg=truth.abs_deg[n], rel_deg=truth.rel_deg[n], conf=1.0,
                             joint=truth.joints[n][0], end=truth.joints[n][1]) for n in members],
     )

@@ -7,7 +7,7 @@ User-fixable problems raise SourceError with one line saying what to do.
 from __future__ import annotations
 
 import os
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import cv2
@@ -33,6 +33,7 @@ class Truth:
     root: tuple[float, float]
     occluded: list[str]
     joints: dict[str, tuple[tuple[float, float], tuple[float, float]]]
+    visible: dict[str, float] = field(default_factory=dict)  # share of a member's length on screen; absent = 1
 
 
 @dataclass
@@ -151,7 +152,7 @@ class SyntheticSource(Source):
         img, occluded, segs = self.renderer.draw(pose, i)
         absd = {n: s.abs_deg for n, s in segs.items()}
         truth = Truth(absd, relative_from_absolute(self.body, absd), segs[self.body.root].joint, occluded,
-                      {n: (s.joint, s.end) for n, s in segs.items()})
+                      {n: (s.joint, s.end) for n, s in segs.items()}, dict(pose.visible))
         self.frames_read += 1
         return Frame(img, truth)
 

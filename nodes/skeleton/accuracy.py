@@ -1,9 +1,23 @@
-"""Accuracy against the fake camera's ground truth: per-member angle errors.
+"""Accuracy against ground truth: per-member angle errors, coverage and identity swaps.
 
-Used by the evaluator node (summary.json), the accuracy benchmark and tests.
-An identity swap is counted when a member's solved angle is closer to the
-true angle of another member of the same colour than to its own, by a clear
-margin (both visible, errors over 30 degrees).
+Used by the evaluator node (summary.json), the accuracy benchmarks and tests. Its
+figures are the ones a user judges a capture by:
+
+- a member-frame counts only where its truth is *visible*: at least
+  `VISIBLE_SHARE` of the member's length on screen (a shin pointing at the lens
+  has no 2-D direction to get right);
+- `coverage`: the share of visible member-frames given an angle with
+  `conf >= CONFIDENT`. A member solved as nothing is uncovered, so an empty
+  solution reads as coverage 0 with no error figures (None), never as perfect;
+- `gross_pct`: errors over `GROSS_DEG` among the visible member-frames that got
+  an angle; `confident_gross_pct` counts only those given with `conf >= CONFIDENT`
+  (a flipped limb must not be confident);
+- an identity swap: a member's angle closer to the truth of another member of
+  the same colour than to its own, by a clear margin (over 30 degrees off its
+  own, within 10 of the twin's).
+
+Memory stays bounded over any run length: errors go into fixed histograms
+(0.01 degree bins), not lists.
 """
 
 from __future__ import annotations
@@ -14,50 +28,131 @@ import numpy as np
 
 from body.model import BodyModel, wrap
 
+VISIBLE_SHARE = 0.45
+CONFIDENT = 0.5
+GROSS_DEG = 45.0
+BIN_DEG = 0.01
+BINS = int(180 / BIN_DEG) + 1
+
+
+@dataclass
+class ErrorStats:
+    """Running statistics of one member's errors: count, sum, max and a histogram for percentiles."""
+
+    hist: np.ndarray = field(default_factory=lambda: np.zeros(BINS, np.int64))
+    count: int = 0
+    total: float = 0.0
+    worst: float = 0.0
+    gross: int = 0
+    confident_gross: int = 0
+
+    def add(self, err: float, confident: bool) -> None:
+        self.hist[min(int(err / BIN_DEG), BINS - 1)] += 1
+        self.count += 1
+        self.total += err
+        self.worst = max(self.worst, err)
+        if err > GROSS_DEG:
+            self.gross += 1
+            self.confident_gross += confident
+
+    def merge(self, other: ErrorStats) -> None:
+        self.hist += other.hist
+        self.count += other.count
+        self.total += other.total
+        self.worst = max(self.worst, other.worst)
+        self.gross += other.gross
+        self.confident_gross += other.confident_gross
+
+    def percentile(self, q: float) -> float:
+        rank = q / 100 * (self.count - 1)
+        return float(np.searchsorted(np.cumsum(self.hist), rank, side="right")) * BIN_DEG
+
+
+@dataclass
+class MemberTally:
+    errors: ErrorStats = field(default_factory=ErrorStats)
+    visible: int = 0  # member-frames whose truth is visible
+    covered: int = 0  # ... that got an angle with conf >= CONFIDENT
+    missing: int = 0  # ... that got no angle at all
+    swaps: int = 0
+
+
+def _r(x: float | None) -> float | None:
+    return None if x is None else round(float(x), 3)
+
 
 @dataclass
 class AccuracyTracker:
     body: BodyModel
-    errors: dict[str, list[float]] = field(default_factory=dict)
-    occluded_errors: list[float] = field(default_factory=list)
-    missing: dict[str, int] = field(default_factory=dict)
-    swaps: int = 0
+    members: dict[str, MemberTally] = field(default_factory=dict)
+    occluded_max: float | None = None
     frames: int = 0
 
-    def update(self, truth_abs: dict[str, float], solved_abs: dict[str, float | None],
-               occluded: list[str] | None = None) -> None:
+    def update(self, truth_abs: dict[str, float | None], solved_abs: dict[str, float | None],
+               occluded: list[str] | None = None, conf: dict[str, float] | None = None,
+               visible: dict[str, float] | None = None) -> None:
+        """One frame. `conf` absent: every solved member counts as confident; `visible` absent: all visible."""
         self.frames += 1
-        occluded = occluded or []
+        occluded, visible = occluded or [], visible or {}
         for name, m in self.body.members.items():
-            if m.colour is None or name not in truth_abs:
+            truth = truth_abs.get(name)
+            if m.colour is None or truth is None or visible.get(name, 1.0) < VISIBLE_SHARE:
                 continue
+            tally = self.members.setdefault(name, MemberTally())
+            tally.visible += 1
             s = solved_abs.get(name)
             if s is None:
-                self.missing[name] = self.missing.get(name, 0) + 1
+                tally.missing += 1
                 continue
-            err = abs(wrap(s - truth_abs[name]))
-            self.errors.setdefault(name, []).append(err)
+            confident = conf is None or conf.get(name, 0.0) >= CONFIDENT
+            tally.covered += confident
+            err = abs(wrap(s - truth))
+            tally.errors.add(err, confident)
             if name in occluded:
-                self.occluded_errors.append(err)
+                self.occluded_max = max(self.occluded_max or 0.0, err)
             elif err > 30:
                 twins = [n for n, o in self.body.members.items() if o.colour == m.colour and n != name]
-                if any(abs(wrap(s - truth_abs[t])) < 10 for t in twins if t in truth_abs):
-                    self.swaps += 1
+                if any(truth_abs.get(t) is not None and abs(wrap(s - truth_abs[t])) < 10 for t in twins):
+                    tally.swaps += 1
+
+    @staticmethod
+    def _figures(e: ErrorStats, visible: int, covered: int) -> dict[str, float | None]:
+        measured = e.count > 0
+        return {
+            "mean": _r(e.total / e.count) if measured else None,
+            "p95": _r(e.percentile(95)) if measured else None,
+            "max": _r(e.worst) if measured else None,
+            "gross_pct": _r(100 * e.gross / e.count) if measured else None,
+            "confident_gross_pct": _r(100 * e.confident_gross / e.count) if measured else None,
+            "coverage": _r(covered / visible) if visible else None,
+        }
 
     def report(self) -> dict[str, object]:
+        every = ErrorStats()
         per = {}
-        for name, errs in self.errors.items():
-            a = np.array(errs)
-            per[name] = {"mean": round(float(a.mean()), 3), "p95": round(float(np.percentile(a, 95)), 3),
-                         "max": round(float(a.max()), 3), "missing": self.missing.get(name, 0)}
-        every = np.concatenate([np.array(v) for v in self.errors.values()]) if self.errors else np.zeros(1)
+        for name, t in self.members.items():
+            every.merge(t.errors)
+            per[name] = {**self._figures(t.errors, t.visible, t.covered), "missing": t.missing, "swaps": t.swaps}
+        visible = sum(t.visible for t in self.members.values())
+        covered = sum(t.covered for t in self.members.values())
+        f = self._figures(every, visible, covered)
         return {
             "frames": self.frames,
-            "mean_deg": round(float(every.mean()), 3),
-            "p95_deg": round(float(np.percentile(every, 95)), 3),
-            "max_deg": round(float(every.max()), 3),
-            "identity_swaps": self.swaps,
-            "frames_member_missing": int(sum(self.missing.values())),
-            "occluded_max_deg": round(max(self.occluded_errors), 3) if self.occluded_errors else None,
+            "mean_deg": f["mean"], "p95_deg": f["p95"], "max_deg": f["max"],
+            "gross_pct": f["gross_pct"], "confident_gross_pct": f["confident_gross_pct"],
+            "coverage": f["coverage"] if visible else 0.0,
+            "identity_swaps": sum(t.swaps for t in self.members.values()),
+            "frames_member_missing": sum(t.missing for t in self.members.values()),
+            "occluded_max_deg": _r(self.occluded_max),
             "members": per,
         }
+
+
+def describe(report: dict) -> str:
+    """The report in one line (the launcher's summary, the evaluator's log)."""
+    def deg(key: str) -> str:
+        v = report.get(key)
+        return "-" if v is None else f"{v:.2f}"
+    return (f"over {report['frames']} frames: mean {deg('mean_deg')} deg, p95 {deg('p95_deg')}, "
+            f"max {deg('max_deg')}, gross {deg('gross_pct')} %, coverage {100 * report['coverage']:.1f} %, "
+            f"identity swaps {report['identity_swaps']}, member-frames missing {report['frames_member_missing']}")

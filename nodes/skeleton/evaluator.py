@@ -12,7 +12,7 @@ import json
 from body.model import BodyError, load_body
 from graph import Node, NodeError, NodeParams, Port
 from messages import BodyPose, GroundTruth
-from nodes.skeleton.accuracy import AccuracyTracker
+from nodes.skeleton.accuracy import AccuracyTracker, describe
 
 
 class EvaluatorParams(NodeParams):
@@ -43,7 +43,8 @@ class EvaluatorNode(Node):
         if seq in self.truths and seq in self.poses:
             truth, pose = self.truths.pop(seq), self.poses.pop(seq)
             self.tracker.update({m.name: m.abs_deg for m in truth.members},
-                                {m.name: m.abs_deg for m in pose.members}, truth.occluded)
+                                {m.name: m.abs_deg for m in pose.members}, truth.occluded,
+                                {m.name: m.conf for m in pose.members}, truth.visible)
             for old in [s for s in self.truths if s < seq - 300]:  # truths of frames dropped upstream
                 del self.truths[old]
 
@@ -51,13 +52,13 @@ class EvaluatorNode(Node):
         if self.tracker.frames:  # the report walks every error so far: once a second, not once a frame
             report = self.tracker.report()
             self.set_stat("accuracy_json", json.dumps(report))
-            self.set_stat("mean_error_deg", report["mean_deg"])
+            if report["mean_deg"] is not None:
+                self.set_stat("mean_error_deg", report["mean_deg"])
 
     def on_end(self) -> None:
         if self.tracker.frames:
             r = self.tracker.report()
-            self.log(f"accuracy over {r['frames']} frames: mean {r['mean_deg']:.2f} deg, p95 {r['p95_deg']:.2f} deg, "
-                     f"swaps {r['identity_swaps']}")
+            self.log("accuracy " + describe(r))
 
 
 NODE = EvaluatorNode
