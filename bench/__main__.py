@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 import multiprocessing as mp
+import os
 import resource
 import shutil
 import subprocess
@@ -346,6 +347,15 @@ def bench_pipeline() -> None:
 
 # -- accuracy -------------------------------------------------------------------------
 def bench_accuracy() -> None:
+    """The corpus (real motion capture over real photographs, decoded video), then the fake camera's presets."""
+    from bench.accuracy import bench_corpus
+
+    clips = [c for c in os.environ.get("CLIPS", "").split(",") if c]
+    bench_corpus(_table, clips or None)
+    bench_accuracy_presets()
+
+
+def bench_accuracy_presets() -> None:
     from body.bvh import BvhWriter
     from body.model import load_body
     from nodes.capture.motions import SCRIPTED, Motion

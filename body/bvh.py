@@ -224,8 +224,8 @@ class MemberMotion:
     frames: list[tuple[dict[str, float | None], tuple[float, float]]]
 
 
-def bvh_member_angles(bvh: Bvh, body: BodyModel) -> MemberMotion:
-    """Per frame: each member's abs angle in the image, and the root offset (pixels)."""
+def member_plan(bvh: Bvh, body: BodyModel) -> dict[str, tuple[int, int | str]]:
+    """Each member's (start joint, end joint or "@end" = the start's End Site) in this BVH."""
     names = [_norm(j.name) for j in bvh.joints]
     children = {i: [k for k, j in enumerate(bvh.joints) if j.parent == i] for i in range(len(bvh.joints))}
     plan: dict[str, tuple[int, int | str]] = {}
@@ -246,6 +246,12 @@ def bvh_member_angles(bvh: Bvh, body: BodyModel) -> MemberMotion:
             plan[member] = (start, end)
     if "torso" not in plan:
         raise BvhError("cannot find the hips/torso joint in this BVH")
+    return plan
+
+
+def bvh_member_angles(bvh: Bvh, body: BodyModel) -> MemberMotion:
+    """Per frame: each member's abs angle in the image, and the root offset (pixels)."""
+    plan = member_plan(bvh, body)
     p0, _ = bvh.positions(0)
     t0 = plan["torso"][1]
     ref_len = np.linalg.norm((p0[t0] if isinstance(t0, int) else p0[0]) - p0[plan["torso"][0]])

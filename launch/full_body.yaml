@@ -18,8 +18,8 @@ launch:
   - arg: {name: record, default: false, description: "record every topic to session.mcap"}
   - arg: {name: evaluate, default: true, description: "compare the pose with the source's truth (the fake camera, a log of it) in summary.json"}
   - arg: {name: preview, default: "off", description: "port for the live browser preview on 127.0.0.1, or off"}
-  - arg: {name: motion, default: wave, description: "fake camera motion: wave, arms_up_down, jumping_jack, walk, cross_arms, squat, turn, or a .bvh file"}
-  - arg: {name: preset, default: plain, description: "fake camera realism: plain, mild, hard"}
+  - arg: {name: motion, default: wave, description: "fake camera motion: wave, arms_up_down, jumping_jack, walk, cross_arms, squat, turn, a .bvh file, or real 3-D motion capture mocap:NAME[@YAW] (DeepMimic clips: walk, run, jump, dance_a, kick, getup_faceup, ...; FILE.bvh@YAW)"}
+  - arg: {name: preset, default: plain, description: "fake camera realism: plain, mild, hard, room (a photo behind, marker-coloured things, shop fabrics, room light, webcam)"}
   - arg: {name: filters, default: seed, description: "colour table: seed, seed-demo, or a YAML file (python -m nodes.segment.calibrate)"}
   - arg: {name: body, default: full_body, description: "body model: full_body, upper_body, or a YAML file"}
   - node:
@@ -42,7 +42,7 @@ launch:
       module: nodes.components
       required: true
       delivery: $(if $(var realtime) latest reliable)
-      params: {body: $(var body), spare: 1}
+      params: {body: $(var body), spare: 3}
   - node:
       name: skeleton
       scheduling: $(if $(var realtime) normal batch)

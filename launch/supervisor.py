@@ -76,6 +76,7 @@ class Supervisor:
     quiet: bool = False
     children: dict[str, Child] = field(default_factory=dict)
     _print_lock: threading.Lock = field(default_factory=threading.Lock)
+    _errors_said: set[str] = field(default_factory=set)  # one line per problem, however many nodes hit it
     _signalled: int = 0
 
     def __post_init__(self) -> None:
@@ -111,7 +112,9 @@ class Supervisor:
             child.log.write(line + "\n")
             if line.startswith("error:"):
                 with self._print_lock:
-                    print(f"[{child.node.name:<{self._width}}] {line}", flush=True)
+                    if line not in self._errors_said:  # several nodes loading one bad file: said once
+                        self._errors_said.add(line)
+                        print(f"[{child.node.name:<{self._width}}] {line}", flush=True)
             else:
                 self.say(line, child.node.name)
         stream.close()

@@ -116,6 +116,8 @@ class MarkerBox(BaseModel):
     axis: tuple[float, float] = Field(description="unit principal axis (dx, dy), image coords")
     length: float = Field(ge=0, description="extent along the principal axis, pixels")
     width: float = Field(ge=0, description="extent across the principal axis, pixels")
+    static: float = Field(0.0, ge=0.0, le=1.0, description=(
+        "share of its pixels that have shown this colour for seconds: the room's own things do, fabric moves"))
 
 
 class MarkerSet(Message):

@@ -31,7 +31,18 @@ def test_fake_camera_is_deterministic_and_knows_the_truth():
     assert set(fa.truth.abs_deg) == set(BODY.members)
     rel = fa.truth.rel_deg
     assert wrap(fa.truth.abs_deg["forearm_left"] - fa.truth.abs_deg["upper_arm_left"]) == pytest.approx(rel["forearm_left"])
-    assert not np.array_equal(synth(seed=6, realism=PRESETS["hard"]).read().image, synth(seed=5).read().image)
+
+
+def test_the_seed_alone_decides_the_hard_presets_randomness():
+    """Every random knob on (noise, clutter, texture, ragged edges, spurious objects): one seed gives the
+    same frames every time, another seed other frames of the same motion and preset."""
+    hard = PRESETS["hard"]
+    a, b, c = synth(realism=hard, seed=5), synth(realism=hard, seed=5), synth(realism=hard, seed=6)
+    for _ in range(3):
+        fa, fb, fc = a.read(), b.read(), c.read()
+        assert np.array_equal(fa.image, fb.image) and fa.truth == fb.truth
+        differ = np.any(fa.image != fc.image, axis=2)
+        assert differ.mean() > 0.2, differ.mean()  # the sensor noise alone differs nearly everywhere
 
 
 def test_fabric_colours_sit_inside_the_seed_filters_with_margin():

@@ -28,12 +28,16 @@ def test_image_round_trip_is_zero_copy_and_exact():
     assert len(frames) == 3  # topic, envelope, one buffer
     env = json.loads(frames[1])
     assert "data" not in env["m"] and env["a"][0][2] == [480, 640, 3]
-    assert frames[2].obj is not None or isinstance(frames[2], memoryview)
+    wire = np.frombuffer(frames[2], np.uint8)
+    assert np.shares_memory(wire, msg.data)  # the buffer sent is the image's own memory, not a copy of it
     out = decode(frames, Image)
     assert out.topic == "/camera/image" and out.origin_ns == 99
     assert out.message.header == msg.header
     assert np.array_equal(out.message.data, msg.data)
-    assert not out.message.data.flags.owndata  # a view over the received buffer
+    assert np.shares_memory(out.message.data, wire)  # a view over the received buffer, not a copy of it
+    received = [bytes(f) for f in frames]  # what a socket hands over: buffers of its own
+    view = decode(received, Image).message.data
+    assert np.shares_memory(view, np.frombuffer(received[2], np.uint8)) and not np.shares_memory(view, msg.data)
 
 
 def test_structured_messages_round_trip():

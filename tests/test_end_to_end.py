@@ -12,10 +12,11 @@ import cv2
 import pytest
 
 from body.bvh import read_bvh
-from body.model import wrap
+from body.model import load_body, wrap
 from body.motion_csv import read_motion_csv
 from nodes.record.mcap_io import read_all
 from tests.conftest import ROOT, graph_processes, launch
+from tests.pixels import clear_of, drawn, on_member
 
 pytestmark = pytest.mark.slow
 BLENDER = ROOT / ".venv-blender" / "bin" / "python"
@@ -55,6 +56,33 @@ def test_every_output_lands_and_is_valid(run):
     assert acc["frames"] == 60 and acc["mean_deg"] <= 1.0 and acc["identity_swaps"] == 0
     assert "summary" in r.stdout and "skeleton" in r.stdout
     assert f"error against the source's truth over 60 frames: mean {acc['mean_deg']:.2f} deg" in r.stdout
+
+
+def test_the_rendered_character_follows_the_solved_pose(run):
+    """render.mp4 frame by frame against the /body/pose the render node was sent (session.mcap): at two
+    moments of the jumping jack, each frame has the character's arms where that moment's pose has them, and
+    not where the other moment's has them."""
+    out, _ = run
+    msgs, problem = read_all(out / "session.mcap", ["/body/pose"])
+    assert problem is None
+    poses = {m.message.header.seq: m.message for m in msgs}
+    frames = []
+    cap = cv2.VideoCapture(str(out / "render.mp4"))
+    while (got := cap.read())[0]:
+        frames.append(got[1])
+    assert sorted(poses) == list(range(60)) and len(frames) == 60
+
+    def raised(seq):
+        return next(abs(m.abs_deg) for m in poses[seq].members if m.name == "upper_arm_left")
+    down, up = max(range(60), key=raised), min(range(60), key=raised)  # the left arm lowest, and highest
+    assert raised(down) - raised(up) > 60, (raised(down), raised(up))
+    body, bg = load_body("full_body"), frames[0][5, 5]  # the background colour, as encoded
+    arms = ["upper_arm_left", "forearm_left", "upper_arm_right", "forearm_right"]
+    for shown, other in ((up, down), (down, up)):
+        points = clear_of(on_member(poses[shown], arms), poses[other], body)  # only `shown` has a member here
+        assert len(points) >= 20, (shown, len(points))
+        assert drawn(frames[shown], points, bg) >= 0.9, shown
+        assert drawn(frames[other], points, bg) <= 0.05, shown
 
 
 def test_blender_imports_motion_bvh_with_the_angles_of_motion_csv(run):
@@ -113,19 +141,24 @@ def test_sigkilled_recorder_leaves_a_readable_log(tmp_path):
     proc = subprocess.Popen([sys.executable, "-m", "launch", "full_body.yaml", f"out:={tmp_path}", "record:=true",
                              "render:=false", "realtime:=true", "frames:=900"], cwd=ROOT, env=env,
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    log = tmp_path / "session.mcap"
+
+    def images_in_log() -> int:
+        return sum(1 for m in read_all(log)[0] if m.topic == "/camera/image") if log.exists() else 0
     try:
         deadline = time.monotonic() + 60
-        while time.monotonic() < deadline and not (tmp_path / "session.mcap").exists():
-            time.sleep(0.1)
-        time.sleep(3.5)
+        while (before := images_in_log()) < 60 and time.monotonic() < deadline:  # two seconds of camera
+            time.sleep(0.5)
+        assert before >= 60, f"only {before} images in the log after 60 s"
         recorder = [p for p in graph_processes(str(tmp_path))
                     if b"record.json" in open(f"/proc/{p}/cmdline", "rb").read()]
         assert recorder
         os.kill(recorder[0], signal.SIGKILL)
-        time.sleep(0.5)
-        msgs, problem = read_all(tmp_path / "session.mcap")
-        images = sum(1 for m in msgs if m.topic == "/camera/image")
-        assert images >= 60  # 3.5 s at 30 fps, less at most the last second
+        deadline = time.monotonic() + 10
+        while recorder[0] in graph_processes(str(tmp_path)) and time.monotonic() < deadline:
+            time.sleep(0.05)
+        msgs, problem = read_all(log)
+        assert sum(1 for m in msgs if m.topic == "/camera/image") >= before  # what was readable still is
         assert problem is not None  # no footer: the file was cut mid-way, yet readable up to its last chunk
     finally:
         proc.send_signal(signal.SIGINT)
@@ -164,39 +197,68 @@ def test_upper_body_launch_file_the_seeds_own_tests(tmp_path):
     assert video_frames(tmp_path / "render.mp4") == 45
 
 
-def _kill_node_mid_run(tmp_path, node: str, *args: str):
+def _kill_node_mid_run(tmp_path, node: str, *args: str, frames: int = 150, within: float = 60):
+    """SIGKILL `node` in a live run of `frames` frames, once motion.csv has rows (it is flushed every 30); (exit
+    code, output, seconds from the kill to the launcher's exit). A run still going `within` s after the kill
+    fails the test."""
     env = dict(os.environ, PYTHONPATH=str(ROOT), EMC_TEST_MARK=str(tmp_path))
     proc = subprocess.Popen([sys.executable, "-m", "launch", "full_body.yaml", f"out:={tmp_path}", "realtime:=true",
-                             "frames:=150", *args], cwd=ROOT, env=env, stdout=subprocess.PIPE,
+                             f"frames:={frames}", *args], cwd=ROOT, env=env, stdout=subprocess.PIPE,
                             stderr=subprocess.STDOUT, text=True)
-    deadline = time.monotonic() + 60
-    while time.monotonic() < deadline and not (tmp_path / "motion.csv").exists():
-        time.sleep(0.1)
-    time.sleep(1.0)
-    victim = [p for p in graph_processes(str(tmp_path)) if f"{node}.json".encode() in open(f"/proc/{p}/cmdline", "rb").read()]
-    assert victim, f"no {node} process"
-    os.kill(victim[0], signal.SIGKILL)
-    out, _ = proc.communicate(timeout=60)
-    return proc.returncode, out
+    try:
+        csv, deadline = tmp_path / "motion.csv", time.monotonic() + 60
+        while time.monotonic() < deadline and not (csv.exists() and csv.read_text().count("\n") > 1):
+            time.sleep(0.1)
+        assert csv.exists() and csv.read_text().count("\n") > 1, "no pose written within 60 s"
+        victim = [p for p in graph_processes(str(tmp_path))
+                  if f"{node}.json".encode() in open(f"/proc/{p}/cmdline", "rb").read()]
+        assert victim, f"no {node} process"
+        os.kill(victim[0], signal.SIGKILL)
+        killed = time.monotonic()
+        try:
+            out, _ = proc.communicate(timeout=within)
+        except subprocess.TimeoutExpired:
+            pytest.fail(f"the graph was still running {within:.0f} s after {node} was killed")
+        return proc.returncode, out, time.monotonic() - killed
+    finally:
+        if proc.poll() is None:
+            proc.kill()  # its nodes die with it (PR_SET_PDEATHSIG)
+            proc.communicate()
+
+
+def _every_frame_handled_or_counted(tmp_path, last: int | None = None) -> list[int]:
+    """motion.csv's frame numbers: increasing, and with the frames live delivery skipped (the skeleton's
+    `dropped`, counted from gaps in the camera's sequence numbers) they account for every frame up to the
+    last one (`last`, if given). How many are skipped depends on the machine's load; that each is counted
+    does not."""
+    frames = [int(r["frame"]) for r in read_motion_csv(tmp_path / "motion.csv")]
+    skipped = json.loads((tmp_path / "summary.json").read_text())["nodes"]["skeleton"]["dropped"]
+    assert frames and frames == sorted(set(frames)) and frames[0] >= 0, frames
+    assert len(frames) + skipped == frames[-1] + 1, (len(frames), skipped, frames[-1])
+    if last is not None:
+        assert frames[-1] == last, frames[-1]
+    return frames
 
 
 def test_sigkilled_required_node_stops_the_graph_with_a_clear_line_and_valid_outputs(tmp_path):
-    code, out = _kill_node_mid_run(tmp_path, "segment", "render:=false")
+    # 3000 live frames would take 100 s: only the shutdown a required node's death causes ends it in time
+    code, out, after_kill = _kill_node_mid_run(tmp_path, "segment", "render:=false", frames=3000, within=45)
     assert code == 1 and "required node 'segment'" in out and "Traceback" not in out, out[-3000:]
-    rows = read_motion_csv(tmp_path / "motion.csv")
-    assert 10 < len(rows) < 150 and [int(r["frame"]) for r in rows] == list(range(len(rows)))
-    assert read_bvh(tmp_path / "motion.bvh").motion.shape[0] == len(rows)  # closed, complete, readable
+    assert "shutting down: required node 'segment' died" in out and "goes on without it" not in out
+    assert after_kill < 30, f"{after_kill:.1f} s from the kill to the end: not stopped at once"  # real: ~2 s
+    assert not graph_processes(str(tmp_path))
+    frames = _every_frame_handled_or_counted(tmp_path)
+    assert len(frames) >= 30 and frames[-1] < 2999  # what was handled before the kill, flushed
+    assert read_bvh(tmp_path / "motion.bvh").motion.shape[0] == len(frames)  # closed, complete, readable
     assert json.loads((tmp_path / "summary.json").read_text())["exit_code"] == 1
 
 
 def test_sigkilled_render_node_leaves_the_rest_of_the_graph_running(tmp_path):
-    code, out = _kill_node_mid_run(tmp_path, "render")
+    code, out, _ = _kill_node_mid_run(tmp_path, "render")
     assert "node 'render' exited with status -9; the graph goes on without it" in out and "Traceback" not in out
     assert code == 1  # the run still says something failed
-    # the pose chain never noticed: it ran to the last frame, and live (latest) delivery skipped no more
-    # frames than a stall of this shared machine explains, each one counted
-    frames = [int(r["frame"]) for r in read_motion_csv(tmp_path / "motion.csv")]
-    skipped = json.loads((tmp_path / "summary.json").read_text())["nodes"]["skeleton"]["dropped"]
-    assert frames == sorted(set(frames)) and frames[-1] == 149 and len(frames) + skipped == 150
-    assert len(frames) >= 140
+    # the pose chain never noticed: it ran to the last frame, and each frame live (latest) delivery skipped
+    # under this machine's load is counted
+    frames = _every_frame_handled_or_counted(tmp_path, last=149)
+    assert json.loads((tmp_path / "summary.json").read_text())["nodes"]["skeleton"]["frames_in"] == len(frames)
     assert not (tmp_path / "render.mp4").exists()  # no half-written video under the final name

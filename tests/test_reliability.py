@@ -14,10 +14,11 @@ pytestmark = pytest.mark.slow
 
 
 def one_error_line(r) -> str:
+    """The one line that names the problem: exactly one line of the run's output says `error:`."""
     text = r.stdout + r.stderr
     assert "Traceback" not in text, text[-3000:]
     errors = [line for line in text.splitlines() if "error:" in line]
-    assert errors, text[-2000:]
+    assert len(errors) == 1, text[-3000:]
     return errors[0]
 
 

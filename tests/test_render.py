@@ -9,14 +9,18 @@ import cv2
 import numpy as np
 import pytest
 
-from body.model import forward_kinematics, load_body
+from body.model import forward_kinematics, load_body, wrap
 from messages import BodyPose, Header, MarkerBox, MarkerSet, MemberPose
 from nodes.render.meshes import MeshError, load_obj, load_rtg
 from nodes.render.preview import Preview
 from nodes.render.renderer import CharacterRenderer, draw_overlay
 from tests.conftest import ROOT
+from tests.pixels import along, clear_of, drawn, on_member, pose_message
 
 BODY = load_body("full_body")
+CHARACTERS = ["gingy", "cylinders", "seed_gingy"]
+ARM = ["upper_arm_left", "forearm_left"]
+REACH = BODY.members["upper_arm_left"].length + BODY.members["forearm_left"].length
 
 
 def pose_segments(rel):
@@ -50,7 +54,11 @@ def test_bad_mesh_files(tmp_path):
     assert load_obj(tmp_path / "x.obj").triangles == 1
 
 
-@pytest.mark.parametrize("character", ["gingy", "cylinders", "seed_gingy"])
+def background_bgr(r: CharacterRenderer) -> tuple[int, ...]:
+    return tuple(round(c * 255) for c in r.character.background[::-1])
+
+
+@pytest.mark.parametrize("character", CHARACTERS)
 def test_character_follows_the_pose(character):
     r = CharacterRenderer(BODY, character, 640, 480)
     bg = tuple(round(c * 255) for c in r.character.background[::-1])
@@ -64,6 +72,46 @@ def test_character_follows_the_pose(character):
     r.release()
 
 
+@pytest.mark.parametrize("character", CHARACTERS)
+def test_drawn_arm_lies_along_its_solved_angle_not_a_mirrored_one(character):
+    """The render node's own path: a /body/pose message -> segments_from_pose -> the drawn arm."""
+    r = CharacterRenderer(BODY, character, 640, 480)
+    bg = background_bgr(r)
+    try:
+        for angle in (-45.0, -90.0, -135.0, 30.0):
+            pose = pose_message(BODY, forward_kinematics(BODY, {"upper_arm_left": angle, "forearm_left": 0.0}))
+            segments = r.segments_from_pose(pose, (640, 480))
+            image = r.render({n: segments[n] for n in ARM})  # the arm alone: nothing else to draw elsewhere
+            shoulder = next(m.joint for m in pose.members if m.name == "upper_arm_left")
+            assert drawn(image, along(shoulder, angle, 30, 0.9 * REACH), bg) >= 0.95, angle
+            for wrong in (-angle, 180 - angle, angle + 180):  # mirrored left-right, up-down, and turned round
+                if abs(wrap(wrong - angle)) > 45:
+                    assert drawn(image, along(shoulder, wrong, 30, 0.9 * REACH), bg) == 0.0, (angle, wrong)
+    finally:
+        r.release()
+
+
+@pytest.mark.parametrize("character", CHARACTERS)
+def test_frames_of_two_poses_differ_where_the_members_are(character):
+    r = CharacterRenderer(BODY, character, 640, 480)
+    bg = background_bgr(r)
+    moved = ["upper_arm_left", "forearm_left", "upper_arm_right", "forearm_right", "thigh_left", "shin_left"]
+    try:
+        rest = pose_message(BODY, forward_kinematics(BODY, {}))
+        busy = pose_message(BODY, forward_kinematics(BODY, {"upper_arm_left": -50, "forearm_left": 30,
+                                                            "upper_arm_right": 100, "forearm_right": -40,
+                                                            "thigh_left": -140, "shin_left": 40}))
+        images = {id(p): r.render(r.segments_from_pose(p, (640, 480))) for p in (rest, busy)}
+        for shown, other in ((busy, rest), (rest, busy)):
+            points = [p for p in clear_of(on_member(shown, moved), other, BODY)  # where only `shown` has a
+                      if p[1] < 0.9 * 480]  # member, above the ground strip
+            assert len(points) >= 20, len(points)
+            assert drawn(images[id(shown)], points, bg) >= 0.95
+            assert drawn(images[id(other)], points, bg) == 0.0
+    finally:
+        r.release()
+
+
 def test_seed_gingy_colours_match_the_seed_picture(seed_dir):
     r = CharacterRenderer(BODY, "seed_gingy", 640, 480)
     img = r.render(pose_segments({}))
@@ -73,16 +121,22 @@ def test_seed_gingy_colours_match_the_seed_picture(seed_dir):
 
 
 def test_overlay_draws_boxes_and_skeleton():
-    img = np.zeros((100, 100, 3), np.uint8)
-    box = MarkerBox(colour="red", rank=0, area=100, centroid=(50, 50), center=(50, 50), size=(20, 10),
+    img = np.full((100, 100, 3), 90, np.uint8)
+    red = MarkerBox(colour="red", rank=0, area=200, centroid=(50, 50), center=(50, 50), size=(20, 10),
                     angle_deg=0, axis=(1, 0), length=20, width=10)
-    markers = MarkerSet(header=Header(seq=0, stamp_ns=0), width=100, height=100, boxes=[box])
+    blue = red.model_copy(update={"colour": "blue", "centroid": (50, 20), "center": (50, 20)})
+    markers = MarkerSet(header=Header(seq=0, stamp_ns=0), width=100, height=100, boxes=[red, blue])
     pose = BodyPose(header=Header(seq=0, stamp_ns=0), root=(10, 90), members=[
         MemberPose(name="torso", abs_deg=0, rel_deg=0, conf=1, joint=(10, 90), end=(10, 60))])
-    out = draw_overlay(img, markers, pose)
-    assert out[45, 50, 2] > 200  # box edge in red
-    assert out[75, 10].min() > 200  # skeleton line in white
-    assert img.max() == 0  # the input frame is not drawn on
+    out = draw_overlay(img, markers, pose).astype(int)
+    for y, x in ((45, 50), (55, 50), (50, 40), (50, 60)):  # the red box's four edges, in red (BGR)
+        b, g, r = out[y, x]
+        assert r > 200 and g < 60 and b < 60, (y, x, out[y, x])
+        b, g, r = out[y - 30, x]  # the blue one's in the overlay's blue (BGR 255, 200, 0)
+        assert b > 200 and 150 < g < 230 and r < 60, (y - 30, x, out[y - 30, x])
+    assert (out[50, 50] == 90).all() and (out[20, 50] == 90).all()  # inside the boxes: the frame itself
+    assert out[75, 10].min() > 200  # skeleton line in white (conf 1: full shade)
+    assert (img == 90).all()  # the input frame is not drawn on
 
 
 def test_preview_serves_page_streams_and_stats():
@@ -128,6 +182,48 @@ def test_playback_cli_renders_a_motion_file(tmp_path):
     r = subprocess.run([sys.executable, "-m", "nodes.render", str(tmp_path / "none.csv")], cwd=ROOT,
                        capture_output=True, text=True, timeout=60)
     assert r.returncode == 2 and "no such motion file" in r.stderr and "Traceback" not in r.stderr
+
+
+def read_video(path):
+    cap = cv2.VideoCapture(str(path))
+    frames = []
+    while True:
+        ok, f = cap.read()
+        if not ok:
+            return frames
+        frames.append(f)
+
+
+def test_playback_follows_the_angles_of_the_motion_file(tmp_path):
+    """Two motion files, two videos: each draws its members where its own file puts them, not the other's."""
+    from body.motion_csv import MotionCsvWriter
+
+    poses = {"raised": {"upper_arm_left": -50, "forearm_left": 30, "upper_arm_right": 110, "forearm_right": -30},
+             "lowered": {"upper_arm_left": -150, "forearm_left": -10, "upper_arm_right": 150, "forearm_right": 10,
+                         "thigh_left": -150, "shin_left": 30}}
+    videos, messages = {}, {}
+    for name, rel in poses.items():
+        fk = forward_kinematics(BODY, rel)
+        messages[name] = pose_message(BODY, fk)
+        w = MotionCsvWriter(tmp_path / f"{name}.csv", BODY)
+        for i in range(5):
+            w.write(i, i / 30, BODY.position, {n: s.abs_deg for n, s in fk.items()},
+                    {n: rel.get(n, m.angle) for n, m in BODY.members.items()}, {n: 1.0 for n in BODY.members})
+        w.close()
+        out = tmp_path / f"{name}.mp4"
+        r = subprocess.run([sys.executable, "-m", "nodes.render", str(tmp_path / f"{name}.csv"), "--out", str(out)],
+                           cwd=ROOT, capture_output=True, text=True, timeout=120)
+        assert r.returncode == 0, r.stderr
+        videos[name] = read_video(out)
+        assert len(videos[name]) == 5
+    bg = videos["raised"][0][5, 5]  # the background, as the video encoded it
+    moved = ["upper_arm_left", "forearm_left", "upper_arm_right", "forearm_right", "thigh_left", "shin_left"]
+    for shown, other in (("raised", "lowered"), ("lowered", "raised")):
+        points = [p for p in clear_of(on_member(messages[shown], moved), messages[other], BODY) if p[1] < 0.9 * 480]
+        assert len(points) >= 20, len(points)
+        for frame in (0, 4):
+            assert drawn(videos[shown][frame], points, bg) >= 0.9, (shown, frame)
+            assert drawn(videos[other][frame], points, bg) <= 0.05, (shown, frame)
 
 
 def test_no_egl_is_one_clear_line_naming_the_library(monkeypatch):

@@ -14,8 +14,14 @@ TABLE = load_table("seed")
 LUT = LabelLut(TABLE)
 
 
+COVERED = 0.97  # share of visible member-frames given an angle with conf >= 0.5 (measured: 1.0 on every clip)
+
+
 def run_clip(motion, realism, frames=90, body_name="full_body", spare=1, trace=None):
-    """The accuracy report of one fake-camera clip; `trace` (a list) gets (truth, solved, occluded) per frame."""
+    """The accuracy report of one fake-camera clip; `trace` (a list) gets (truth, solved, occluded) per frame.
+
+    The solver's confidences and the truth's visibility go in: a member solved as nothing, or given with no
+    confidence, is uncovered, so an empty solution reads as coverage 0 (no error figures), never as perfect."""
     body = load_body(body_name)
     keep = {c: n + spare for c, n in body.marker_counts().items()}
     src = SyntheticSource(body, motion, 30, 640, 480, realism, 0)
@@ -23,7 +29,7 @@ def run_clip(motion, realism, frames=90, body_name="full_body", spare=1, trace=N
     for i in range(frames):
         f = src.read()
         sol = solver.solve(extract_markers(LUT(f.image), TABLE.colours, keep, 40), int(i * 1e9 / 30))
-        acc.update(f.truth.abs_deg, sol.abs_deg, f.truth.occluded)
+        acc.update(f.truth.abs_deg, sol.abs_deg, f.truth.occluded, sol.conf, f.truth.visible)
         if trace is not None:
             trace.append((f.truth.abs_deg, sol.abs_deg, f.truth.occluded))
     return acc.report()
@@ -32,6 +38,7 @@ def run_clip(motion, realism, frames=90, body_name="full_body", spare=1, trace=N
 @pytest.mark.parametrize("motion", ["wave", "arms_up_down", "jumping_jack", "walk", "cross_arms", "squat", "turn"])
 def test_plain_clips_are_accurate(motion):
     r = run_clip(motion, PRESETS["plain"])
+    assert r["coverage"] >= COVERED, r
     assert r["mean_deg"] <= 1.0 and r["p95_deg"] <= 3.0, r
     assert r["identity_swaps"] == 0 and r["frames_member_missing"] == 0
 
@@ -39,6 +46,7 @@ def test_plain_clips_are_accurate(motion):
 @pytest.mark.parametrize("motion", ["arms_up_down", "wave"])
 def test_hard_clip_within_targets(motion):
     r = run_clip(motion, PRESETS["hard"], frames=140)  # half of forearm_left hidden in frames 40-48, 130-138
+    assert r["coverage"] >= COVERED and r["confident_gross_pct"] == 0.0, r
     assert r["mean_deg"] <= 2.5 and r["p95_deg"] <= 6.0, r
     assert r["identity_swaps"] == 0
     assert r["occluded_max_deg"] is not None and r["occluded_max_deg"] <= 20.0, r
@@ -46,11 +54,13 @@ def test_hard_clip_within_targets(motion):
 
 def test_spurious_blobs_of_marker_colours_are_rejected():
     r = run_clip("wave", Realism(spurious=4), spare=2)
+    assert r["coverage"] >= COVERED and r["frames_member_missing"] == 0, r
     assert r["max_deg"] <= 5.0 and r["identity_swaps"] == 0, r
 
 
 def test_crossing_arms_keep_their_identities():
     r = run_clip("cross_arms", PRESETS["mild"], frames=150)
+    assert r["coverage"] >= COVERED and r["frames_member_missing"] == 0, r
     assert r["identity_swaps"] == 0 and r["max_deg"] < 10, r
 
 
@@ -60,6 +70,8 @@ def test_fully_occluded_member_stays_within_20_degrees(motion):
     r = run_clip(motion, Realism(occlusion=1.0), frames=140, trace=trace)  # forearm_left hidden: 40-48, 130-138
     assert r["occluded_max_deg"] is not None and r["occluded_max_deg"] <= 20.0, r
     assert r["members"]["forearm_left"]["max"] <= 20.0
+    # an angle every frame; the hidden forearm's confidence decays (measured: 0.89 for it, 0.97-0.99 overall)
+    assert r["frames_member_missing"] == 0 and r["coverage"] >= 0.9, r
     for first, back in ((40, 49), (130, 139)):  # on reappearance, no jump larger than the true motion:
         assert all("forearm_left" in trace[i][2] for i in range(first, back))  # how far the hidden limb
         assert "forearm_left" not in trace[back][2]  # really got from where it was last seen
@@ -72,6 +84,7 @@ def test_fully_occluded_member_stays_within_20_degrees(motion):
 def test_upper_body_model():
     r = run_clip("wave", PRESETS["plain"], body_name="upper_body")
     assert set(r["members"]) == {"torso", "upper_arm_left", "forearm_left", "upper_arm_right", "forearm_right"}
+    assert r["coverage"] >= COVERED, r
     assert r["mean_deg"] <= 1.0 and r["identity_swaps"] == 0
 
 

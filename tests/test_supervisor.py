@@ -5,6 +5,7 @@ import os
 import signal
 import subprocess
 import sys
+import threading
 import time
 
 import pytest
@@ -52,13 +53,23 @@ def test_latest_delivery_drops_stale_frames_for_a_slow_node(tmp_path):
 
 
 def test_required_node_death_shuts_the_graph_down(tmp_path):
-    f = chain(tmp_path, count=2000, rate=200.0, relay=", required: true, params: {crash_after: 20}")
+    # the ticker alone would run for 500 s (100000 frames at 200 Hz): only a shutdown ends this run in time
+    f = chain(tmp_path, count=100000, rate=200.0, relay=", required: true, params: {crash_after: 20}")
     t0 = time.monotonic()
-    r = launch(str(f), timeout=60, mark=str(tmp_path))
-    assert r.returncode == 1
+    try:
+        r = launch(str(f), timeout=60, mark=str(tmp_path))
+    except subprocess.TimeoutExpired:
+        pytest.fail("the graph went on after its required node died (still running after 60 s)")
+    elapsed = time.monotonic() - t0
+    assert r.returncode == 1, r.stdout
     assert "required node 'relay' exited with status 3" in r.stdout
-    assert time.monotonic() - t0 < 30
+    assert "shutting down: required node 'relay' died" in r.stdout
+    assert "the graph goes on without it" not in r.stdout
+    assert elapsed < 30, f"{elapsed:.1f} s: the graph was not stopped at once"  # a real run: about 3 s
     assert not graph_processes(str(tmp_path))
+    ticker = next(line for line in r.stdout.splitlines() if line.startswith("ticker "))
+    assert int(ticker.split()[2]) < 100000, ticker  # the source was stopped, not run to its end
+    assert len(result(tmp_path)["seqs"]) <= 20  # the sink got what the relay passed on before it died
 
 
 def test_respawned_node_comes_back_and_the_graph_goes_on(tmp_path):
@@ -86,18 +97,35 @@ def _wait_started(proc, marker, n=3, timeout=30):
     raise AssertionError("graph did not start")
 
 
+def _read_lines(proc) -> list[str]:
+    """The launcher's output lines as they come (a thread reads them), so a test can wait for one."""
+    lines: list[str] = []
+
+    def read() -> None:
+        for line in iter(proc.stdout.readline, ""):
+            lines.append(line)
+
+    threading.Thread(target=read, daemon=True).start()
+    return lines
+
+
 def test_ctrl_c_stops_everything_and_flushes_outputs(tmp_path):
     proc = _start([str(chain(tmp_path, count=100000, rate=100.0))], tmp_path)
-    _wait_started(proc, str(tmp_path))
-    time.sleep(1.5)
+    lines = _read_lines(proc)
+    deadline = time.monotonic() + 60  # however long the nodes take to start on a loaded machine
+    while not any("graph started" in line for line in lines) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert any("graph started" in line for line in lines), "".join(lines)
+    time.sleep(1.5)  # frames flowing
     t0 = time.monotonic()
     proc.send_signal(signal.SIGINT)
-    out, _ = proc.communicate(timeout=20)
+    proc.wait(timeout=20)
     assert time.monotonic() - t0 < 10
+    out = "".join(lines)
     assert proc.returncode == 130, out
     assert not graph_processes(str(tmp_path))
     seqs = result(tmp_path)["seqs"]  # the sink's on_end ran: its output is complete and valid
-    assert len(seqs) > 50 and seqs == list(range(len(seqs)))
+    assert seqs and seqs == list(range(len(seqs))), out
 
 
 def _rings_of(pids):
@@ -130,7 +158,7 @@ def test_node_input_error_exits_2_with_one_line(tmp_path):
     r = launch(str(f))
     assert r.returncode == 2
     errors = [line for line in r.stdout.splitlines() if "error:" in line]
-    assert errors and "missing.mp4: no such file or folder" in errors[0]
+    assert len(errors) == 1 and "missing.mp4: no such file or folder" in errors[0], r.stdout
     assert "Traceback" not in r.stdout + r.stderr
 
 

@@ -26,6 +26,7 @@ def test_tools_watch_a_running_graph(tmp_path):
           - node: {{name: sink, module: tests.nodes.sink, params: {{result: {tmp_path}/r.json, topic: /test/frames}}}}
     """)
     logs = tmp_path / "logs"
+    started_ns = time.time_ns()
     proc = subprocess.Popen([sys.executable, "-m", "launch", str(f), "--log-dir", str(logs / "run")], cwd=ROOT,
                             env=dict(os.environ, PYTHONPATH=str(ROOT)), stdout=subprocess.PIPE,
                             stderr=subprocess.STDOUT, text=True)
@@ -39,7 +40,11 @@ def test_tools_watch_a_running_graph(tmp_path):
         r = tool(*g, "topics")
         assert r.returncode == 0 and "/test/frames" in r.stdout and "ticker -> sink[reliable]" in r.stdout
         r = tool(*g, "echo", "/test/frames", "--once", "--field", "header")
-        assert r.returncode == 0 and json.loads(r.stdout)["seq"] >= 0
+        assert r.returncode == 0, r.stderr
+        first = json.loads(r.stdout)  # a sample the running ticker sent: stamped after our start, before now
+        assert started_ns < first["stamp_ns"] < time.time_ns(), first
+        r = tool(*g, "echo", "/test/frames", "--once", "--field", "header.seq")
+        assert r.returncode == 0 and int(r.stdout) > first["seq"], (r.stdout, first)  # the stream goes on
         r = tool(*g, "hz", "/test/frames", "--window", "1.5")
         rate = float(r.stdout.split(":")[1].split("Hz")[0])
         assert r.returncode == 0 and 40 <= rate <= 60

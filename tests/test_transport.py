@@ -9,6 +9,8 @@ import zmq
 from graph.transport import Publisher, Subscriber
 from messages import Header, Image
 
+DEADLINE_S = 30.0  # every wait in this file ends: a transport that hangs fails here, it does not hang CI
+
 
 @pytest.fixture
 def endpoints(tmp_path):
@@ -19,9 +21,15 @@ def img(seq: int) -> Image:
     return Image(header=Header(seq=seq, stamp_ns=seq), data=np.full((48, 64, 3), seq % 256, np.uint8))
 
 
+def publisher(endpoints, ctx=None):
+    """A publisher whose blocking sends give up (raise Stopped) once the test's deadline has passed."""
+    deadline = time.monotonic() + DEADLINE_S
+    return Publisher("/t", endpoints, ctx or zmq.Context.instance(), should_stop=lambda: time.monotonic() > deadline)
+
+
 def pair(endpoints, delivery):
     ctx = zmq.Context.instance()
-    pub = Publisher("/t", endpoints, ctx)
+    pub = publisher(endpoints, ctx)
     sub = Subscriber("in", "/t", [endpoints[delivery]], delivery, ctx, Image)
     assert pub.wait_for_subscribers({delivery: 1}, 5.0)
     return pub, sub
@@ -39,7 +47,8 @@ def drain(sub, until_eos=True, timeout=10.0):
 
 
 def publish_in_background(pub, make, n):
-    """`make(0..n-1)` published as fast as possible from a thread, then end of stream."""
+    """`make(0..n-1)` published as fast as possible from a thread, then end of stream. The thread is a
+    daemon: one stuck in a send cannot keep the test process alive."""
     import threading
 
     def produce():
@@ -47,9 +56,14 @@ def publish_in_background(pub, make, n):
             pub.publish(make(i))
         pub.end_of_stream()
 
-    t = threading.Thread(target=produce)
+    t = threading.Thread(target=produce, daemon=True)
     t.start()
     return t
+
+
+def join(t, timeout=DEADLINE_S):
+    t.join(timeout)
+    assert not t.is_alive(), f"thread {t.name} still running after {timeout:.0f} s"
 
 
 def produce_and_read_slowly(pub, sub, make, n, delay_s, slow_for=None):
@@ -57,14 +71,16 @@ def produce_and_read_slowly(pub, sub, make, n, delay_s, slow_for=None):
     the first `slow_for` (all by default). Returns the messages read."""
     t = publish_in_background(pub, make, n)
     got = []
+    deadline = time.monotonic() + DEADLINE_S
     while not sub.ended:
+        assert time.monotonic() < deadline, f"no end of stream after {DEADLINE_S:.0f} s ({len(got)} of {n} read)"
         if sub.socket.poll(100):
             for e in sub.receive():
                 if e.message is not None:
                     got.append(e.message)
                     if slow_for is None or len(got) < slow_for:
                         time.sleep(delay_s)
-    t.join()
+    join(t)
     return got
 
 
@@ -103,7 +119,7 @@ def test_malformed_message_is_counted_not_raised(endpoints):
 
 
 def test_readiness_barrier_times_out_without_subscribers(endpoints):
-    pub = Publisher("/t", endpoints, zmq.Context.instance())
+    pub = publisher(endpoints)
     t0 = time.monotonic()
     assert not pub.wait_for_subscribers({"reliable": 1}, 0.3)
     assert time.monotonic() - t0 >= 0.3
@@ -113,7 +129,8 @@ def test_readiness_barrier_times_out_without_subscribers(endpoints):
 def test_subscriber_leaving_is_seen_by_publisher(endpoints):
     pub, sub = pair(endpoints, "reliable")
     sub.close()
-    assert pub.wait_for_unsubscribed(lambda: False)
+    deadline = time.monotonic() + 5.0
+    assert pub.wait_for_unsubscribed(lambda: time.monotonic() > deadline), "the leaving was not seen within 5 s"
     pub.close()
 
 
@@ -155,13 +172,15 @@ def test_a_lapped_shared_memory_slot_reads_as_stale_not_torn():
 
 def test_two_lossless_readers_at_different_paces_each_get_every_frame_intact(endpoints):
     ctx = zmq.Context.instance()
-    pub = Publisher("/t", endpoints, ctx)
+    pub = publisher(endpoints, ctx)
     subs = [Subscriber(f"in{k}", "/t", [endpoints["reliable"]], "reliable", ctx, Image) for k in range(2)]
     assert pub.wait_for_subscribers({"reliable": 2}, 5.0)
     n = 200  # many times the ring's slots: the writer must wait for the slower cursor, not lap it
     t = publish_in_background(pub, vga, n)
     got: list[list[int]] = [[], []]
+    deadline = time.monotonic() + DEADLINE_S
     while not all(s.ended for s in subs):
+        assert time.monotonic() < deadline, f"no end of stream after {DEADLINE_S:.0f} s ({[len(g) for g in got]})"
         for k, s in enumerate(subs):
             if not s.ended and s.socket.poll(10):
                 for e in s.receive():
@@ -169,7 +188,7 @@ def test_two_lossless_readers_at_different_paces_each_get_every_frame_intact(end
                         assert int(e.message.data[0, 0, 0]) == e.message.header.seq % 256
                         got[k].append(e.message.header.seq)
                 time.sleep(0.002 if k == 0 else 0.0)
-    t.join()
+    join(t)
     assert got == [list(range(n)), list(range(n))] and subs[0].dropped == subs[1].dropped == 0
     assert pub.waited_s > 0
     pub.close(), [s.close() for s in subs]
@@ -179,14 +198,15 @@ def test_a_borrowed_frame_is_a_read_only_view_and_holds_its_slot(endpoints):
     from graph import shm
 
     ctx = zmq.Context.instance()
-    pub = Publisher("/t", endpoints, ctx)
+    pub = publisher(endpoints, ctx)
     sub = Subscriber("in", "/t", [endpoints["reliable"]], "reliable", ctx, Image, borrow=True)
     assert pub.wait_for_subscribers({"reliable": 1}, 5.0)
     pub.publish(vga(0))
     assert sub.socket.poll(2000)
     (env,) = sub.receive()
     data = env.message.data
-    assert not data.flags.writeable and not data.flags.owndata  # lent from the ring, not copied
+    assert not data.flags.writeable  # lent from the ring, not copied: a view of the reader's map of it
+    assert any(np.shares_memory(data, np.frombuffer(m, np.uint8)) for m in sub._shm.maps.values())
     assert pub.ring is not None
     for i in range(1, shm.SLOTS):
         assert pub.ring.can_write(1)
@@ -218,7 +238,7 @@ def test_a_writer_out_of_credit_wakes_when_the_reader_moves_on(endpoints):
     assert ring.wait_for_credit(1, 5.0)
     waited = time.monotonic() - t0
     assert 0.15 < waited < 1.0, waited  # woken by the read, long before the timeout
-    reader.join()
+    join(reader)
     pub.close(), sub.close()
 
 

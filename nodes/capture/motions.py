@@ -3,6 +3,11 @@
 Scripted motions are written as absolute angles (what a viewer sees), mild
 enough that the body stays in a VGA frame. `motion:=FILE.bvh` plays a BVH
 file instead (body.bvh does the forward kinematics and the projection).
+`motion:=mocap:NAME[@YAW]` plays real 3-D motion capture through a pinhole
+camera (body.mocap): a DeepMimic clip by name (`mocap:walk@30`), a DeepMimic
+`.txt`, or `mocap:FILE.bvh@YAW` / `FILE.bvh@YAW`; YAW in degrees turns the
+actor to its own left. Such a clip plays once, with real proportions,
+foreshortening, depth and members leaving the frame (Pose.visible).
 """
 
 from __future__ import annotations
@@ -12,6 +17,9 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import numpy as np
+
+from body import mocap
 from body.bvh import BvhError, bvh_member_angles, read_bvh
 from body.model import BodyModel, Segment, forward_kinematics
 
@@ -112,7 +120,11 @@ class Motion:
         self.body = body
         self.rest = _rest(body)
         self.bvh = None
-        if name.lower().endswith(".bvh"):
+        self.mocap: _Mocap3d | None = None
+        if _is_mocap(name):
+            self.mocap = _Mocap3d(name, body, fps)
+            self.duration = self.mocap.duration
+        elif name.lower().endswith(".bvh"):
             try:
                 self.bvh = bvh_member_angles(read_bvh(Path(name)), body)
             except (OSError, BvhError) as exc:
@@ -122,9 +134,13 @@ class Motion:
             self.fn = SCRIPTED[name]
             self.duration = None
         else:
-            raise ValueError(f"unknown motion {name!r} (built-in: {', '.join(SCRIPTED)}, or a .bvh file)")
+            raise ValueError(f"unknown motion {name!r} (built-in: {', '.join(SCRIPTED)}, mocap:NAME[@YAW] with NAME "
+                             f"one of {', '.join(mocap.clip_names()) or '(pybullet_data not installed)'}, "
+                             "a DeepMimic .txt or a .bvh file)")
 
     def pose(self, t: float) -> Pose:
+        if self.mocap is not None:
+            return self.mocap.pose(t)
         x0, y0 = self.body.position
         if self.bvh is not None:
             i = min(round(t / self.bvh.frame_time), len(self.bvh.frames) - 1)
@@ -144,3 +160,66 @@ class Motion:
         elif self.name == "turn":
             pose.turn = 70 * (0.5 - 0.5 * math.cos(TAU * 0.2 * t))
         return pose
+
+
+def _split_yaw(name: str) -> tuple[str, float]:
+    """`walk@30` -> ("walk", 30.0); a path with an @ that is not a number keeps it."""
+    head, sep, tail = name.rpartition("@")
+    if sep:
+        try:
+            return head, float(tail)
+        except ValueError:
+            pass
+    return name, 0.0
+
+
+def _is_mocap(name: str) -> bool:
+    base = _split_yaw(name)[0].lower()
+    return name.startswith("mocap:") or base.endswith(".txt") or (base.endswith(".bvh") and "@" in name)
+
+
+class _Mocap3d:
+    """A 3-D clip projected once at construction; `pose(t)` picks the frame (no wrap: it plays once)."""
+
+    def __init__(self, name: str, body: BodyModel, fps: float) -> None:
+        clip_name, yaw = _split_yaw(name.removeprefix("mocap:"))
+        unknown = [m for m in body.members if m not in mocap.MEMBERS]
+        if unknown:
+            raise ValueError(f"motion {name}: the body's members {', '.join(unknown)} have no joints in motion "
+                             f"capture (known: {', '.join(mocap.MEMBERS)})")
+        try:
+            if clip_name.lower().endswith(".bvh"):
+                clip = mocap.read_bvh_mocap(Path(clip_name), body, fps)
+            elif clip_name.lower().endswith(".txt") or "/" in clip_name:
+                clip = mocap.read_deepmimic(Path(clip_name), fps)
+            else:
+                clip = mocap.read_deepmimic(mocap.clip_path(clip_name), fps, clip_name)
+        except (OSError, BvhError) as exc:  # MocapError is a ValueError and names the clip already
+            raise ValueError(f"motion {name}: {exc}") from None
+        missing = [m for m in body.members if m not in clip.members]
+        if missing:
+            raise ValueError(f"motion {name}: the clip has no joints for {', '.join(missing)}")
+        self.clip = clip
+        self.yaw = yaw
+        self.camera = mocap.frame_camera(clip, yaw)
+        self.projection = proj = mocap.project(clip, self.camera)
+        self.duration = clip.duration
+        self.fps = fps
+        idx = {m: proj.members.index(m) for m in proj.members if m in body.members}
+        wf = proj.width_factor(mocap.reference_px_per_m(body, clip))
+        self._frames: list[Pose] = []
+        for f in range(clip.frames):
+            j, e = proj.joint[f].tolist(), proj.end[f].tolist()
+            segs = {m: Segment((j[i][0], j[i][1]), (e[i][0], e[i][1]),
+                               float(proj.abs_deg[f, i]), float(proj.length[f, i]))
+                    for m, i in idx.items()}
+            root = proj.root[f].tolist()
+            self._frames.append(Pose(
+                {m: s.abs_deg for m, s in segs.items()}, (root[0], root[1]), 0.0, {}, segs,
+                {m: float(proj.depth[f, i]) for m, i in idx.items()},
+                {m: float(proj.visible[f, i]) for m, i in idx.items()},
+                {m: float(wf[f, i]) for m, i in idx.items()}))
+
+    def pose(self, t: float) -> Pose:
+        i = int(np.clip(round(t * self.fps), 0, len(self._frames) - 1))
+        return self._frames[i]

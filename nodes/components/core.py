@@ -192,7 +192,7 @@ def biggest(components: list[Component], keep: dict[int, int]) -> list[tuple[int
     return out
 
 
-def oriented_box(comp: Component, colour: str, rank: int) -> MarkerBox:
+def oriented_box(comp: Component, colour: str, rank: int, static: float = 0.0) -> MarkerBox:
     contours, _ = cv2.findContours(comp.mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
     # the box and the extents depend only on the hull; ragged fabric edges make it far smaller than the contour
     pts = cv2.convexHull(np.concatenate(contours)).reshape(-1, 2).astype(np.float32)
@@ -207,7 +207,7 @@ def oriented_box(comp: Component, colour: str, rank: int) -> MarkerBox:
         centroid=(comp.x + mx, comp.y + my),
         center=(comp.x + cx, comp.y + cy), size=(bw + 1, bh + 1), angle_deg=angle,
         axis=(ax, ay),
-        length=float(extent[0]) + 1.0, width=float(extent[1]) + 1.0,
+        length=float(extent[0]) + 1.0, width=float(extent[1]) + 1.0, static=static,
     )
 
 
@@ -216,3 +216,96 @@ def extract_markers(labels: np.ndarray, colours: list[str], keep: dict[str, int]
     keep_by_label = {i: keep.get(c, 0) for i, c in enumerate(colours, start=1)}
     comps = find_components(labels, min_area)
     return [oriented_box(c, colours[c.label - 1], rank) for rank, c in biggest(comps, keep_by_label)]
+
+
+# -- markers in a real room --------------------------------------------------------
+class StaticLabels:
+    """Which labelled pixels have shown the same colour for `settle` frames: a mug, a sofa, a poster.
+
+    Per pixel, a count of frames with the same label as its background estimate: up by one when the label
+    agrees, down by two when it does not (a fabric that passes over a pixel clears it within a few frames),
+    and the estimate taken from the current label once the count is back at zero. All saturating uint8
+    operations, so a VGA frame costs well under a millisecond.
+    """
+
+    def __init__(self, settle: int = 60) -> None:
+        self.settle = min(settle, 255)
+        self.label: np.ndarray | None = None
+        self.count: np.ndarray | None = None
+
+    def update(self, labels: np.ndarray) -> np.ndarray:
+        """This frame's static pixels (uint8 0/255)."""
+        if self.label is None or self.label.shape != labels.shape:
+            self.label = labels.copy()
+            self.count = np.zeros(labels.shape, np.uint8)
+        same = cv2.compare(labels, self.label, cv2.CMP_EQ)
+        cv2.add(self.count, 1, dst=self.count, mask=same)
+        cv2.subtract(self.count, 2, dst=self.count, mask=cv2.bitwise_not(same))
+        cv2.copyTo(labels, cv2.compare(self.count, 0, cv2.CMP_EQ), self.label)
+        settled = cv2.compare(self.count, self.settle, cv2.CMP_GE)
+        return cv2.bitwise_and(cv2.bitwise_and(same, settled), cv2.compare(labels, 0, cv2.CMP_GT))
+
+
+def open_labels(labels: np.ndarray, size: int) -> np.ndarray:
+    """Labels less the specks and threads thinner than `size` pixels: a textured background (fur, wood, a
+    print) speckles in marker colours, and its specks would merge with a fabric that touches them."""
+    if size <= 1:
+        return labels
+    kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (size, size))
+    solid = cv2.morphologyEx(cv2.compare(labels, 0, cv2.CMP_GT), cv2.MORPH_OPEN, kernel)
+    return cv2.bitwise_and(labels, solid)
+
+
+RAGGED_FILL = 0.35  # a component filling less of its bounding box than this is searched for a solid core
+_CORE_KERNEL = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (9, 9))
+
+
+class MarkerFinder:
+    """Label images -> candidate marker boxes in a real room, several per colour, for the body to choose.
+
+    Each component is reported with the share of its pixels the room has shown in that colour for seconds
+    (`static`); where a blob is partly static (a fabric touching a cushion of its colour) its moving part
+    is a candidate of its own. Candidates are ranked by their moving area, so a big still poster does not
+    push the fabric out of the `keep` kept per colour; the skeleton decides between what is left.
+    """
+
+    def __init__(self, colours: list[str], keep: dict[str, int], min_area: int, open_px: int = 3,
+                 settle: int = 60) -> None:
+        self.colours = colours
+        self.keep = {i: keep.get(c, 0) for i, c in enumerate(colours, start=1)}
+        self.min_area = min_area
+        self.open_px = open_px
+        self.static = StaticLabels(settle) if settle > 0 else None
+
+    def __call__(self, labels: np.ndarray) -> list[MarkerBox]:
+        labels = open_labels(labels, self.open_px)
+        static = self.static.update(labels) if self.static is not None else None
+        scored: list[tuple[Component, float]] = []
+        for comp in find_components(labels, self.min_area):
+            parts = [comp]
+            h, w = comp.mask.shape
+            if comp.area < RAGGED_FILL * w * h and comp.area >= 3 * self.min_area:
+                # a fabric caught in a patch of speckled fur or grain: its solid core is a candidate too
+                solid = cv2.morphologyEx(comp.mask, cv2.MORPH_OPEN, _CORE_KERNEL)
+                parts += [Component(comp.label, a, comp.x + x, comp.y + y, m)
+                          for x, y, a, m in _components_of(*_label_image(solid), self.min_area)]
+            for part in parts:
+                share = 0.0
+                if static is not None:
+                    ph, pw = part.mask.shape
+                    still = cv2.bitwise_and(static[part.y:part.y + ph, part.x:part.x + pw], 255, mask=part.mask)
+                    share = cv2.countNonZero(still) / part.area
+                    if share > 0.1:  # a fabric against a still thing of its colour: its moving part too
+                        moving = cv2.bitwise_and(part.mask, cv2.bitwise_not(still))
+                        scored.extend((Component(part.label, a, part.x + x, part.y + y, m), 0.0)
+                                      for x, y, a, m in _components_of(*_label_image(moving), self.min_area))
+                scored.append((part, share))
+        by_label: dict[int, list[tuple[Component, float]]] = {}
+        for comp, share in scored:
+            by_label.setdefault(comp.label, []).append((comp, share))
+        out = []
+        for label, cands in sorted(by_label.items()):
+            cands.sort(key=lambda cs: (-cs[0].area * (1 - 0.9 * cs[1]), cs[0].y, cs[0].x))
+            for rank, (comp, share) in enumerate(cands[: self.keep.get(label, 0)]):
+                out.append(oriented_box(comp, self.colours[label - 1], rank, round(share, 3)))
+        return out

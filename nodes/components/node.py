@@ -3,25 +3,32 @@
     - node:
         name: components
         module: nodes.components
-        params: {body: full_body, min_area: 40, spare: 1}
+        params: {body: full_body, min_area: 40, spare: 3, open_px: 3, settle: 60}
 
 Keeps, per colour, as many components as the body model has markers of that
-colour (plus `spare` extra candidates, so the skeleton can reject a spurious
-blob of a marker colour by plausibility).
+colour plus `spare` extra candidates, so that the skeleton chooses by the body
+(a mug or a poster of a marker colour is not where a member can be). Specks
+thinner than `open_px` are removed first (fur, wood grain); a blob's pixels
+that have shown its colour for `settle` frames are the room's, not a fabric's
+(`MarkerBox.static`; 0 turns this off).
 """
 
 from __future__ import annotations
 
+from pydantic import Field
+
 from body.model import BodyError, load_body
 from graph import Node, NodeError, NodeParams, Port
 from messages import LabelImage, MarkerSet
-from nodes.components.core import extract_markers
+from nodes.components.core import MarkerFinder
 
 
 class ComponentsParams(NodeParams):
     body: str = "full_body"
     min_area: int = 40
-    spare: int = 0
+    spare: int = Field(3, ge=0, description="candidates kept per colour beyond the body's marker count")
+    open_px: int = Field(3, ge=0, description="specks and threads thinner than this are not fabric")
+    settle: int = Field(60, ge=0, description="frames after which a still blob is the room's (0 = never)")
 
 
 class ComponentsNode(Node):
@@ -35,8 +42,14 @@ class ComponentsNode(Node):
         except BodyError as exc:
             raise NodeError(str(exc)) from None
         self.keep = {c: n + self.params.spare for c, n in body.marker_counts().items()}
+        self.finders: dict[tuple[str, ...], MarkerFinder] = {}
 
     def on_labels(self, msg: LabelImage) -> None:
-        boxes = extract_markers(msg.data, msg.colours, self.keep, self.params.min_area)
+        key = tuple(msg.colours)
+        find = self.finders.get(key)
+        if find is None:
+            p = self.params
+            find = self.finders.setdefault(key, MarkerFinder(msg.colours, self.keep, p.min_area, p.open_px, p.settle))
+        boxes = find(msg.data)
         h, w = msg.data.shape
         self.publish("markers", MarkerSet(header=msg.header, width=w, height=h, fps=msg.fps, boxes=boxes))

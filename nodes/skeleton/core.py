@@ -39,6 +39,14 @@ HISTORY = 150  # frames of each member's angle kept for forecasting a gap (5 s a
 MAX_GAP = 15  # frames a gap is forecast from the member's past
 ELONGATED = 1.25  # long/short side ratio above which the torso's long side is trusted
 SHORT_SIDE_COST = 0.6  # for taking a clearly elongated box's short side as the member's direction
+STATIC_COST = 0.45  # for a blob the room has shown in that colour for seconds (a still actor's fabric pays it too)
+FLIP_MARGIN = 0.4  # cost by which the opposite direction must lose for a sighting to be sure of its way
+FIT_GOOD, FIT_POOR = 0.5, 1.3  # a sighting's cost: below FIT_GOOD it is sure, towards FIT_POOR less so
+SHORTLIST_SPARE = 2  # candidates searched per colour beyond its marker count
+TORSO_CANDIDATES = 3  # torso-colour blobs each tried with the limbs around it
+RETRY_COST = 2.5  # a body costing more is tried with each side of its torso blob as the torso's direction
+PARTIAL_COST = 0.5  # for keeping the torso as predicted because its candidate blob is small
+TORSO_TURN_COST = 1.0  # for turning the torso 90 degrees or more within a frame
 
 
 def side_angles(box: MarkerBox) -> list[float]:
@@ -113,6 +121,44 @@ class Solution:
 
 
 @dataclass
+class Hypothesis:
+    """The body solved around one torso candidate: what `solve` commits if its cost is the lowest."""
+
+    cost: float
+    torso: int | None
+    partial: bool
+    raw: dict[str, float | None]
+    assigned: dict[str, int]
+    joints: dict[str, tuple[tuple[float, float], tuple[float, float]]]
+    hips: tuple[float, float]
+    scale: float
+    abs_now: dict[str, float | None]  # each member's angle in this solution, seen or predicted
+    across: bool = False  # the torso taken across its blob's long sides
+
+    def sureness(self, solver: SkeletonSolver, boxes: list[MarkerBox]) -> dict[str, float]:
+        """The confidence of each limb sighting (the torso's is 1)."""
+        out = {}
+        for name, idx in self.assigned.items():
+            father = solver.body.members[name].father
+            if father is not None and name in self.joints:
+                out[name] = solver._sighting_conf(name, boxes[idx], self.joints[name][0], self.scale,
+                                                  self.abs_now.get(father))
+        return out
+
+
+def _to_segment(p: tuple[float, float], a: tuple[float, float], b: tuple[float, float]) -> float:
+    ax, ay = b[0] - a[0], b[1] - a[1]
+    t = max(0.0, min(1.0, ((p[0] - a[0]) * ax + (p[1] - a[1]) * ay) / max(ax * ax + ay * ay, 1e-9)))
+    return math.hypot(p[0] - a[0] - t * ax, p[1] - a[1] - t * ay)
+
+
+def _ragged_cost(box: MarkerBox) -> float:
+    """A fabric fills most of its oriented box; a patch of fur, wood grain or a print's specks does not."""
+    fill = box.area / max(1.0, box.length * box.width)
+    return max(0.0, 0.55 - fill) * 2.0
+
+
+@dataclass
 class SkeletonSolver:
     body: BodyModel
     min_cutoff: float = 1.5
@@ -125,6 +171,7 @@ class SkeletonSolver:
     last_stamp: int | None = None
     torso_area: float = 0.0
     last_hips: tuple[float, float] | None = None
+    last_joints: dict[str, tuple[tuple[float, float], tuple[float, float]]] = field(default_factory=dict)
     _sides: dict[int, list[tuple[float, float, float]]] = field(default_factory=dict)  # (angle, its direction)
 
     def __post_init__(self) -> None:
@@ -174,15 +221,22 @@ class SkeletonSolver:
         return m[a].father == b or m[b].father == a
 
     # -- geometry helpers ----------------------------------------------------------
-    def _scale(self, torso_box: MarkerBox | None) -> float:
+    def _scale(self, torso_box: MarkerBox | None, commit: bool = False) -> float:
+        """The body's scale (pixels per model unit) from the torso blob's recent lengths."""
         torso = self.body.members[self.body.root]
+        history = self.scale_history
         if torso_box is not None:
             span = (MARKER_SPAN[1] - MARKER_SPAN[0]) * torso.length
-            self.scale_history = ([*self.scale_history, torso_box.length / span])[-60:]
-        if not self.scale_history:
+            history = [*history, torso_box.length / span][-60:]
+            if commit:
+                self.scale_history = history
+        if not history:
             return 1.0
-        ranked = sorted(self.scale_history)
-        return ranked[int(0.8 * (len(ranked) - 1))]  # occlusion only shortens the blob
+        ranked = sorted(history)
+        kept = ranked[int(0.8 * (len(ranked) - 1))]  # occlusion only shortens the blob
+        if torso_box is not None and not commit and abs(math.log(history[-1] / kept)) > math.log(1.4):
+            return history[-1]  # a blob of another size than the torso so far: judged at its own scale
+        return kept
 
     @staticmethod
     def _root_angle(box: MarkerBox, prior: float | None) -> float:
@@ -195,14 +249,19 @@ class SkeletonSolver:
 
     def _member_cost(self, name: str, box: MarkerBox, joint: tuple[float, float], scale: float,
                      father_now: float | None) -> tuple[float, float]:
-        """Cost and angle of `box` as member `name` hanging from `joint`.
+        """Cost and angle of `box` as member `name` hanging from `joint`: its cheapest direction."""
+        return min(self._direction_costs(name, box, joint, scale, father_now), key=lambda c: c[0])
 
-        Every direction the box allows (its long sides, its short sides for a marker wider than long:
-        the visible stub of a mostly hidden one, or one seen end-on; the joint-to-centroid line for a
-        square one) is scored by how well the blob then lies along the member from its joint, by the
-        box's shape, and by continuity with the predicted angle; the cheapest wins. So a near-square
-        stub takes the side that agrees with the chain and the motion, not the one nearest a joint
-        estimate that may be off by a few pixels.
+    def _direction_costs(self, name: str, box: MarkerBox, joint: tuple[float, float], scale: float,
+                         father_now: float | None) -> list[tuple[float, float]]:
+        """(cost, angle) of every direction `box` allows as member `name` hanging from `joint`.
+
+        The directions: its long sides, its short sides for a marker wider than long (the visible stub
+        of a mostly hidden one, or one seen end-on), the joint-to-centroid line for a square one. Each
+        is scored by how well the blob then lies along the member from its joint, by the box's shape,
+        and by continuity with the predicted angle. So a near-square stub takes the side that agrees
+        with the chain and the motion, not the one nearest a joint estimate that may be off by a few
+        pixels; and how far apart the best and the opposite direction score says how sure it is.
         """
         m = self.body.members[name]
         prev = self.states[name]
@@ -220,47 +279,129 @@ class SkeletonSolver:
             toward = abs_angle(vx, vy)
             candidates.append((toward, *direction(toward), 0.0))
         continuity = 1.5 if stub else 0.5  # a stub says little about the direction: lean on the motion so far
-        best_cost, best_angle = math.inf, 0.0
+        shared = STATIC_COST * box.static + _ragged_cost(box) + (0.6 if area_ratio > 2.5 or area_ratio < 0.08 else 0.0)
+        out = []
         for angle, dx, dy, cost in candidates:
             along = vx * dx + vy * dy
             cost += abs(vx * dy - vy * dx) / length
             cost += max(0.0, along - 1.25 * expected) / length + max(0.0, 0.15 * expected - along) / length
             if predicted is not None:
                 cost += continuity * min(1.0, (wrap(angle - predicted) / 60) ** 2)
-            if cost < best_cost:
-                best_cost, best_angle = cost, angle
-        if area_ratio > 2.5 or area_ratio < 0.08:
-            best_cost += 0.6
-        return best_cost, best_angle
+            out.append((cost + shared, angle))
+        return out
+
+    def _sighting_conf(self, name: str, box: MarkerBox, joint: tuple[float, float], scale: float,
+                       father_now: float | None) -> float:
+        """How sure a sighting is: below 0.5 where the opposite direction scores nearly as well (a folded
+        limb, a blob end-on) or the blob fits the member poorly; a wrong answer must not read as sure."""
+        costs = self._direction_costs(name, box, joint, scale, father_now)
+        best_cost, best_angle = min(costs, key=lambda c: c[0])
+        opposite = min((c for c, a in costs if abs(wrap(a - best_angle)) > 90), default=math.inf)
+        sure_way = 0.3 + 0.7 * min(1.0, (opposite - best_cost) / FLIP_MARGIN)
+        fits = 1.0 - 0.7 * min(1.0, max(0.0, best_cost - FIT_GOOD) / (FIT_POOR - FIT_GOOD))
+        return min(sure_way, fits)
 
     # -- solving -------------------------------------------------------------------
     def solve(self, boxes: list[MarkerBox], stamp_ns: int) -> Solution:
         dt = (stamp_ns - self.last_stamp) / 1e9 if self.last_stamp is not None else 0.0
         self.last_stamp = stamp_ns
         self._sides = {}  # each box's side angles and their directions, worked out once per frame
-        body = self.body
-        root = body.root
+        by_colour = self._shortlist(boxes)
+        torso_colour = self.body.members[self.body.root].colour
+        candidates: list[int | None] = list(by_colour.get(torso_colour, [])[:TORSO_CANDIDATES]) if torso_colour else []
+        # every torso candidate is tried with the limbs it implies: a green sofa has no arms around it
+        tried = sorted((self._hypothesis(i, boxes, by_colour) for i in candidates or [None]), key=lambda h: h.cost)
+        best = tried[0]
+        if best.torso is not None and (best.cost > RETRY_COST or self.states[self.body.root].angle is None
+                                       or best.across):
+            # a poor fit: perhaps the torso's direction is wrong (a square blob, arms in front at the start);
+            # each side of the best torso blobs is tried with the limbs, so a wrong start does not lock in
+            for h in tried[:2]:
+                if h.torso is None:
+                    continue
+                for side in side_angles(boxes[h.torso]):
+                    if abs(wrap(side - h.raw[self.body.root])) > 1:
+                        other = self._hypothesis(h.torso, boxes, by_colour, side)
+                        best = other if other.cost < best.cost else best
+        if best.torso is not None:
+            box = boxes[best.torso]
+            if not best.partial:
+                self.torso_area = max(self.torso_area * 0.98, box.area)
+            self._scale(box, commit=True)
+        self.last_hips = best.hips
+        return self._finish(best.raw, best.sureness(self, boxes), best.assigned, best.joints, best.hips, best.scale, dt)
+
+    def _shortlist(self, boxes: list[MarkerBox]) -> dict[str, list[int]]:
+        """Per colour, the candidate blobs worth a place in the search, best first: near where that colour's
+        members were last frame, of a size a fabric of the body's scale can have, not the room's still things.
+        A room can hold many blobs of a colour (a flag's stripes, a cushion); the search is exhaustive only
+        over these few."""
         by_colour: dict[str, list[int]] = {}
         for i, b in enumerate(boxes):
             by_colour.setdefault(b.colour, []).append(i)
+        counts = self.body.marker_counts()
+        scale = self._scale(None)
+        torso_len = self.body.members[self.body.root].length * scale
+        out: dict[str, list[int]] = {}
+        for colour, idxs in by_colour.items():
+            room = counts.get(colour, 0) + SHORTLIST_SPARE
+            if len(idxs) <= room:
+                out[colour] = idxs
+                continue
+            members = [n for n, m in self.body.members.items() if m.colour == colour]
+            biggest = max(0.72 * 0.92 * self.body.members[n].length * self.body.members[n].width for n in members)
+
+            def score(i: int, members: list[str] = members, biggest: float = biggest) -> float:
+                b = boxes[i]
+                size = b.area / (biggest * scale * scale)
+                cost = max(0.0, math.log(size / 2.5)) + max(0.0, math.log(0.05 / size)) + b.static
+                near = [self.last_joints[n] for n in members if n in self.last_joints]
+                if near:
+                    cost += min(_to_segment(b.centroid, j, e) for j, e in near) / max(torso_len, 1.0)
+                elif self.last_hips is not None:
+                    cost += max(0.0, math.dist(b.centroid, self.last_hips) / max(2.5 * torso_len, 1.0) - 1.0)
+                return cost
+
+            out[colour] = sorted(idxs, key=score)[:room]
+        return out
+
+    def _hypothesis(self, torso_idx: int | None, boxes: list[MarkerBox], by_colour: dict[str, list[int]],
+                    side: float | None = None) -> Hypothesis:
+        """The whole body solved around one torso candidate (or none), its direction the side nearest the
+        previous one or `side`, with its cost; no state changes."""
+        body = self.body
+        root = body.root
+        torso_box = boxes[torso_idx] if torso_idx is not None else None
+        cost = 0.0
+        partial = across = False
+        if torso_box is not None:
+            cost += STATIC_COST * torso_box.static + _ragged_cost(torso_box)
+            if self.torso_area:
+                ratio = torso_box.area / self.torso_area
+                cost += max(0.0, 0.4 - ratio) * 3 + max(0.0, ratio - 2.0)  # far smaller or bigger than the torso
+                partial = ratio < 0.75
+                cost += PARTIAL_COST if partial else 0.0  # the torso kept as predicted: seeing it is better
         raw: dict[str, float | None] = {}
         assigned: dict[str, int] = {}
-        torso_colour = body.members[root].colour
-        torso_idx = next(iter(by_colour.get(torso_colour, [])), None) if torso_colour else None
-        torso_box = boxes[torso_idx] if torso_idx is not None else None
-        if torso_box is not None and self.torso_area and torso_box.area < 0.75 * self.torso_area:
-            torso_box = None  # mostly hidden (arms in front): keep the predicted torso
-        elif torso_box is not None:
-            self.torso_area = max(self.torso_area * 0.98, torso_box.area)
-        scale = self._scale(torso_box)
-        if torso_box is not None:
-            raw[root] = self._root_angle(torso_box, self.states[root].angle)
+        use_box = torso_box if not partial else None  # mostly hidden (arms in front): keep the predicted torso
+        scale = self._scale(use_box)
+        if use_box is not None:
+            prior = self.states[root].angle
+            raw[root] = self._root_angle(use_box, prior) if side is None else side
+            ratio = use_box.length / max(1.0, use_box.width)
+            whole = ratio >= 1.3 and use_box.area >= 0.8 * self.torso_area  # a clean torso: its long axis holds
+            across = min(abs(wrap(raw[root] - a)) for a in side_angles(use_box)[:2]) > 45
+            if side is not None and not (whole and not across):  # a turn, or at the start not pointing up,
+                turn = wrap(side - prior) if prior is not None else wrap(side)  # costs: the limbs must show it
+                cost += TORSO_TURN_COST * min(1.0, (turn / 90) ** 2)
+            if across:  # across a clearly elongated blob
+                cost += SHORT_SIDE_COST * min(1.0, max(0.0, (ratio - 1.0) / 0.5)) * (2.0 if whole else 1.0)
             assigned[root] = torso_idx
         joints: dict[str, tuple[tuple[float, float], tuple[float, float]]] = {}
         torso_angle = raw.get(root) if raw.get(root) is not None else self._predict(root, None)
         torso_len = body.members[root].length * scale
-        partial = torso_box is not None and torso_box.area < 0.92 * self.torso_area
-        if torso_box is not None and torso_angle is not None and not (partial and self.last_hips):
+        half_hidden = torso_box is not None and self.torso_area and torso_box.area < 0.92 * self.torso_area
+        if torso_box is not None and torso_angle is not None and not (half_hidden and self.last_hips):
             dx, dy = direction(torso_angle)
             mid = 0.5 * (MARKER_SPAN[0] + MARKER_SPAN[1]) * torso_len
             hips = (torso_box.centroid[0] - dx * mid, torso_box.centroid[1] - dy * mid)
@@ -268,19 +409,22 @@ class SkeletonSolver:
             hips = self.last_hips
         else:
             hips = (body.position[0], body.position[1])
-        self.last_hips = hips
+        if self.last_hips is not None and self.states[root].angle is not None:
+            jump = math.hypot(hips[0] - self.last_hips[0], hips[1] - self.last_hips[1]) / max(torso_len, 1.0)
+            cost += min(3.0, (jump / 0.5) ** 2)  # the hips move a fraction of the torso's length a frame
         if torso_angle is not None:
             dx, dy = direction(torso_angle)
             joints[root] = (hips, (hips[0] + dx * torso_len, hips[1] + dy * torso_len))
         abs_now: dict[str, float | None] = {root: torso_angle}
         for chain, layout in zip(self.chains, self.layouts, strict=True):
-            best = self._solve_chain(chain, layout, boxes, by_colour, abs_now, joints, scale)
-            for name, (idx, angle) in best.items():
+            picked, chain_cost = self._solve_chain(chain, layout, boxes, by_colour, abs_now, joints, scale)
+            cost += chain_cost
+            for name, (idx, angle) in picked.items():
                 if idx is not None:
                     raw[name] = angle
                     assigned[name] = idx
-        # unmarked members (the head) follow their father at rest
-        return self._finish(raw, assigned, joints, hips, scale, dt)
+        return Hypothesis(cost, torso_idx if use_box is not None else None, partial, raw, assigned, joints, hips,
+                          scale, abs_now, use_box is not None and across)
 
     def _joint_of(self, name: str, abs_now: dict[str, float | None],
                   joints: dict[str, tuple[tuple[float, float], tuple[float, float]]], scale: float
@@ -301,7 +445,7 @@ class SkeletonSolver:
                      boxes: list[MarkerBox], by_colour: dict[str, list[int]],
                      abs_now: dict[str, float | None],
                      joints: dict[str, tuple[tuple[float, float], tuple[float, float]]], scale: float
-                     ) -> dict[str, tuple[int | None, float | None]]:
+                     ) -> tuple[dict[str, tuple[int | None, float | None]], float]:
         """Every assignment of blobs to the chain's members, each blob used once; the cheapest wins.
 
         A member's cost, angle and joints depend only on its own blob and its ancestors' blobs, so each
@@ -379,7 +523,7 @@ class SkeletonSolver:
             abs_now[name] = angle
             if ends is not None:
                 joints[name] = ends
-        return best
+        return best, best_cost
 
     def _predict(self, name: str, father_now: float | None, commit: bool = False) -> float | None:
         """Where a member unseen since its last sighting is now (one more frame on): its angle to its
@@ -400,7 +544,7 @@ class SkeletonSolver:
         base = father_now + s.rel if has_father else s.seen_angle
         return wrap(base + float(s.gap_future[min(ahead, MAX_GAP) - 1]))
 
-    def _finish(self, raw: dict[str, float | None], assigned: dict[str, int],
+    def _finish(self, raw: dict[str, float | None], sure: dict[str, float], assigned: dict[str, int],
                 joints: dict[str, tuple[tuple[float, float], tuple[float, float]]],
                 hips: tuple[float, float], scale: float, dt: float) -> Solution:
         abs_out: dict[str, float | None] = {}
@@ -426,7 +570,8 @@ class SkeletonSolver:
                         s.rel_velocity = 0.5 * s.rel_velocity + 0.5 * wrap(rel - s.rel)
                 elif s.angle is not None:
                     s.velocity = s.rel_velocity = 0.0
-                s.angle, s.seen_angle, s.rel, s.missing, s.conf, s.gap_future = seen, seen, rel, 0, 1.0, None
+                s.angle, s.seen_angle, s.rel, s.missing, s.gap_future = seen, seen, rel, 0, None
+                s.conf = sure.get(name, 1.0)
                 s.history.append(rel if rel is not None else (seen if m.father is None else math.nan))
             elif s.angle is not None:
                 s.angle = self._predict(name, father_now, commit=True)
@@ -441,6 +586,7 @@ class SkeletonSolver:
             abs_out[name] = self.filters[name](s.angle, dt) if self.smoothing else s.angle
             conf[name] = round(s.conf, 4)
         out_joints = self._fk_joints(abs_out, hips, scale)
+        self.last_joints = out_joints
         return Solution(abs_out, conf, out_joints, hips, assigned)
 
     def _fk_joints(self, abs_out: dict[str, float | None], hips: tuple[float, float], scale: float

@@ -1,0 +1,188 @@
+"""Accuracy on the corpus (`make bench-accuracy`): every clip decoded from its video, as a user's would be,
+through segment -> components -> skeleton, once with the built-in `seed` filters and once with filters
+calibrated the way the README says (`python -m nodes.segment.calibrate frame0.png --out cal.yaml`), for
+this tree's solver and, side by side in the same run, the session-4 solver (commit BASELINE: biggest
+blobs, torso taken as the biggest green one) read from git history.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import subprocess
+import sys
+import tempfile
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from bench.corpus import DEFAULT_OUT, ClipSpec, build, clip_path, read_truth
+from body.model import BodyModel, load_body
+from messages import MarkerBox
+from nodes.components.core import MarkerFinder, extract_markers
+from nodes.segment.core import LabelLut, TableError, load_table
+from nodes.skeleton.accuracy import AccuracyTracker
+from nodes.skeleton.core import SkeletonSolver
+
+BASELINE = "90664d5"  # the solver before the corpus (session 4)
+REPO = Path(__file__).resolve().parent.parent
+Solve = Callable[[list[MarkerBox], int], tuple[dict[str, float | None], dict[str, float]]]
+
+
+def _baseline_solver_class() -> type | str:
+    """The session-4 SkeletonSolver, or why it cannot be had (no git history in this copy)."""
+    try:
+        text = subprocess.run(["git", "-C", str(REPO), "show", f"{BASELINE}:nodes/skeleton/core.py"],
+                              capture_output=True, text=True, check=True).stdout
+    except (OSError, subprocess.CalledProcessError) as exc:
+        return f"no git history for {BASELINE} ({exc})"
+    path = Path(tempfile.mkdtemp()) / "skeleton_core_s4.py"
+    path.write_text(text)
+    spec = importlib.util.spec_from_file_location("skeleton_core_s4", path)
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    sys.modules["skeleton_core_s4"] = module
+    spec.loader.exec_module(module)
+    return module.SkeletonSolver
+
+
+@dataclass
+class Pipeline:
+    """components -> skeleton, fresh for each clip."""
+
+    name: str
+    make: Callable[[BodyModel, list[str]], Callable[[np.ndarray, int], tuple[dict, dict]]]
+
+
+def current(body: BodyModel, colours: list[str]) -> Callable[[np.ndarray, int], tuple[dict, dict]]:
+    find = MarkerFinder(colours, {c: n + 6 for c, n in body.marker_counts().items()}, 40)
+    solver = SkeletonSolver(body)
+
+    def run(labels: np.ndarray, stamp: int) -> tuple[dict, dict]:
+        sol = solver.solve(find(labels), stamp)
+        return sol.abs_deg, sol.conf
+    return run
+
+
+def baseline(solver_class: type) -> Callable[[BodyModel, list[str]], Callable[[np.ndarray, int], tuple[dict, dict]]]:
+    def make(body: BodyModel, colours: list[str]) -> Callable[[np.ndarray, int], tuple[dict, dict]]:
+        keep = {c: n + 1 for c, n in body.marker_counts().items()}
+        solver = solver_class(body)
+
+        def run(labels: np.ndarray, stamp: int) -> tuple[dict, dict]:
+            sol = solver.solve(extract_markers(labels, colours, keep, 40), stamp)
+            return sol.abs_deg, sol.conf
+        return run
+    return make
+
+
+def decode(video: Path) -> list[np.ndarray]:
+    cap = cv2.VideoCapture(str(video))
+    frames = []
+    while True:
+        ok, frame = cap.read()
+        if not ok:
+            break
+        frames.append(frame)
+    cap.release()
+    return frames
+
+
+def calibrate(folder: Path) -> tuple[Path | None, str]:
+    """The README's calibration on the clip's first frame: (filters file, or None with the tool's line)."""
+    out = folder / "cal.yaml"
+    r = subprocess.run([sys.executable, "-m", "nodes.segment.calibrate", str(folder / "frame0.png"),
+                        "--out", str(out)], capture_output=True, text=True, cwd=REPO)
+    if r.returncode != 0:
+        return None, (r.stderr.strip().splitlines() or [f"exit {r.returncode}"])[-1]
+    return out, ""
+
+
+def evaluate(spec: ClipSpec, folder: Path, pipelines: list[Pipeline], body: BodyModel) -> dict[str, dict]:
+    """Reports keyed 'filters/pipeline'; a calibration that failed gives a report with coverage 0."""
+    frames = decode(clip_path(folder, spec))
+    truth = read_truth(folder / spec.name / "truth.csv")[: len(frames)]
+    cal, why = calibrate(folder / spec.name)
+    tables = {"builtin": load_table("seed")}
+    if cal is not None:
+        try:
+            tables["calibrated"] = load_table(str(cal))
+        except TableError as exc:
+            why = str(exc)
+    out: dict[str, dict] = {}
+    for fname in ("builtin", "calibrated"):
+        table = tables.get(fname)
+        labels = [LabelLut(table)(f) for f in frames] if table is not None else None
+        for p in pipelines:
+            acc = AccuracyTracker(body)
+            if labels is None:
+                for absd, vis in truth:  # no filters: nothing found, every visible member uncovered
+                    acc.update(absd, {}, None, {}, vis)
+                out[f"{fname}/{p.name}"] = {**acc.report(), "note": why}
+                continue
+            run = p.make(body, table.colours)
+            for i, (lab, (absd, vis)) in enumerate(zip(labels, truth, strict=True)):
+                solved, conf = run(lab, int(i * 1e9 / 30))
+                acc.update(absd, solved, None, conf, vis)
+            out[f"{fname}/{p.name}"] = acc.report()
+    return out
+
+
+def bench_corpus(table: Callable[[str, list[str], list[list[object]]], None], clips: list[str] | None = None,
+                 folder: Path = DEFAULT_OUT) -> None:
+    body = load_body("full_body")
+    specs = build(folder, clips, log=lambda line: print("  corpus " + line, flush=True))
+    s4 = _baseline_solver_class()
+    pipelines = [Pipeline("now", current)]
+    if isinstance(s4, str):
+        print(f"  (the session-4 solver is left out: {s4})")
+    else:
+        pipelines.append(Pipeline("s4", baseline(s4)))
+    rows, totals, per_member = [], {}, {}
+    for spec in specs:
+        reports = evaluate(spec, folder, pipelines, body)
+        for key, r in reports.items():
+            fname = key.split("/")[0]
+            if fname == "builtin" and spec.fabrics == "shop":
+                continue  # shop fabrics are not meant for the built-in filters: reported, not targeted
+            totals.setdefault(key, []).append((spec, r))
+            for m, mr in r["members"].items():
+                per_member.setdefault((key, m), []).append(mr)
+        for key, r in reports.items():
+            rows.append([spec.name, spec.fabrics, key, r["frames"], _f(r["mean_deg"]), _f(r["p95_deg"]),
+                         _f(r["gross_pct"]), _f(r["confident_gross_pct"]), _f(100 * r["coverage"], 1),
+                         r["identity_swaps"], r.get("note", "")[:60]])
+    table("corpus clips (mean/p95 deg; gross = errors > 45 deg; conf-gross = those given with conf >= 0.5; "
+          "coverage = visible member-frames with conf >= 0.5)",
+          ["clip", "fabrics", "filters/solver", "frames", "mean", "p95", "gross %", "conf-gross %", "coverage %",
+           "swaps", "note"], rows)
+    summary = []
+    for key, items in totals.items():
+        frames = sum(r["frames"] for _s, r in items)
+        w = [r["frames"] for _s, r in items]
+        def avg(field: str, items=items, w=w) -> str:
+            vals = [(r[field] if r[field] is not None else np.nan) for _s, r in items]
+            return _f(float(np.nansum(np.array(vals) * w) / np.sum(w)) if vals else None)
+        summary.append([key, len(items), frames, avg("mean_deg"), _f(max((r["p95_deg"] or 0) for _s, r in items)),
+                        avg("gross_pct"), avg("confident_gross_pct"), _f(100 * float(np.average(
+                            [r["coverage"] for _s, r in items], weights=w)), 1),
+                        sum(r["identity_swaps"] for _s, r in items)])
+    table("corpus totals, frame-weighted (built-in filters: the clips whose fabrics fit them; targets mean <= 2, "
+          "p95 <= 6, gross <= 0.5 %, coverage >= 97 %, 0 swaps)",
+          ["filters/solver", "clips", "frames", "mean", "worst p95", "gross %", "conf-gross %", "coverage %",
+           "swaps"], summary)
+    mrows = []
+    for (key, m), rs in sorted(per_member.items()):
+        means = [r["mean"] for r in rs if r["mean"] is not None]
+        mrows.append([key, m, _f(float(np.mean(means)) if means else None),
+                      _f(max((r["p95"] or 0) for r in rs)),
+                      _f(float(np.mean([r["gross_pct"] or 0 for r in rs]))),
+                      _f(100 * float(np.mean([r["coverage"] or 0 for r in rs])), 1), sum(r["swaps"] for r in rs)])
+    table("per member over the corpus (mean of clip means, worst clip p95, mean gross %, mean coverage %, swaps)",
+          ["filters/solver", "member", "mean", "worst p95", "gross %", "coverage %", "swaps"], mrows)
+
+
+def _f(x: float | None, digits: int = 2) -> str:
+    return "-" if x is None or (isinstance(x, float) and np.isnan(x)) else f"{x:.{digits}f}"

@@ -1,0 +1,92 @@
+"""Markers in a real room: real photographs, marker-coloured things, real motion capture (cores only)."""
+
+import cv2
+import numpy as np
+import pytest
+
+from bench.corpus import frames_of, load_corpus
+from body.model import load_body, wrap
+from nodes.capture.sources import SyntheticSource
+from nodes.capture.synthetic import PRESETS
+from nodes.components.core import MarkerFinder, StaticLabels, open_labels
+from nodes.segment.core import LabelLut, load_table
+from nodes.skeleton.accuracy import AccuracyTracker
+from nodes.skeleton.core import SkeletonSolver
+
+TABLE = load_table("seed")
+LUT = LabelLut(TABLE)
+BODY = load_body("full_body")
+KEEP = {c: n + 3 for c, n in BODY.marker_counts().items()}
+
+
+def _near(box, point, radius):
+    return np.hypot(box.centroid[0] - point[0], box.centroid[1] - point[1]) < radius
+
+
+def test_static_labels_learn_still_things_and_not_moving_ones():
+    labels = np.zeros((48, 64), np.uint8)
+    labels[5:15, 5:15] = 2  # a still poster
+    static = StaticLabels(settle=10)
+    for i in range(30):
+        moving = labels.copy()
+        moving[30:38, i:i + 8] = 1  # a fabric sliding across
+        still = static.update(moving)
+    assert still[5:15, 5:15].all() and not still[30:38].any()
+    assert not static.update(np.zeros_like(labels))[5:15, 5:15].any()  # gone: no longer static
+
+
+def test_opening_removes_specks_but_keeps_a_fabric():
+    rng = np.random.default_rng(0)
+    labels = np.where(rng.random((120, 160)) < 0.3, 4, 0).astype(np.uint8)  # fur speckled "yellow"
+    labels[40:80, 60:80] = 4  # a fabric 20 px wide
+    out = open_labels(labels, 5)
+    assert out[45:75, 63:77].all()
+    assert np.count_nonzero(out[:, :40]) < 0.02 * out[:, :40].size
+
+
+def test_a_green_sofa_bigger_than_the_torso_does_not_take_its_place():
+    src = SyntheticSource(BODY, "wave", 30, 640, 480, PRESETS["plain"], 0)
+    find, solver = MarkerFinder(TABLE.colours, KEEP, 40), SkeletonSolver(BODY)
+    for i in range(40):
+        f = src.read()
+        img = f.image.copy()
+        cv2.rectangle(img, (470, 300), (630, 420), (39, 180, 62), -1)  # the fabric's own green, 2.5x its area
+        sol = solver.solve(find(LUT(img)), int(i * 1e9 / 30))
+        assert sol.abs_deg["torso"] is not None and abs(wrap(sol.abs_deg["torso"] - f.truth.abs_deg["torso"])) < 5
+        assert abs(sol.root[0] - f.truth.root[0]) < 15 and abs(sol.root[1] - f.truth.root[1]) < 15
+
+
+def test_still_marker_coloured_things_are_learned_and_moving_fabric_is_not():
+    src = SyntheticSource(BODY, "wave", 30, 640, 480, PRESETS["room"].model_copy(update={"moving": 0, "fabrics": "seed"}), 3)
+    find = MarkerFinder(TABLE.colours, KEEP, 40)
+    for _ in range(75):
+        f = src.read()
+        boxes = find(LUT(f.image))
+    joint, end = f.truth.joints["forearm_left"]  # the waving forearm
+    mid = ((joint[0] + end[0]) / 2, (joint[1] + end[1]) / 2)
+    fabric = [b for b in boxes if b.colour == "blue" and _near(b, mid, 25)]
+    assert fabric and fabric[0].static < 0.2, [(b.centroid, b.static) for b in boxes if b.colour == "blue"]
+    actor = [pt for pair in f.truth.joints.values() for pt in pair]
+    far = [b for b in boxes if min(np.hypot(b.centroid[0] - x, b.centroid[1] - y) for x, y in actor) > 120]
+    assert far, "the room preset has marker-coloured things away from the actor"
+    # by area: a thing whose colour sits on the edge of two filters flickers between them and is not learned
+    learned = sum(b.area * b.static for b in far) / sum(b.area for b in far)
+    assert learned > 0.6, [(b.colour, b.area, b.static) for b in far]
+
+
+@pytest.mark.parametrize("clip", ["jump_garage", "walk_cat"])
+def test_corpus_clips_through_webcam_compression(clip):
+    """Two short corpus clips (real motion capture, real photos, JPEG like an MJPG webcam): regression guards
+    at the accuracy measured when they were added (see the README's corpus table), not the issue's targets."""
+    spec = next(s for s in load_corpus() if s.name == clip)
+    find, solver, acc = MarkerFinder(TABLE.colours, KEEP, 40), SkeletonSolver(BODY), AccuracyTracker(BODY)
+    for i, (image, truth) in enumerate(frames_of(spec, BODY)):
+        jpeg = cv2.imdecode(cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, spec.quality])[1], cv2.IMREAD_COLOR)
+        sol = solver.solve(find(LUT(jpeg)), int(i * 1e9 / 30))
+        acc.update(truth.abs_deg, sol.abs_deg, None, sol.conf, truth.visible)
+    r = acc.report()
+    assert r["frames"] >= 39 and r["coverage"] >= GUARDS[clip][0], r
+    assert r["mean_deg"] is not None and r["mean_deg"] <= GUARDS[clip][1], r
+
+
+GUARDS = {"jump_garage": (0.75, 6.0), "walk_cat": (0.35, 16.0)}  # (coverage at least, mean deg at most)
