@@ -230,7 +230,8 @@ def _single_process(frames: int, width: int = 640, height: int = 480, body_name:
     from body.model import load_body, relative_from_absolute
     from nodes.capture.sources import SyntheticSource
     from nodes.capture.synthetic import PRESETS
-    from nodes.components.core import extract_markers
+    from nodes.components.core import MarkerFinder
+    from nodes.components.node import ComponentsParams
     from nodes.segment.core import LabelLut, load_table
     from nodes.skeleton.core import SkeletonSolver
     from nodes.skeleton.export import MotionFiles
@@ -238,7 +239,9 @@ def _single_process(frames: int, width: int = 640, height: int = 480, body_name:
     cv2.setNumThreads(1)
     body, table = load_body(body_name), load_table("seed")
     lut, solver = LabelLut(table), SkeletonSolver(body)
-    keep = {c: n + 1 + spurious for c, n in body.marker_counts().items()}
+    p = ComponentsParams()  # the components node's own defaults: both sides do the same work
+    find = MarkerFinder(table.colours, {c: n + p.spare for c, n in body.marker_counts().items()}, p.min_area,
+                        p.open_px, p.settle)
     realism = PRESETS["plain"].model_copy(update={"spurious": spurious})
     src = SyntheticSource(body, "wave", 30, width, height, realism, 0)
     files = MotionFiles(Path(tempfile.mkdtemp(prefix="emc-single-")), body)
@@ -251,7 +254,7 @@ def _single_process(frames: int, width: int = 640, height: int = 480, body_name:
         t = time.perf_counter()
         f = src.read()
         t1 = time.perf_counter()
-        boxes = extract_markers(lut(f.image), table.colours, keep, 40)
+        boxes = find(lut(f.image))
         t2 = time.perf_counter()
         sol = solver.solve(boxes, int(i * 1e9 / 30))
         t3 = time.perf_counter()  # where the skeleton node publishes the pose: its latency ends here

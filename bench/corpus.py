@@ -6,7 +6,8 @@
 Each clip is the fake camera (a real node's core) playing real motion capture over a real photograph,
 written as real compressed video, so that what the accuracy bench reads is decoded video, as a user's
 would be. `truth.csv` holds, per frame, each member's true angle and the share of its length on screen.
-A built clip is kept while its spec is unchanged (a hash of it is stored beside it).
+A built clip is kept while its spec and the fake camera's code are unchanged (a hash of both is stored
+beside it).
 """
 
 from __future__ import annotations
@@ -32,6 +33,9 @@ from nodes.capture.synthetic import PRESETS
 CORPUS_FILE = Path(__file__).with_name("corpus.yaml")
 DEFAULT_OUT = Path("runs/corpus")
 CODECS = {"mjpg": ("MJPG", ".avi"), "mp4v": ("mp4v", ".mp4")}
+_ROOT = Path(__file__).resolve().parent.parent
+DRAWING_CODE = [_ROOT / f for f in ("nodes/capture/synthetic.py", "nodes/capture/scene.py", "nodes/capture/motions.py",
+                                    "body/mocap.py", "body/model.py", "body/full_body.yaml")]
 
 
 class ClipSpec(BaseModel):
@@ -47,7 +51,9 @@ class ClipSpec(BaseModel):
     frames: int = Field(0, ge=0, description="0 = the whole motion")
 
     def key(self) -> str:
-        return hashlib.sha256(self.model_dump_json().encode()).hexdigest()[:16]
+        """The spec and the drawing code: a clip drawn by an older fake camera is drawn again."""
+        code = b"".join(p.read_bytes() for p in DRAWING_CODE)
+        return hashlib.sha256(self.model_dump_json().encode() + code).hexdigest()[:16]
 
 
 class Corpus(BaseModel):

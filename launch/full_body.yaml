@@ -42,7 +42,7 @@ launch:
       module: nodes.components
       required: true
       delivery: $(if $(var realtime) latest reliable)
-      params: {body: $(var body), spare: 3}
+      params: {body: $(var body), spare: 6}
   - node:
       name: skeleton
       scheduling: $(if $(var realtime) normal batch)

@@ -179,9 +179,16 @@ def test_two_lossless_readers_at_different_paces_each_get_every_frame_intact(end
     t = publish_in_background(pub, vga, n)
     got: list[list[int]] = [[], []]
     deadline = time.monotonic() + DEADLINE_S
+    held, last_sent, still_since = True, -1, time.monotonic()
     while not all(s.ended for s in subs):
         assert time.monotonic() < deadline, f"no end of stream after {DEADLINE_S:.0f} s ({[len(g) for g in got]})"
+        if held:  # the slow reader reads nothing until the writer is stuck on its cursor (whatever the load)
+            if pub.sent != last_sent:
+                last_sent, still_since = pub.sent, time.monotonic()
+            held = pub.sent < n and time.monotonic() - still_since < 0.3
         for k, s in enumerate(subs):
+            if k == 0 and held:
+                continue
             if not s.ended and s.socket.poll(10):
                 for e in s.receive():
                     if e.message is not None:

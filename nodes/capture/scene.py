@@ -312,6 +312,13 @@ def draw_still_things(img: np.ndarray, count: int, seed: int) -> list[str]:
 
 
 # -- moving things -----------------------------------------------------------------------
+Paint = Callable[[tuple[int, int, int]], tuple[int, int, int]]  # a colour as drawn (the room light on it)
+
+
+def _same(bgr: tuple[int, int, int]) -> tuple[int, int, int]:
+    return bgr
+
+
 class Mover:
     """Something that moves behind the actor: `draw(canvas, t, origin)` and `box(t)`, pure functions of t."""
 
@@ -327,7 +334,9 @@ class Mover:
         (x, y), r = self.centre(t), self.radius()
         return x - r, y - r, x + r, y + r
 
-    def draw(self, canvas: np.ndarray, t: float, origin: tuple[int, int]) -> None:
+    def draw(self, canvas: np.ndarray, t: float, origin: tuple[int, int], paint: Paint = _same) -> None:
+        """Draw at time t onto canvas, whose pixel (0, 0) is the frame's `origin`; `paint` maps each colour
+        (the room light where the mover is)."""
         raise NotImplementedError
 
 
@@ -366,29 +375,30 @@ class Walker(Mover):
         (x, y), z = self.centre(t), self.size
         return x - 76 * z - 2, y - 100 * z - 2, x + 76 * z + 2, y + 156 * z + 2  # head top to feet, hand to hand
 
-    def draw(self, canvas: np.ndarray, t: float, origin: tuple[int, int]) -> None:
+    def draw(self, canvas: np.ndarray, t: float, origin: tuple[int, int], paint: Paint = _same) -> None:
         x, y = self.centre(t)
         z = self.size
+        shirt, trousers, skin = paint(self.shirt), paint(self.trousers), paint(self.skin)
         swing = 0.45 * math.sin(2 * math.pi * 0.9 * t)
         hip = (x, y + 60 * z)
         for sgn in (1, -1):  # legs, then the shirt, the arms and the head
             foot = (hip[0] + sgn * math.sin(swing) * 80 * z, hip[1] + math.cos(swing) * 80 * z)
-            cv2.line(canvas, _pt(*hip, origin), _pt(*foot, origin), self.trousers, max(2, int(18 * z)), cv2.LINE_AA)
+            cv2.line(canvas, _pt(*hip, origin), _pt(*foot, origin), trousers, max(2, int(18 * z)), cv2.LINE_AA)
         top, bottom = y - 50 * z, y + 62 * z
         half = 28 * z
         poly = np.array([_pt(x - half, top, origin), _pt(x + half, top, origin),
                          _pt(x + half * 0.9, bottom, origin), _pt(x - half * 0.9, bottom, origin)], np.int32)
-        cv2.fillConvexPoly(canvas, poly, self.shirt, cv2.LINE_AA)
-        fold = tuple(int(c * 0.75) for c in self.shirt)
+        cv2.fillConvexPoly(canvas, poly, shirt, cv2.LINE_AA)
+        fold = paint(tuple(int(c * 0.75) for c in self.shirt))
         cv2.line(canvas, _pt(x - half * 0.4, top + 20 * z, origin), _pt(x - half * 0.2, bottom, origin), fold,
                  max(1, int(3 * z)), cv2.LINE_AA)
         for sgn in (1, -1):
             sh = (x + sgn * half, top + 6 * z)
             hand = (sh[0] + sgn * 6 * z - sgn * math.sin(swing) * 70 * z, sh[1] + math.cos(swing) * 70 * z)
             elbow = ((sh[0] + hand[0]) / 2, (sh[1] + hand[1]) / 2)
-            cv2.line(canvas, _pt(*sh, origin), _pt(*elbow, origin), self.shirt, max(2, int(15 * z)), cv2.LINE_AA)
-            cv2.line(canvas, _pt(*elbow, origin), _pt(*hand, origin), self.skin, max(2, int(11 * z)), cv2.LINE_AA)
-        cv2.ellipse(canvas, _pt(x, top - 24 * z, origin), (int(17 * z), int(22 * z)), 0, 0, 360, self.skin, -1,
+            cv2.line(canvas, _pt(*sh, origin), _pt(*elbow, origin), shirt, max(2, int(15 * z)), cv2.LINE_AA)
+            cv2.line(canvas, _pt(*elbow, origin), _pt(*hand, origin), skin, max(2, int(11 * z)), cv2.LINE_AA)
+        cv2.ellipse(canvas, _pt(x, top - 24 * z, origin), (int(17 * z), int(22 * z)), 0, 0, 360, skin, -1,
                     cv2.LINE_AA)
 
 
@@ -418,13 +428,13 @@ class Ball(Mover):
     def radius(self) -> float:
         return self.r + 2
 
-    def draw(self, canvas: np.ndarray, t: float, origin: tuple[int, int]) -> None:
+    def draw(self, canvas: np.ndarray, t: float, origin: tuple[int, int], paint: Paint = _same) -> None:
         x, y = self.centre(t)
-        dark = tuple(int(c * 0.6) for c in self.colour)
+        dark = paint(tuple(int(c * 0.6) for c in self.colour))
         cv2.circle(canvas, _pt(x, y, origin), int(self.r), dark, -1, cv2.LINE_AA)
-        cv2.circle(canvas, _pt(x - self.r * 0.15, y - self.r * 0.15, origin), int(self.r * 0.8), self.colour, -1,
-                   cv2.LINE_AA)
-        light = tuple(min(255, int(c * 0.5 + 128)) for c in self.colour)
+        cv2.circle(canvas, _pt(x - self.r * 0.15, y - self.r * 0.15, origin), int(self.r * 0.8), paint(self.colour),
+                   -1, cv2.LINE_AA)
+        light = paint(tuple(min(255, int(c * 0.5 + 128)) for c in self.colour))
         cv2.circle(canvas, _pt(x - self.r * 0.35, y - self.r * 0.35, origin), max(1, int(self.r * 0.22)), light, -1,
                    cv2.LINE_AA)
 
@@ -459,14 +469,14 @@ class Swing(Mover):
         x0, y0, x1, y1 = super().box(t)
         return min(x0, self.anchor[0] - 2), min(y0, self.anchor[1] - 2), max(x1, self.anchor[0] + 2), y1
 
-    def draw(self, canvas: np.ndarray, t: float, origin: tuple[int, int]) -> None:
+    def draw(self, canvas: np.ndarray, t: float, origin: tuple[int, int], paint: Paint = _same) -> None:
         a = self.angle(t)
         x, y = self.centre(t)
         w, h = self.size
         knot = (x - h / 2 * math.sin(a), y - h / 2 * math.cos(a))
-        cv2.line(canvas, _pt(*self.anchor, origin), _pt(*knot, origin), (40, 40, 40), 1, cv2.LINE_AA)
+        cv2.line(canvas, _pt(*self.anchor, origin), _pt(*knot, origin), paint((40, 40, 40)), 1, cv2.LINE_AA)
         box = cv2.boxPoints(((x - origin[0], y - origin[1]), (w, h), -math.degrees(a)))
-        cv2.fillConvexPoly(canvas, np.round(box * 16).astype(np.int32), self.colour, cv2.LINE_AA, 4)
+        cv2.fillConvexPoly(canvas, np.round(box * 16).astype(np.int32), paint(self.colour), cv2.LINE_AA, 4)
 
 
 MOVER_KINDS: tuple[type[Mover], ...] = (Walker, Ball, Swing)
@@ -489,19 +499,20 @@ def time_sampled(img: np.ndarray, box: tuple[float, float, float, float], times:
         draw(img, times[0], (0, 0))
         return
     base = img[y0:y1, x0:x1].copy()
-    acc = np.zeros(base.shape, np.float32)
+    canvas = np.empty_like(base)
+    acc = np.zeros(base.shape, np.uint16)  # up to 257 sub-times of 8 bits
     for t in times:
-        canvas = base.copy()
+        np.copyto(canvas, base)
         draw(canvas, t, (x0, y0))
-        acc += canvas
-    img[y0:y1, x0:x1] = (acc * (1 / len(times)) + 0.5).astype(np.uint8)
+        np.add(acc, canvas, out=acc)
+    img[y0:y1, x0:x1] = cv2.convertScaleAbs(acc, alpha=1 / len(times))
 
 
 BLUR_STEP_PX = 2.0  # motion blur: sub-times at most this far apart on screen (the lens blur fills in)
 
 
 def shutter_times(centre: float, shutter: float, moved_px: float, step_px: float = BLUR_STEP_PX,
-                  most: int = 6) -> list[float]:
+                  most: int = 10) -> list[float]:
     """Sub-times across an exposure centred on `centre` (frames), dense enough for `moved_px` of motion."""
     k = int(min(most, max(1, math.ceil(moved_px / step_px))))
     if k == 1 or shutter <= 0:
@@ -549,6 +560,10 @@ class Light:
 
     def field(self, frame: int) -> np.ndarray:
         return self.fields[frame % self.PHASES]
+
+    def gain_at(self, frame: int, x: float, y: float) -> float:
+        f = self.field(frame)
+        return float(f[min(max(int(y), 0), f.shape[0] - 1), min(max(int(x), 0), f.shape[1] - 1), 0]) / 100
 
     def gains(self, frame: int) -> np.ndarray:
         """Gain per channel (B, G, R) at this frame, before auto-exposure."""

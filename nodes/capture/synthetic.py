@@ -83,6 +83,7 @@ MARKER_SPAN = (0.14, 0.86)  # the fabric covers this part of a member's length
 OCCLUDED_MEMBER = "forearm_left"
 OCCLUSION_FRAMES = (40, 48)  # [first, last] frame of each 90-frame cycle with the occluder in front
 FORESHORTENED_MEMBER = "forearm_right"
+FLAT_PX = 8.0  # motion blur: a member smeared by more than this is drawn in its fabric's mean colour
 
 
 def _background(width: int, height: int, realism: Realism, seed: int) -> np.ndarray:
@@ -118,6 +119,20 @@ def _quad(seg: Segment, t0: float, t1: float, width: float) -> np.ndarray:
     return np.array([(a[0] + px, a[1] + py), (b[0] + px, b[1] + py), (b[0] - px, b[1] - py), (a[0] - px, a[1] - py)])
 
 
+def _quad16(seg: Segment, t0: float, t1: float, width: float, ox: float = 0.0, oy: float = 0.0) -> np.ndarray:
+    """`_quad` of the segment moved by (-ox, -oy), in cv2's 4-bit fixed point: the same numbers, without
+    numpy's per-call overhead (drawn tens of times a frame with motion blur)."""
+    jx, jy, ex, ey = seg.joint[0] - ox, seg.joint[1] - oy, seg.end[0] - ox, seg.end[1] - oy
+    dx, dy = ex - jx, ey - jy
+    n = math.hypot(dx, dy) or 1.0
+    px, py = -dy / n * width / 2, dx / n * width / 2
+    ax, ay = jx + dx * t0, jy + dy * t0
+    bx, by = jx + dx * t1, jy + dy * t1
+    return np.array([[round((ax + px) * 16), round((ay + py) * 16)], [round((bx + px) * 16), round((by + py) * 16)],
+                     [round((bx - px) * 16), round((by - py) * 16)], [round((ax - px) * 16), round((ay - py) * 16)]],
+                    np.int32)
+
+
 def _ragged(poly: np.ndarray, amount: float, rng: np.random.Generator) -> np.ndarray:
     """Subdivide the edges and jitter the points: frayed fabric."""
     if amount <= 0:
@@ -129,6 +144,15 @@ def _ragged(poly: np.ndarray, amount: float, rng: np.random.Generator) -> np.nda
         for k in range(steps):
             pts.append(a + (b - a) * k / steps + rng.normal(0, amount, 2))
     return np.array(pts)
+
+
+class _Lit:
+    """A swatch lit for a frame: premultiplied BGRA, and its mean colour (what a fast smear shows)."""
+
+    __slots__ = ("bgra", "mean")
+
+    def __init__(self, bgra: np.ndarray | None, mean: tuple[int, int, int]) -> None:
+        self.bgra, self.mean = bgra, mean
 
 
 class _Swatch:
@@ -161,20 +185,26 @@ class _Swatch:
         self.crease = crease
         self.v = np.clip(v[:, 0], -1, 1)
         self.depth = np.sqrt(np.maximum(0, 1 - self.v ** 2))
-        self.base_pm = self.base * self.alpha[..., None]  # premultiplied by the outline
-        self.a255 = self.alpha * 255
-        self.alpha_u8 = np.round(self.a255).astype(np.uint8)
-        self._cache: dict[tuple[int, int], np.ndarray] = {}
-        self._placed: tuple | None = None
+        self.alpha3 = self.alpha[..., None]
+        self.alpha_u8 = np.round(self.alpha * 255).astype(np.uint8)
+        weight = max(float(self.alpha.sum()), 1e-6)  # for the mean colour of a smear
+        self.alpha_rows = self.alpha.sum(1)
+        self.base_mean = (self.base * self.alpha3).reshape(-1, 3).sum(0) / weight
+        self.crease_mean = float((self.crease * self.alpha).sum() / weight)
+        self._cache: dict[tuple[int, int, int], _Lit] = {}
+        self._placed: list[tuple] = []  # the last few warps (one per flicker phase of a still member)
 
-    def lit(self, abs_deg: float, bend: float, light: tuple[float, float, float], folds: float) -> np.ndarray:
-        """Premultiplied BGRA, uint8; a function of the angle in 2-degree steps and the bend in 0.05 steps
-        (cached: a still member costs nothing)."""
-        key = (round(abs_deg / 2), round(bend * 20))
+    def lit(self, abs_deg: float, bend: float, light: tuple[float, float, float], folds: float,
+            gain: float = 1.0, curve: np.ndarray | None = None, smear: bool = False) -> _Lit:
+        """The fabric lit, times the room light's `gain` and through the sensor's `curve` (both the
+        renderer's); a function of the angle in 2-degree steps, the bend in 0.05 and the gain in 0.01 steps
+        (cached: a still member costs nothing). `smear`: only the mean colour (from the mean weave and
+        creases: a fast smear shows no more)."""
+        key = (round(abs_deg / 2), round(bend * 20), round(gain * 100))
         hit = self._cache.get(key)
-        if hit is not None:
+        if hit is not None and (smear or hit.bgra is not None):
             return hit
-        rad, bend = math.radians(key[0] * 2), key[1] / 20
+        rad, bend, gain = math.radians(key[0] * 2), key[1] / 20, key[2] / 100
         dx, dy = -math.sin(rad), -math.cos(rad)
         nx, ny = -dy, dx  # the image direction of the rows' axis (as _quad's)
         lx, ly, lz = light
@@ -182,27 +212,43 @@ class _Swatch:
         hx, hy, hz = lx, ly, lz + 1
         hn = math.sqrt(hx * hx + hy * hy + hz * hz)
         sheen = folds * 0.6 * np.maximum(0, (self.v * (nx * hx + ny * hy) + self.depth * hz) / hn) ** 24
-        across = ((1 - folds) + folds * (0.4 + 0.75 * diffuse)) * (1 - sheen)
-        g = (1 - folds * (0.6 + 0.4 * bend) * self.crease) * across[:, None]
-        col = self.base_pm * g[..., None]
-        col += (sheen[:, None] * self.a255)[..., None]  # the sheen: towards white
-        np.clip(col, 0, 255, out=col)
-        out = np.empty((*self.alpha.shape, 4), np.uint8)
-        out[..., :3] = col
-        out[..., 3] = self.alpha_u8
+        across = ((1 - folds) + folds * (0.4 + 0.75 * diffuse)) * (1 - sheen) * gain
+        # the mean colour, from the mean weave and creases (so the same whether or not the image is made)
+        rows = self.alpha_rows
+        m = self.base_mean * float((across * rows).sum() / rows.sum()) * (1 - folds * (0.6 + 0.4 * bend)
+                                                                           * self.crease_mean)
+        m = np.clip(m + 255 * gain * float((sheen * rows).sum() / rows.sum()), 0, 255).astype(np.uint8)
+        mean = (int(m[0]), int(m[1]), int(m[2])) if curve is None else \
+            (int(curve[m[0]]), int(curve[m[1]]), int(curve[m[2]]))
         if len(self._cache) > 512:
             self._cache.clear()
+        if smear:
+            self._cache[key] = _Lit(None, mean)
+            return self._cache[key]
+        g = (1 - folds * (0.6 + 0.4 * bend) * self.crease) * across[:, None]
+        col = self.base * g[..., None]
+        col += (sheen * (255 * gain))[:, None, None]  # the sheen: towards white
+        np.clip(col, 0, 255, out=col)
+        if curve is not None:
+            col = curve[col.astype(np.uint8)].astype(np.float32)
+        col *= self.alpha3
+        bgra = np.empty((*self.alpha.shape, 4), np.uint8)
+        bgra[..., :3] = col
+        bgra[..., 3] = self.alpha_u8
+        out = _Lit(bgra, mean)
         self._cache[key] = out
         return out
 
-    def place(self, img: np.ndarray, lit: np.ndarray, seg: Segment, width: float) -> None:
+    def place(self, img: np.ndarray, lit: _Lit, seg: Segment, width: float, fine: bool = True) -> None:
         """Warp the lit fabric onto the member's marker span, `width` wide, and blend it in (a member that
-        has not moved since the last call reuses that warp)."""
-        last = self._placed
-        if last is not None and last[0] is lit and last[1] == (seg.joint, seg.end, width, img.shape):
-            x0, y0, x1, y1, a3, colour = last[2]
-            self._blend(img[y0:y1, x0:x1], a3, colour)
-            return
+        has not moved since one of the last few calls reuses that warp). `fine=False`: nearest-pixel
+        sampling, for the sub-times of motion blur, whose average smooths it (at half the cost)."""
+        where = (seg.joint, seg.end, width, img.shape)
+        for done in self._placed:
+            if done[0] is lit and done[1] == where:
+                x0, y0, x1, y1, a3, colour = done[2]
+                self._blend(img[y0:y1, x0:x1], a3, colour)
+                return
         (jx, jy), (ex, ey) = seg.joint, seg.end
         dx, dy = ex - jx, ey - jy
         n = math.hypot(dx, dy) or 1.0
@@ -220,12 +266,13 @@ class _Swatch:
         if x1 <= x0 or y1 <= y0:
             return
         m = np.array([[ax, bx, cx - x0], [ay, by, cy - y0]])
-        warped = cv2.warpAffine(lit, m, (x1 - x0, y1 - y0), flags=cv2.INTER_LINEAR,
+        assert lit.bgra is not None
+        warped = cv2.warpAffine(lit.bgra, m, (x1 - x0, y1 - y0), flags=cv2.INTER_LINEAR if fine else cv2.INTER_NEAREST,
                                 borderMode=cv2.BORDER_CONSTANT, borderValue=0)
         a3 = np.empty((y1 - y0, x1 - x0, 3), np.uint8)
         cv2.mixChannels([warped], [a3], [3, 0, 3, 1, 3, 2])
         colour = cv2.cvtColor(warped, cv2.COLOR_BGRA2BGR)
-        self._placed = (lit, (seg.joint, seg.end, width, img.shape), (x0, y0, x1, y1, a3, colour))
+        self._placed = [(lit, where, (x0, y0, x1, y1, a3, colour)), *self._placed[:3]]
         self._blend(img[y0:y1, x0:x1], a3, colour)
 
     @staticmethod
@@ -259,30 +306,34 @@ class ActorRenderer:
         if r.fabrics == "shop":
             for c in COLOURS:
                 self.fabric_names[c], self.fabric_bgr[c] = scene.shop_shade(c, shade_rng)
+        self._light = scene.Light(width, height, r.light, seed) if r.light else None
+        self._sensor = scene.Sensor(width, height, r.sensor_noise, seed) if r.sensor_noise else None
         self._swatches: dict[str, _Swatch] = {}
-        if r.fabrics == "shop" or r.folds > 0:
+        if r.fabrics == "shop" or r.folds > 0 or self._light is not None:
             swatch_rng = np.random.default_rng(seed + 223)
             for name, m in body.members.items():
                 if m.colour:
                     self._swatches[name] = _Swatch(self.fabric_bgr[m.colour],
                                                    m.length * self.scale * (MARKER_SPAN[1] - MARKER_SPAN[0]),
                                                    m.width * self.scale * 0.92, r, swatch_rng, self.scale)
-        self._light = scene.Light(width, height, r.light, seed) if r.light else None
-        self._sensor = scene.Sensor(width, height, r.sensor_noise, seed) if r.sensor_noise else None
         self._prev: tuple[int, dict[str, Segment]] | None = None
         self._blur_k = 0
-        self._lit_backgrounds: list[np.ndarray] = []
+        self._paints: dict[tuple[float, tuple[int, int, int]], tuple[int, int, int]] = {}
+        self._canvases: list[np.ndarray] = []  # with the room light: the lit background per flicker phase
+        self._blurred: list[np.ndarray] = []  # the same through the lens blur
         if self._light is not None:
-            # a 3- or 5-tap kernel: a 0.7 px sigma's outer taps weigh 2 %
+            # The room light's static field is done once for the background; what is drawn over it comes lit
+            # already (each member, mover, at the light where it is) and in the sensor's noise domain, so per
+            # frame only the lens blur is redone, and only around what was drawn (exactly the same pixels as
+            # blurring the whole frame). A 3- or 5-tap kernel: a 0.7 px sigma's outer taps weigh 2 %.
             self._blur_k = 2 * max(1, round(1.5 * r.blur * self.scale)) + 1 if r.blur else 0
-            # the room's static light (and the lens blur) done once for the background: per frame only where
-            # something was drawn (exactly the same pixels as doing the whole frame)
             for centre, radius, colour in self._spurious:
                 cv2.circle(self.background, centre, radius, colour, -1, cv2.LINE_AA)
             self._spurious = []
-            self._lit_backgrounds = [self._static_light(self.background, f) for f in self._light.fields]
-            if self._sensor is not None:  # kept in the sensor's noise domain
-                self._lit_backgrounds = [cv2.LUT(b, self._sensor.curve) for b in self._lit_backgrounds]
+            for field in self._light.fields:
+                lit = cv2.multiply(self.background, field, scale=1 / 100)
+                self._canvases.append(cv2.LUT(lit, self._sensor.curve) if self._sensor is not None else lit)
+                self._blurred.append(self._lens(self._canvases[-1]))
 
     def _spurious_objects(self) -> list[tuple[tuple[int, int], int, tuple[int, int, int]]]:
         rng = np.random.default_rng(self.seed + 11)
@@ -314,7 +365,7 @@ class ActorRenderer:
         """One frame; `actor=False` draws the room alone (same light and camera)."""
         r = self.realism
         rng = np.random.default_rng((self.seed, frame))
-        img = self.background.copy()
+        img = (self._canvases[frame % len(self._canvases)] if self._canvases else self.background).copy()
         for centre, radius, colour in self._spurious:
             cv2.circle(img, centre, radius, colour, -1, cv2.LINE_AA)
         dirty = [self._draw_mover(img, mover, frame) for mover in self.movers]  # where the background changed
@@ -323,13 +374,13 @@ class ActorRenderer:
         self._prev = (frame, segs)
         occluded = []
         if actor and segs:
-            dirty += self._draw_actor(img, pose, segs, prev, rng)
+            dirty += self._draw_actor(img, pose, frame, segs, prev, rng)
             if r.occlusion and OCCLUDED_MEMBER in segs and OCCLUSION_FRAMES[0] <= frame % 90 <= OCCLUSION_FRAMES[1]:
                 seg = segs[OCCLUDED_MEMBER]
                 # a grey object in front of the outer part of the marker
                 start = MARKER_SPAN[1] - r.occlusion * (MARKER_SPAN[1] - MARKER_SPAN[0]) - (0.05 if r.occlusion >= 1 else 0)
                 quad = np.round(_quad(seg, start, 1.1, 60 * self.scale)).astype(np.int32)
-                cv2.fillConvexPoly(img, quad, (90, 96, 100))
+                cv2.fillConvexPoly(img, quad, self._painter(frame, *quad.mean(0))((90, 96, 100)))
                 occluded.append(OCCLUDED_MEMBER)
                 dirty.append((*quad.min(0), *quad.max(0)))
         img = self._camera(img, frame, rng, dirty)
@@ -354,8 +405,8 @@ class ActorRenderer:
                  "upper_arm_right", "upper_arm_left", "forearm_right", "forearm_left"]
         return [n for n in order if n in segs] + [n for n in segs if n not in order]
 
-    def _draw_actor(self, img: np.ndarray, pose: Pose, segs: dict[str, Segment], prev: dict[str, Segment] | None,
-                    rng: np.random.Generator) -> list[tuple[float, float, float, float]]:
+    def _draw_actor(self, img: np.ndarray, pose: Pose, frame: int, segs: dict[str, Segment],
+                    prev: dict[str, Segment] | None, rng: np.random.Generator) -> list[tuple[float, float, float, float]]:
         """Paint the actor; returns the boxes its members cover when the room light needs them (else none).
         With motion blur, the members from the first fast one in painter's order on are drawn at sub-times of
         the shutter and averaged; those before it only once."""
@@ -364,8 +415,12 @@ class ActorRenderer:
         squeeze = math.cos(math.radians(pose.turn))
         widths = {n: self.body.members[n].width * self.scale * (squeeze if n == "torso" else 1.0)
                   * pose.width_factor.get(n, 1.0) for n in segs}
-        lit = self._lit_swatches(segs) if self._swatches else {}
+        paints: dict[str, Paint] = {}
+        if self._light is not None:
+            paints = {n: self._painter(frame, (s.joint[0] + s.end[0]) / 2, (s.joint[1] + s.end[1]) / 2)
+                      for n, s in segs.items()}
         times, first = [1.0], len(order)
+        moved: dict[str, float] = {}
         if r.motion_blur > 0 and prev is not None:
             moved = {n: max(math.dist(s.joint, prev[n].joint), math.dist(s.end, prev[n].end)) * r.motion_blur
                      for n, s in segs.items() if n in prev}
@@ -373,15 +428,22 @@ class ActorRenderer:
             if fast:
                 first = fast[0]
                 times = scene.shutter_times(1.0, r.motion_blur, max(moved.values()))
-        self._paint_actor(img, segs, order[:first], widths, lit, rng, (0, 0))
+        flat = {n for n in order[first:] if moved.get(n, 0.0) >= FLAT_PX}
+        lit = self._lit_swatches(segs, paints, flat) if self._swatches else {}
+        self._paint_actor(img, segs, order[:first], widths, lit, rng, (0, 0), paints)
         want = self._light is not None
         boxes = [self._box([segs], [n], widths) for n in order[:first]] if want else []
         if first == len(order) or prev is None:
             return boxes
+        # from the first fast member on, all are drawn at each sub-time; a slow one where it is now (the
+        # same each time, so its warp is reused), a fast one where it was then, one that smears by more than
+        # FLAT_PX in its mean colour (a smear shows no weave, and it costs a tenth of a warp)
         moving = order[first:]
-        sub = [_lerp_segments(prev, segs, a) for a in times]
+        slow = {n for n in moving if moved.get(n, 0.0) < scene.BLUR_STEP_PX}
+        sub = [{n: segs[n] if n in slow else s for n, s in _lerp_segments(prev, segs, a).items()} for a in times]
         scene.time_sampled(img, self._box(sub, moving, widths), list(range(len(sub))), lambda canvas, k, origin:
-                           self._paint_actor(canvas, sub[int(k)], moving, widths, lit, rng, origin))
+                           self._paint_actor(canvas, sub[int(k)], moving, widths, lit, rng, origin, paints,
+                                             slow, flat))
         return boxes + [self._box(sub, [n], widths) for n in moving] if want else []
 
     def _box(self, poses: list[dict[str, Segment]], names: list[str],
@@ -391,8 +453,9 @@ class ActorRenderer:
         ys = [p[1] for segs in poses for n in names for p in (segs[n].joint, segs[n].end)]
         return min(xs) - margin, min(ys) - margin, max(xs) + margin, max(ys) + margin
 
-    def _lit_swatches(self, segs: dict[str, Segment]) -> dict[str, np.ndarray]:
+    def _lit_swatches(self, segs: dict[str, Segment], paints: dict[str, Paint], smear: set[str]) -> dict[str, _Lit]:
         light = self._light.direction if self._light is not None else (-0.45, -0.45, 0.77)
+        curve = self._sensor.curve if self._sensor is not None and self._light is not None else None
         out = {}
         for name, sw in self._swatches.items():
             if name not in segs:
@@ -400,32 +463,48 @@ class ActorRenderer:
             father = self.body.members[name].father
             bend = 0.3 if father is None or father not in segs else \
                 min(1.0, abs(wrap(segs[name].abs_deg - segs[father].abs_deg)) / 150)
-            out[name] = sw.lit(segs[name].abs_deg, bend, light, self.realism.folds)
+            gain = paints[name].gain if name in paints else 1.0
+            out[name] = sw.lit(segs[name].abs_deg, bend, light, self.realism.folds, gain, curve, name in smear)
         return out
 
+    def _painter(self, frame: int, x: float, y: float) -> Paint:
+        """How a colour drawn at (x, y) looks on the lit canvas."""
+        if self._light is None:
+            return Paint(1.0, None, {})
+        return Paint(self._light.gain_at(frame, x, y), self._sensor.curve if self._sensor is not None else None,
+                     self._paints)
+
     def _paint_actor(self, img: np.ndarray, segs: dict[str, Segment], order: list[str], widths: dict[str, float],
-                     lit: dict[str, np.ndarray], rng: np.random.Generator, origin: tuple[int, int]) -> None:
-        """Draw the members in `order` onto img, whose pixel (0, 0) is the frame's `origin`."""
+                     lit: dict[str, _Lit], rng: np.random.Generator, origin: tuple[int, int],
+                     paints: dict[str, Paint], fine: set[str] | None = None, flat: set[str] | None = None) -> None:
+        """Draw the members in `order` onto img, whose pixel (0, 0) is the frame's `origin`; `paints`: the
+        room light's colour per member (none without the room light). Motion blur's sub-times: members not
+        in `fine` get a nearest-pixel warp (the average smooths it), those in `flat` their mean colour."""
         r = self.realism
         ox, oy = origin
         for name in order:
             m = self.body.members[name]
             seg = segs[name]
+            width = widths[name]
+            if name == "head":
+                cx = ((seg.joint[0] - ox) + (seg.end[0] - ox)) / 2
+                cy = ((seg.joint[1] - oy) + (seg.end[1] - oy)) / 2
+                cv2.ellipse(img, (int(cx), int(cy)), (int(width / 2), int(seg.length / 2)),
+                            -seg.abs_deg, 0, 360, paints[name](SKIN_BGR) if paints else SKIN_BGR, -1, cv2.LINE_AA)
+                continue
+            cv2.fillConvexPoly(img, _quad16(seg, -0.04, 1.04, width * 1.12, ox, oy),
+                               paints[name](CLOTH_BGR) if paints else CLOTH_BGR, cv2.LINE_AA, 4)
+            if not m.colour:
+                continue
+            if name in lit and flat and name in flat:
+                cv2.fillConvexPoly(img, _quad16(seg, *MARKER_SPAN, width * 0.92, ox, oy), lit[name].mean, cv2.LINE_AA, 4)
+                continue
             if ox or oy:
                 seg = Segment((seg.joint[0] - ox, seg.joint[1] - oy), (seg.end[0] - ox, seg.end[1] - oy),
                               seg.abs_deg, seg.length)
-            width = widths[name]
-            if name == "head":
-                cx = (seg.joint[0] + seg.end[0]) / 2
-                cy = (seg.joint[1] + seg.end[1]) / 2
-                cv2.ellipse(img, (int(cx), int(cy)), (int(width / 2), int(seg.length / 2)),
-                            -seg.abs_deg, 0, 360, SKIN_BGR, -1, cv2.LINE_AA)
-                continue
-            body_poly = _quad(seg, -0.04, 1.04, width * 1.12)
-            cv2.fillConvexPoly(img, np.round(body_poly * 16).astype(np.int32), CLOTH_BGR, cv2.LINE_AA, 4)
-            if m.colour and name in lit:
-                self._swatches[name].place(img, lit[name], seg, width * 0.92)
-            elif m.colour:
+            if name in lit:
+                self._swatches[name].place(img, lit[name], seg, width * 0.92, fine is None or name in fine)
+            else:
                 fabric = _ragged(_quad(seg, *MARKER_SPAN, width * 0.92), r.ragged * self.scale, rng)
                 self._fabric(img, fabric, FABRIC_BGR[m.colour], rng)
 
@@ -436,9 +515,10 @@ class ActorRenderer:
         if shutter > 0:
             times = scene.shutter_times(t, shutter, math.dist(mover.centre(t - shutter / 2),
                                                               mover.centre(t + shutter / 2)))
-        boxes = [mover.box(t) for t in times]  # every sub-time's: a ball may bounce within the shutter
+        boxes = [mover.box(at) for at in times]  # every sub-time's: a ball may bounce within the shutter
         box = (min(b[0] for b in boxes), min(b[1] for b in boxes), max(b[2] for b in boxes), max(b[3] for b in boxes))
-        scene.time_sampled(img, box, times, mover.draw)
+        paint = self._painter(frame, *mover.centre(t))
+        scene.time_sampled(img, box, times, lambda canvas, at, origin: mover.draw(canvas, at, origin, paint))
         return box
 
     def _fabric(self, img: np.ndarray, poly: np.ndarray, bgr: tuple[int, int, int], rng: np.random.Generator) -> None:
@@ -460,15 +540,13 @@ class ActorRenderer:
         roi = img[y:y + h, x:x + w].astype(np.float32)
         img[y:y + h, x:x + w] = (roi * (1 - alpha) + patch * alpha).astype(np.uint8)
 
-    def _static_light(self, img: np.ndarray, base: np.ndarray) -> np.ndarray:
-        """The room light's static field (`base`: the same region of it), then the lens blur."""
-        out = cv2.multiply(img, base, scale=1 / 100)
-        if self._blur_k:
-            out = cv2.GaussianBlur(out, (self._blur_k, self._blur_k), self.realism.blur * self.scale)
-        return out
+    def _lens(self, img: np.ndarray) -> np.ndarray:
+        k = self._blur_k
+        return cv2.GaussianBlur(img, (k, k), self.realism.blur * self.scale) if k else img
 
     def _camera(self, img: np.ndarray, frame: int, rng: np.random.Generator,
                 dirty: list[tuple[float, float, float, float]]) -> np.ndarray:
+        """What the camera makes of the drawn scene; `dirty`: boxes drawn over the background this frame."""
         r = self.realism
         sensor = self._sensor
         noise_rng = np.random.default_rng((self.seed, frame, 1)) if sensor is not None else None
@@ -491,30 +569,53 @@ class ActorRenderer:
 
     def _room_light(self, img: np.ndarray, frame: int, dirty: list[tuple[float, float, float, float]],
                     noise_rng: np.random.Generator | None) -> np.ndarray:
-        """Static light and lens blur (precomputed for the background, redone only around what was drawn:
-        the same pixels as doing the whole frame), sensor noise, then one lookup table for the light's drift,
-        white balance and auto-exposure (which so amplifies the noise, as a webcam's gain does)."""
+        """img: drawn lit, in the sensor's domain. The lens blur (precomputed for the background, redone only
+        around what was drawn), sensor noise, then one lookup table for the light's drift, white balance and
+        auto-exposure (which so amplifies the noise, as a webcam's gain does)."""
         assert self._light is not None
-        field = self._light.field(frame)
-        out = self._lit_backgrounds[frame % len(self._lit_backgrounds)].copy()
-        rad = self._blur_k // 2
-        for box in dirty:
-            # the pixels that a changed pixel reaches through the blur, computed from a margin around them
-            ix0, iy0 = max(int(box[0]) - 1 - rad, 0), max(int(box[1]) - 1 - rad, 0)
-            ix1, iy1 = min(math.ceil(box[2]) + 2 + rad, self.width), min(math.ceil(box[3]) + 2 + rad, self.height)
-            if ix1 <= ix0 or iy1 <= iy0:
-                continue
-            ox0, oy0 = max(ix0 - rad, 0), max(iy0 - rad, 0)
-            ox1, oy1 = min(ix1 + rad, self.width), min(iy1 + rad, self.height)
-            patch = self._static_light(img[oy0:oy1, ox0:ox1], field[oy0:oy1, ox0:ox1])
-            if self._sensor is not None:
-                patch = cv2.LUT(patch, self._sensor.curve)
-            out[iy0:iy1, ix0:ix1] = patch[iy0 - oy0:iy1 - oy0, ix0 - ox0:ix1 - ox0]
+        out = img
+        if self._blur_k:
+            out = self._blurred[frame % len(self._blurred)].copy()
+            rad = self._blur_k // 2
+            for box in dirty:
+                # the pixels that a changed pixel reaches through the blur, from a margin around them
+                ix0, iy0 = max(int(box[0]) - 1 - rad, 0), max(int(box[1]) - 1 - rad, 0)
+                ix1 = min(math.ceil(box[2]) + 2 + rad, self.width)
+                iy1 = min(math.ceil(box[3]) + 2 + rad, self.height)
+                if ix1 <= ix0 or iy1 <= iy0:
+                    continue
+                ox0, oy0 = max(ix0 - rad, 0), max(iy0 - rad, 0)
+                ox1, oy1 = min(ix1 + rad, self.width), min(iy1 + rad, self.height)
+                out[iy0:iy1, ix0:ix1] = self._lens(img[oy0:oy1, ox0:ox1])[iy0 - oy0:iy1 - oy0, ix0 - ox0:ix1 - ox0]
         inverse = None
         if self._sensor is not None and noise_rng is not None:
             out = self._sensor.add(out, noise_rng)
             inverse = self._sensor.inverse
         return cv2.LUT(out, self._light.table(out, frame, inverse))
+
+
+class Paint:
+    """A colour as drawn onto the room light's canvas: times the light's gain there, through the sensor's
+    noise-domain curve (identity without the room light)."""
+
+    __slots__ = ("cache", "curve", "gain")
+
+    def __init__(self, gain: float, curve: np.ndarray | None, cache: dict) -> None:
+        self.gain, self.curve, self.cache = gain, curve, cache
+
+    def __call__(self, bgr: tuple[int, int, int]) -> tuple[int, int, int]:
+        if self.gain == 1.0 and self.curve is None:
+            return bgr
+        key = (self.gain, bgr)
+        out = self.cache.get(key)
+        if out is None:
+            v = [min(255, round(c * self.gain)) for c in bgr]
+            out = (v[0], v[1], v[2]) if self.curve is None else \
+                (int(self.curve[v[0]]), int(self.curve[v[1]]), int(self.curve[v[2]]))
+            if len(self.cache) > 4096:
+                self.cache.clear()
+            self.cache[key] = out
+        return out
 
 
 def _lerp_segments(a: dict[str, Segment], b: dict[str, Segment], k: float) -> dict[str, Segment]:

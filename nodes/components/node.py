@@ -3,7 +3,7 @@
     - node:
         name: components
         module: nodes.components
-        params: {body: full_body, min_area: 40, spare: 3, open_px: 3, settle: 60}
+        params: {body: full_body, min_area: 40, spare: 6, open_px: 3, settle: 60}
 
 Keeps, per colour, as many components as the body model has markers of that
 colour plus `spare` extra candidates, so that the skeleton chooses by the body
@@ -26,7 +26,7 @@ from nodes.components.core import MarkerFinder
 class ComponentsParams(NodeParams):
     body: str = "full_body"
     min_area: int = 40
-    spare: int = Field(3, ge=0, description="candidates kept per colour beyond the body's marker count")
+    spare: int = Field(6, ge=0, description="candidates kept per colour beyond the body's marker count")
     open_px: int = Field(3, ge=0, description="specks and threads thinner than this are not fabric")
     settle: int = Field(60, ge=0, description="frames after which a still blob is the room's (0 = never)")
 

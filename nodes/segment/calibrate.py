@@ -3,31 +3,36 @@
 A room is full of things of the markers' colours (a red flag, an orange cat, a
 golden fringe, a green sofa), and shops sell very different shades under one
 colour's name, so neither "the biggest blobs" nor fixed hues find the fabrics.
-What does is the body model: it says how many fabrics of each colour there are
+What does is the body model: how many fabrics of each colour there are
 (full_body: red, blue, pink, yellow 2 each, green 1), how big each is against
-the torso's, and which fabric hangs next to which (a chain: torso, upper arm,
-forearm; torso, thigh, shin). So:
+the torso's, where each limb joins the torso and which fabric hangs from which
+(torso, upper arm, forearm; torso, thigh, shin). So:
 
-1. Saturated pixels are clustered (k-means on seed hue as a circle, S, V);
-   touching clusters of like hue join (one fabric in light and shade), giving
-   candidate blobs with their colour, size, shape and, from several frames,
-   how much they move against the clip's still background.
-2. Per frame, every solid blob may be the torso; around it the search picks,
-   per colour, as many blobs of one colour as the body has fabrics of it, each
-   of its member's size (against the torso's), within its reach, and close to
-   the fabric its member hangs from. Colours are named by hue order (green,
-   blue, pink, red, yellow around the hue circle), so a crimson red and a
-   cerise pink are told apart by which is nearer the yellow, whatever the shop
-   shades. A thing that is not on the body, the wrong size, or (in a clip in
-   which the actor moves) still, loses to the fabric.
-3. Over several frames the colours found must agree; the fabrics' pixels of
-   every frame then give each colour the H, S and V bounds that best separate
-   it (F1) from everything else in those frames, the other fabrics counting
-   extra, so no filter takes another fabric's colour.
+1. Candidates. Saturated pixels are clustered (k-means on seed hue as a
+   circle, S, V) on the frame shrunk to ANALYSE_SIDE; each cluster's connected
+   pieces (cut where they hang by a thread) join touching pieces of like
+   colour (one fabric in light and shade, compared as groups so that a blend
+   cannot chain an orange wall to a yellow fabric). A blob that may hide a
+   fabric in front of a thing of a like colour also offers its parts (its two
+   or three colours, or what is left when it is thinned).
+2. The body. Every solid blob may be the torso, held four ways (up either way
+   along its axis, facing the camera or not); per colour the search takes as
+   many blobs as the body has fabrics of it, each scored on its size against
+   the torso's, its shape, its look (vivid, on dark clothes), where it sits
+   (an upper arm's fabric begins at the shoulder, a forearm's where the upper
+   arm's ends), and, in a clip in which the torso moves, whether it moves too.
+   Names go by hue order (green, blue, pink, red, yellow around the circle),
+   so a crimson red and a cerise pink are told apart by which is nearer the
+   yellow, whatever the shop shades. A colour nothing fits better than MISSING
+   is not found.
+3. Several frames must agree on each colour's hue; the fabrics' pixels of the
+   frames that found all of them then give each colour the H, S and V box
+   that best separates it (F1) from everything else in those frames, the
+   other fabrics counting extra, so no filter takes another fabric's colour.
 
 Without a body in view (fabrics laid out, one of each colour: the seed's own
-real frame) it falls back to one solid blob per colour. When a colour is not
-found it says so in one line (exit 2) and writes nothing.
+real frame) it takes one solid blob per colour. A fabric not found is named in
+one line (exit 2) and nothing is written; the table is written whole or not.
 """
 
 from __future__ import annotations
@@ -40,6 +45,7 @@ import sys
 import tempfile
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from functools import cached_property
 from pathlib import Path
 
 import cv2
@@ -47,19 +53,22 @@ import numpy as np
 import yaml
 
 from body.model import BodyError, BodyModel, load_body, wrap, wrap_array
-from nodes.segment.core import ColourTable, Filter, LabelLut, label_counts, method2, seed_hsv
+from nodes.segment.core import ColourTable, Filter, label_counts, method2, seed_hsv
 
 # A colour's name is its place on the hue circle: these centres (seed hue, degrees) fix the cyclic order,
 # and, softly, the half-widths say where a shop's shade of that name can sit.
-NAME_HUE = {"red": (0.0, 24.0), "yellow": (50.0, 20.0), "green": (122.0, 50.0), "blue": (210.0, 42.0),
+NAME_HUE = {"red": (0.0, 20.0), "yellow": (50.0, 20.0), "green": (122.0, 50.0), "blue": (210.0, 42.0),
             "pink": (318.0, 34.0)}
 DRAW = {"blue": 200, "red": 160, "pink": 120, "yellow": 80, "green": 40}
 # The README's layout: each fabric covers the middle of its member (not the joints), nearly its full width.
 FABRIC_SPAN = (0.14, 0.86)
 FABRIC_WIDTH = 0.92
 IMAGE_EXTENSIONS = {".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".webp", ".ppm"}
+ANALYSE_SIDE = 400  # blobs are found on the frame shrunk to this (longest side): 4x quicker at VGA; the filters
+# are fitted on the full frame
 PART = 1.0  # penalty for taking a part of a blob rather than the whole: only where the whole does not fit
-MISSING = 9.0  # penalty per fabric not found: a candidate must fit the body better than this to be taken
+MISSING = 2.5  # penalty per fabric not found: a candidate must fit the body better than this to be taken
+LOOSE = 1.8  # a colour's fabrics cost more than this (the right ones rarely do): the command line warns
 
 
 class CalibrationError(ValueError):
@@ -81,6 +90,8 @@ class Piece:
     anchor: tuple[float, float] = (0.0, 0.0)  # where its limb joins the torso (along, across the torso's axis,
     # from the torso fabric's centre; across > 0 on the actor's left)
     radius: float = 0.0  # the farthest its centre gets from that joint
+    start: float = 0.0  # from its own joint to where its fabric begins
+    on_root: bool = False  # it hangs from the torso (its joint is where the model puts it)
 
 
 @dataclass
@@ -141,7 +152,8 @@ def body_layout(body: BodyModel) -> Layout:
             gap = math.hypot(along, across) + m.length * a
         elif father is not None:
             gap = reach  # an unmarked member between: only the reach bounds it
-        piece = Piece(name, m.colour, length * width, length / max(width, 1.0), reach, father, gap, anchor, radius)
+        piece = Piece(name, m.colour, length * width, length / max(width, 1.0), reach, father, gap, anchor, radius,
+                      m.length * a, m.father == root_name)
         if name == root_name:
             root_piece = piece
         else:
@@ -172,6 +184,13 @@ class Blob:
     split: int = 0  # 0 for the whole piece
     outline: np.ndarray = field(default_factory=lambda: np.zeros((0, 2), np.float32))  # points on its edge
     axis: tuple[float, float] = (0.0, 1.0)  # its long axis (a unit vector, either way)
+    around: float = 0.0  # median V just outside it
+
+    @cached_property
+    def ends(self) -> tuple[tuple[float, float], tuple[float, float]]:
+        """The two ends of its long axis."""
+        (cx, cy), (ax, ay), r = self.centre, self.axis, max(0.0, self.length / 2 - self.width / 4)
+        return (cx - ax * r, cy - ay * r), (cx + ax * r, cy + ay * r)
 
     def conflicts(self, other: Blob) -> bool:
         return self.family == other.family and (self.split == 0 or other.split == 0 or self.split != other.split)
@@ -191,6 +210,19 @@ class Frame:
     blobs: list[Blob]
     found: dict[str, list[int]] = field(default_factory=dict)  # colour -> blob numbers
     score: float = math.inf
+    small: tuple[int, int] | None = None  # the size the blobs were found at, when smaller than the frame
+    pens: dict[str, float] = field(default_factory=dict)  # colour -> what its find cost (0: a perfect fit)
+
+    def pixels(self, i: int) -> np.ndarray:
+        """Blob i's flat pixel indices in the full frame."""
+        idx = self.blobs[i].index
+        if self.small is None:
+            return idx
+        mask = np.zeros(self.small[0] * self.small[1], np.uint8)
+        mask[idx] = 1
+        full = cv2.resize(mask.reshape(self.small), (self.h.shape[1], self.h.shape[0]),
+                          interpolation=cv2.INTER_NEAREST)
+        return np.flatnonzero(full)
 
 
 def _colour_of(h: np.ndarray, s: np.ndarray, v: np.ndarray, idx: np.ndarray) -> tuple[float, float, float]:
@@ -216,51 +248,80 @@ def _blob(crop: np.ndarray, origin: tuple[int, int], hsv: tuple[np.ndarray, np.n
     inside = (cy >= 0) & (cx >= 0) & (cy < height) & (cx < width)
     cy, cx = cy[inside], cx[inside]
     full = cy * width + cx
+    # what is around it: fabric is pinned on dark clothes, a thing in the room sits on anything
+    ring = (cv2.dilate(closed, np.ones((5, 5), np.uint8)) > 0) & (closed == 0)
+    ry, rx = np.nonzero(ring)
+    ry, rx = ry + y0, rx + x0
+    ok = (ry >= 0) & (rx >= 0) & (ry < height) & (rx < width)
+    around = float(np.median(v[ry[ok], rx[ok]])) if ok.any() else 0.0
     contours, _ = cv2.findContours(closed, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
     outline = np.concatenate(contours)[:, 0, :] + np.array([x0, y0])
     (_, _), (rw, rh), _ = cv2.minAreaRect(outline)
     hull = cv2.contourArea(cv2.convexHull(outline)) + 1.0
-    step = max(1, len(outline) // 160)
+    step = max(1, len(outline) // 32)
     hue, sat, val = _colour_of(h, s, v, idx)
     moving = float(np.mean(still.ravel()[full] == 0)) if still is not None else 0.0
     edge = bool(gx.min() == 0 or gy.min() == 0 or gx.max() == width - 1 or gy.max() == height - 1)
     mx, my = float(cx.mean()), float(cy.mean())
     cov = np.cov(np.stack([cx - mx, cy - my]).astype(np.float64)) if len(cx) > 2 else np.eye(2)
-    w, vec = np.linalg.eigh(cov)
+    _, vec = np.linalg.eigh(cov)
     axis = (float(vec[0, 1]), float(vec[1, 1]))  # the long axis (largest eigenvalue last)
     return Blob(full, len(full), (mx, my), hue, sat, val, max(rw, rh) + 1, min(rw, rh) + 1,
                 min(1.0, len(full) / hull), edge, moving,
                 (int(cx.min()), int(cy.min()), int(cx.max()) + 1, int(cy.max()) + 1), family, split,
-                outline[::step].astype(np.float32), axis)
+                outline[::step].astype(np.float32), axis, around)
+
+
+def _part(cc: np.ndarray, i: int, st: np.ndarray, origin: tuple[int, int],
+          hsv: tuple[np.ndarray, np.ndarray, np.ndarray], still: np.ndarray | None, family: int, split: int) -> Blob:
+    """Component i of a label crop as a blob, cut to its own box."""
+    x, y, w, h, _ = st
+    x0, y0 = max(0, x - 3), max(0, y - 3)
+    sub = (cc[y0:y + h + 3, x0:x + w + 3] == i).astype(np.uint8)
+    return _blob(sub, (origin[0] + x0, origin[1] + y0), hsv, still, family, split)
 
 
 def _parts(crop: np.ndarray, origin: tuple[int, int], hsv: tuple[np.ndarray, np.ndarray, np.ndarray],
-           still: np.ndarray | None, whole: Blob, min_px: int, seed: int) -> list[Blob]:
+           still: np.ndarray | None, family: int, area: int, min_px: int, seed: int) -> list[Blob]:
     """A fabric in front of a thing of a like colour joins it: the blob's parts are candidates too (each in
-    conflict with the whole). Two ways apart: its two main colours, if they fall into solid pieces (a scarlet
-    forearm on a candy-apple cushion), and where it falls apart when thinned (a blurred edge, a thread)."""
+    conflict with the whole). Three ways apart: its two main colours, if they fall into solid pieces (a scarlet
+    forearm on a candy-apple cushion), in a clip what moved and what did not, and where it falls apart when
+    thinned (a blurred edge, a thread)."""
     out: list[Blob] = []
     x0, y0 = origin
     ys, xs = np.nonzero(crop)
-    h, s, _ = hsv
+    h, s, v = hsv
     width = h.shape[1]
     idx = (ys + y0) * width + xs + x0
     hh = np.radians(h.ravel()[idx].astype(np.float32))
-    feats = np.stack([np.cos(hh) * 255 / 10, np.sin(hh) * 255 / 10, s.ravel()[idx] / 40], 1).astype(np.float32)
+    # units: 1 = 6 degrees of hue, 40 of saturation or 60 of brightness (a lit fabric on a dim wall of its hue)
+    feats = np.stack([np.cos(hh) * 9.55, np.sin(hh) * 9.55, s.ravel()[idx] / 40, v.ravel()[idx] / 60],
+                     1).astype(np.float32)
     rng = np.random.default_rng(seed)
     sample = feats[rng.choice(len(feats), min(len(feats), 2500), replace=False)]
     criteria = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_MAX_ITER, 20, 1e-2)
-    _, _, centres = cv2.kmeans(sample, 2, None, criteria, 1, cv2.KMEANS_PP_CENTERS)
-    if np.linalg.norm(centres[0] - centres[1]) * 10 / 255 * 255 / 10 >= 1.0:  # ~6 degrees or 40 in S apart
-        side = (((feats - centres[0]) ** 2).sum(1) > ((feats - centres[1]) ** 2).sum(1)).astype(np.uint8)
-        for k in (0, 1):
+    k = 2 if area < 20 * min_px else 3  # a wall-sized blob may hide a fabric among two shades of its own
+    _, _, centres = cv2.kmeans(sample, k, None, criteria, 1, cv2.KMEANS_PP_CENTERS)
+    apart = min(np.linalg.norm(a - b) for a, b in itertools.combinations(centres, 2))
+    if apart >= 1.0:
+        side = np.argmin(((feats[:, None, :] - centres[None]) ** 2).sum(-1), axis=1)
+        for c in range(k):
             sel = np.zeros_like(crop)
-            sel[ys[side == k], xs[side == k]] = 1
+            sel[ys[side == c], xs[side == c]] = 1
             sel = cv2.morphologyEx(sel, cv2.MORPH_OPEN, np.ones((3, 3), np.uint8))
             n, cc, st, _ = cv2.connectedComponentsWithStats(sel, connectivity=8)
             for i in range(1, n):
-                if st[i, cv2.CC_STAT_AREA] >= min_px and st[i, cv2.CC_STAT_AREA] <= 0.9 * whole.area:
-                    out.append(_blob((cc == i).astype(np.uint8), origin, hsv, still, whole.family, 1))
+                if min_px <= st[i, cv2.CC_STAT_AREA] <= 0.9 * area:
+                    out.append(_part(cc, i, st[i], origin, hsv, still, family, 1))
+    if still is not None:  # in a clip: what moved against the still room (a limb in front of a sofa of its hue)
+        moved = np.zeros_like(crop)
+        moved[ys, xs] = still.ravel()[idx] == 0
+        moved = cv2.morphologyEx(moved, cv2.MORPH_OPEN, np.ones((3, 3), np.uint8))
+        if min_px <= np.count_nonzero(moved) <= 0.8 * area:
+            n, cc, st, _ = cv2.connectedComponentsWithStats(moved, connectivity=8)
+            for i in range(1, n):
+                if st[i, cv2.CC_STAT_AREA] >= min_px:
+                    out.append(_part(cc, i, st[i], origin, hsv, still, family, 3))
     for r in (2, 3, 4):
         ker = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1))
         n, cc, st, _ = cv2.connectedComponentsWithStats(cv2.erode(crop, ker), connectivity=8)
@@ -269,9 +330,12 @@ def _parts(crop: np.ndarray, origin: tuple[int, int], hsv: tuple[np.ndarray, np.
             continue
         grow = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 3, 2 * r + 3))
         for i in big:
-            part = cv2.dilate((cc == i).astype(np.uint8), grow) & crop
+            x, y, w, hh_, _ = st[i]
+            x0_, y0_ = max(0, x - r - 2), max(0, y - r - 2)
+            x1_, y1_ = min(crop.shape[1], x + w + r + 2), min(crop.shape[0], y + hh_ + r + 2)
+            part = cv2.dilate((cc[y0_:y1_, x0_:x1_] == i).astype(np.uint8), grow) & crop[y0_:y1_, x0_:x1_]
             if np.count_nonzero(part) >= min_px:
-                out.append(_blob(part, origin, hsv, still, whole.family, 2))
+                out.append(_blob(part, (origin[0] + x0_, origin[1] + y0_), hsv, still, family, 2))
         break
     return out
 
@@ -281,7 +345,7 @@ def _saturated(h: np.ndarray, s: np.ndarray, v: np.ndarray) -> np.ndarray:
     return (s >= 60) & (chroma >= 22)
 
 
-def candidates(bgr: np.ndarray, hsv: tuple[np.ndarray, np.ndarray, np.ndarray], clusters: int = 16,
+def candidates(hsv: tuple[np.ndarray, np.ndarray, np.ndarray], clusters: int = 16,
                min_px: int = 150, still: np.ndarray | None = None, seed: int = 0) -> list[Blob]:
     """Blobs of one colour: k-means clusters' connected pieces, like-hued touching pieces joined."""
     h, s, v = hsv
@@ -299,6 +363,13 @@ def candidates(bgr: np.ndarray, hsv: tuple[np.ndarray, np.ndarray, np.ndarray], 
     cv2.setRNGSeed(seed)
     criteria = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_MAX_ITER, 30, 1e-3)
     _, _, centres = cv2.kmeans(sample, k, None, criteria, 2, cv2.KMEANS_PP_CENTERS)
+    # twins (more clusters than colours in view) would interleave in one cloth: keep one of each
+    keep_c: list[np.ndarray] = []
+    for c in centres:
+        if all(np.linalg.norm(c - o) >= 0.12 for o in keep_c):
+            keep_c.append(c)
+    centres = np.array(keep_c, np.float32)
+    k = len(centres)
     # nearest centre of every saturated pixel: |f|^2 - 2 f.c + |c|^2, the first term is the same for all
     d = centres @ feats.T * -2 + (centres ** 2).sum(1)[:, None]
     cluster = np.zeros((height, width), np.uint8)
@@ -316,9 +387,26 @@ def candidates(bgr: np.ndarray, hsv: tuple[np.ndarray, np.ndarray, np.ndarray], 
         if n > 1:
             grown = cv2.dilate(cc.astype(np.float32), cross).astype(np.int32)
             cc = np.where(core > 0, cc, np.where(member > 0, grown, 0))
+        # what no core reached (specks, a cluster interleaved with its twin) keeps its own pieces
+        left = ((member > 0) & (cc == 0)).astype(np.uint8)
+        n2, cc2 = cv2.connectedComponents(left, connectivity=8, ltype=cv2.CV_32S)
+        if n2 > 1:
+            cc = np.where(cc2 > 0, cc2 + max(n - 1, 0), cc)
+        total = max(n - 1, 0) + max(n2 - 1, 0)
+        if total:
             sel = cc > 0
             comp[sel] = cc[sel] + n_comp
-            n_comp += n - 1
+            n_comp += total
+    if n_comp == 0:
+        return []
+    counts = np.bincount(comp.ravel(), minlength=n_comp + 1)
+    # specks (noise on a dim wall) neither make a fabric nor join two: dropped, the rest renumbered
+    alive = counts >= 4
+    alive[0] = False
+    renum = np.zeros(n_comp + 1, np.int32)
+    renum[alive] = np.arange(1, int(alive.sum()) + 1)
+    comp = renum[comp]
+    n_comp = int(alive.sum())
     if n_comp == 0:
         return []
     flat = comp.ravel()
@@ -328,7 +416,7 @@ def candidates(bgr: np.ndarray, hsv: tuple[np.ndarray, np.ndarray, np.ndarray], 
     sn = np.bincount(flat, np.sin(hs), n_comp + 1)
     smean = np.bincount(flat, s.ravel().astype(np.float64), n_comp + 1) / np.maximum(counts, 1)
     hmean = np.degrees(np.arctan2(sn, cs)) % 360
-    # pieces that touch (or nearly: a crease between) and look alike join
+    # pieces that touch and look alike join (one fabric in light and shade)
     parent = np.arange(n_comp + 1)
 
     def find(i: int) -> int:
@@ -337,37 +425,39 @@ def candidates(bgr: np.ndarray, hsv: tuple[np.ndarray, np.ndarray, np.ndarray], 
             i = parent[i]
         return i
 
-    pairs = set()
+    codes = []
     for dy, dx in ((0, 1), (1, 0), (1, 1), (1, -1)):
         a = comp[: height - dy, max(0, -dx): width - max(0, dx)]
         b = comp[dy:, max(0, dx): width - max(0, -dx)]
         sel = (a != b) & (a > 0) & (b > 0)
-        if sel.any():
-            code = np.unique(a[sel].astype(np.int64) * (n_comp + 1) + b[sel])
-            pairs.update(zip((code // (n_comp + 1)).tolist(), (code % (n_comp + 1)).tolist(), strict=True))
+        lo_, hi_ = np.minimum(a[sel], b[sel]).astype(np.int64), np.maximum(a[sel], b[sel]).astype(np.int64)
+        codes.append(lo_ * (n_comp + 1) + hi_)
+    code = np.unique(np.concatenate(codes))
+    pi, pj = code // (n_comp + 1), code % (n_comp + 1)
+    dh = np.abs((hmean[pi] - hmean[pj] + 180) % 360 - 180)
+    pd = np.hypot(dh / 14, (smean[pi] - smean[pj]) / 70)
+    order_p = np.argsort(pd, kind="stable")
+    order_p = order_p[pd[order_p] < 1.0]
     # joined by their groups' mean colours, most alike first, so a blend along an edge cannot chain an
     # orange wall to a yellow fabric
-    gsum = {i: (cs[i], sn[i], counts[i] * smean[i], float(counts[i])) for i in range(n_comp + 1)}
+    gsum = {}
 
-    def stats(r: int) -> tuple[float, float]:
-        c, sn_, ss, n = gsum[r]
-        return math.degrees(math.atan2(sn_, c)) % 360, ss / max(n, 1.0)
+    def stats(r: int) -> tuple[float, float, float, float]:
+        if r not in gsum:
+            gsum[r] = (float(cs[r]), float(sn[r]), float(counts[r] * smean[r]), float(counts[r]))
+        return gsum[r]
 
-    def dist(i: int, j: int) -> float:
-        return math.hypot(wrap(hmean[i] - hmean[j]) / 14, (smean[i] - smean[j]) / 70)
-
-    for i, j in sorted(pairs, key=lambda p: dist(*p)):
-        if dist(i, j) >= 1.0:
-            break
+    for i, j in zip(pi[order_p].tolist(), pj[order_p].tolist(), strict=True):
         ri, rj = find(i), find(j)
         if ri == rj:
             continue
-        (hi_, si_), (hj_, sj_) = stats(ri), stats(rj)
-        if math.hypot(wrap(hi_ - hj_) / 12, (si_ - sj_) / 60) >= 1.0:
+        a, b = stats(ri), stats(rj)
+        dh_ = math.degrees(math.atan2(a[1], a[0]) - math.atan2(b[1], b[0]))
+        if math.hypot(wrap(dh_) / 12, (a[2] / a[3] - b[2] / b[3]) / 60) >= 1.0:
             continue
         lo, hi = min(ri, rj), max(ri, rj)
         parent[hi] = lo
-        gsum[lo] = tuple(a + b for a, b in zip(gsum[lo], gsum[hi], strict=True))  # type: ignore[assignment]
+        gsum[lo] = (a[0] + b[0], a[1] + b[1], a[2] + b[2], a[3] + b[3])
     roots = np.array([find(i) for i in range(n_comp + 1)])
     group = roots[flat]
     gcount = np.bincount(group, minlength=n_comp + 1)
@@ -384,11 +474,10 @@ def candidates(bgr: np.ndarray, hsv: tuple[np.ndarray, np.ndarray, np.ndarray], 
         x0, y0 = int(xs.min()) - 3, int(ys.min()) - 3
         crop = np.zeros((int(ys.max()) - y0 + 4, int(xs.max()) - x0 + 4), np.uint8)
         crop[ys - y0, xs - x0] = 1
-        whole = _blob(crop, (x0, y0), hsv, still, len(blobs))
-        blobs.append(whole)
-        if whole.area < 3 * min_px:
-            continue
-        blobs.extend(_parts(crop, (x0, y0), hsv, still, whole, min_px, seed))
+        if len(idx) <= 0.3 * height * width:  # no fabric is a third of the view (only its parts may be)
+            blobs.append(_blob(crop, (x0, y0), hsv, still, g))
+        if len(idx) >= 3 * min_px:
+            blobs.extend(_parts(crop, (x0, y0), hsv, still, g, len(idx), min_px, seed))
     return blobs
 
 
@@ -414,20 +503,71 @@ def _size_pen(blob: Blob, piece: Piece, scale: float) -> float:
     return 3 * max(0.0, e - math.log(1.9)) ** 2 + 3 * max(0.0, math.log(0.22) - e) ** 2
 
 
+def _look_pen(blob: Blob) -> float:
+    """Fabric is vivid and pinned on dark clothes: a pale thing, or one on a bright wall, is likely the room's."""
+    ratio = blob.around / max(blob.val, 1.0)
+    return 1.5 * max(0.0, (100 - blob.sat) / 30) ** 2 + 6 * max(0.0, ratio - 0.55) ** 2
+
+
 def _shape_pen(blob: Blob, piece: Piece) -> float:
     # a limb's fabric is long (unless pointed at the camera) and solid; a ball, a fringe or a plant are not
-    p = 4 * max(0.0, 0.72 - blob.solidity) ** 2 * 10
+    p = _look_pen(blob) + 4 * max(0.0, 0.72 - blob.solidity) ** 2 * 10
     p += 0.8 * max(0.0, math.log(min(piece.aspect, 2.0)) - math.log(blob.aspect))
     p += 2.0 if blob.edge else 0.0
     return p
 
 
-def _blob_pen(blob: Blob, piece: Piece, root: Blob, scale: float, moving_body: float) -> float:
-    d = math.dist(blob.centre, root.centre) / (scale * piece.reach + 10)
-    p = _size_pen(blob, piece, scale) + _shape_pen(blob, piece) + 8 * max(0.0, d - 1.25) ** 2
+@dataclass
+class TorsoFrame:
+    """Where the torso is and which way it points: its centre, its up (hips to neck) and its left."""
+
+    centre: tuple[float, float]
+    up: tuple[float, float]
+    left: tuple[float, float]
+    scale: float
+    slack: float  # how far a joint may sit from where the model puts it (pixels)
+    pen: float = 0.0  # a head-down or back-to-the-camera torso is less likely
+
+    def joint(self, piece: Piece) -> tuple[float, float]:
+        along, across = piece.anchor
+        return (self.centre[0] + self.scale * (along * self.up[0] + across * self.left[0]),
+                self.centre[1] + self.scale * (along * self.up[1] + across * self.left[1]))
+
+
+def torso_frames(torso: Blob, root: Piece) -> list[TorsoFrame]:
+    """Four ways a torso blob can be held: up either way along its long axis, facing or turned away."""
+    scale = math.sqrt(torso.area / root.area)
+    length = math.sqrt(root.area * root.aspect)
+    ax, ay = torso.axis
+    out = []
+    for sign in (1.0, -1.0):
+        ux, uy = ax * sign, ay * sign
+        upright = uy < 0
+        for facing in (True, False):
+            left = (-uy, ux) if facing else (uy, -ux)  # facing the camera, the actor's left is the image's right
+            out.append(TorsoFrame(torso.centre, (ux, uy), left, scale, 0.25 * length * scale + 8,
+                                  (0.0 if upright else 1.0) + (0.0 if facing else 0.3)))
+    return out
+
+
+def _static_pen(blob: Blob, piece: Piece, scale: float, moving_body: float) -> float:
+    """What does not depend on which way the torso is held: size, shape, look, motion."""
+    p = _size_pen(blob, piece, scale) + _shape_pen(blob, piece)
     # when the torso moves (a walk, a turn), its limbs move too; a thing that stays put is the room's
     p += 4 * moving_body * max(0.0, 0.5 - blob.moving)
     return p + (PART if blob.split else 0.0)
+
+
+def _place_pen(blob: Blob, piece: Piece, frame: TorsoFrame) -> float:
+    """Where it is against where the torso held this way puts its member."""
+    scale = frame.scale
+    joint = frame.joint(piece)
+    d = math.dist(blob.centre, joint) / (scale * piece.radius + frame.slack)
+    p = 6 * max(0.0, d - 1.0) ** 2
+    if piece.on_root:  # an upper arm's or a thigh's fabric begins at its shoulder or hip
+        near = min(math.dist(e, joint) for e in blob.ends)
+        p += 4 * max(0.0, near / (scale * piece.start + frame.slack) - 1.0) ** 2
+    return p
 
 
 def _gap_pen(gap: float, piece: Piece, scale: float) -> float:
@@ -436,7 +576,7 @@ def _gap_pen(gap: float, piece: Piece, scale: float) -> float:
 
 
 def _root_pen(blob: Blob, root: Piece) -> float:
-    p = _hue_prior(root.colour, blob.hue) + 30 * max(0.0, 0.75 - blob.solidity) ** 2
+    p = _hue_prior(root.colour, blob.hue) + 30 * max(0.0, 0.75 - blob.solidity) ** 2 + _look_pen(blob)
     p += 2 * max(0.0, abs(math.log(blob.aspect / root.aspect)) - math.log(1.9)) ** 2
     return p + (3.0 if blob.edge else 0.0) + (PART if blob.split else 0.0)
 
@@ -446,31 +586,39 @@ class Found:
     score: float
     root: int
     groups: dict[str, tuple[int, ...]]  # colour -> blobs, in the order of layout.pieces[colour]
+    pens: dict[str, float] = field(default_factory=dict)  # colour -> what its group cost (torso: the torso)
 
 
-def _gap_matrix(blobs: list[Blob], ids: list[int], cap: float, cache: dict[tuple[int, int], float]) -> np.ndarray:
-    """Shortest distance between the outlines of every two of the given blobs, up to `cap`."""
-    n = len(ids)
+def _gap_matrix(blobs: list[Blob], use: list[int], cap: float) -> np.ndarray:
+    """Shortest distance between the outlines of every two of the blobs in `use` (others: cap), up to `cap`."""
+    n = len(blobs)
     out = np.full((n, n), float(cap))
     np.fill_diagonal(out, 0.0)
-    boxes = np.array([blobs[i].box for i in ids], np.float64)
-    for a in range(n):
-        x0, y0, x1, y1 = boxes[a]
-        dx = np.maximum(0, np.maximum(boxes[:, 0] - x1, x0 - boxes[:, 2]))
-        dy = np.maximum(0, np.maximum(boxes[:, 1] - y1, y0 - boxes[:, 3]))
-        todo = [b for b in np.flatnonzero(np.hypot(dx, dy) < cap).tolist() if b > a]
-        missing = [b for b in todo if (ids[a], ids[b]) not in cache]
-        if missing:
-            pts = [blobs[ids[b]].outline for b in missing]
-            owner = np.repeat(np.arange(len(missing)), [len(p) for p in pts])
-            allp = np.concatenate(pts)
-            d = np.sqrt(((blobs[ids[a]].outline[:, None, :] - allp[None, :, :]) ** 2).sum(-1)).min(0)
-            best = np.full(len(missing), np.inf)
-            np.minimum.at(best, owner, d)
-            for b, g in zip(missing, best.tolist(), strict=True):
-                cache[(ids[a], ids[b])] = cache[(ids[b], ids[a])] = max(0.0, g - 1.0)
-        for b in todo:
-            out[a, b] = out[b, a] = min(cap, cache[(ids[a], ids[b])])
+    if len(use) < 2:
+        return out
+    boxes = np.array([blobs[i].box for i in use], np.float64)
+    pts = [blobs[i].outline.astype(np.float32) for i in use]
+    lens = np.array([len(p) for p in pts])
+    starts = np.concatenate([[0], np.cumsum(lens)])
+    allp = np.concatenate(pts)
+    sq = (allp ** 2).sum(1)
+    dx = np.maximum(0, np.maximum(boxes[None, :, 0] - boxes[:, None, 2], boxes[:, None, 0] - boxes[None, :, 2]))
+    dy = np.maximum(0, np.maximum(boxes[None, :, 1] - boxes[:, None, 3], boxes[:, None, 1] - boxes[None, :, 3]))
+    close = np.triu(np.hypot(dx, dy) < cap, 1)
+    use_arr = np.array(use)
+    for k in range(len(use)):
+        todo = np.flatnonzero(close[k])
+        if not len(todo):
+            continue
+        sel = np.concatenate([np.arange(starts[b], starts[b + 1]) for b in todo])
+        pa = pts[k]
+        d2 = (pa ** 2).sum(1)[:, None] + sq[sel][None, :] - 2 * pa @ allp[sel].T
+        d = np.sqrt(np.maximum(d2.min(0), 0))
+        g = np.minimum.reduceat(d, np.concatenate([[0], np.cumsum(lens[todo])[:-1]]))
+        g = np.minimum(np.maximum(g - 1.0, 0.0), cap)
+        bs = use_arr[todo]
+        out[use_arr[k], bs] = g
+        out[bs, use_arr[k]] = g
     return out
 
 
@@ -491,7 +639,7 @@ class _Pairs:
 
 
 def search(blobs: list[Blob], layout: Layout, shape: tuple[int, int], moving_clip: bool = False,
-           torsos: int = 5, per_colour: int = 6, pool: int = 12) -> Found | None:
+           torsos: int = 5, per_colour: int = 10, pool: int = 20) -> Found | None:
     """The best body made of these blobs: a torso and, per colour, its fabrics (or none: MISSING each)."""
     height, width = shape
     frame_px = height * width
@@ -502,90 +650,152 @@ def search(blobs: list[Blob], layout: Layout, shape: tuple[int, int], moving_cli
     cands = [i for i, b in enumerate(blobs) if 0.003 * frame_px <= b.area <= 0.3 * frame_px and b.solidity >= 0.55]
     cands.sort(key=lambda i: _root_pen(blobs[i], root) - 0.5 * math.log(blobs[i].area))
     best: Found | None = None
-    gap_cache: dict[tuple[int, int], float] = {}
+    max_gap = max(p.gap for ps in layout.pieces.values() for p in ps)
+    top = cands[:torsos]
+    s_max = max((math.sqrt(blobs[i].area / root.area) for i in top), default=1.0)
     names = list(layout.pieces)
     name_order = _rotate(sorted(layout.colours, key=lambda c: NAME_HUE.get(c, (0.0, 0.0))[0]), root.colour)
     max_reach = max(p.reach for ps in layout.pieces.values() for p in ps)
-    max_gap = max(p.gap for ps in layout.pieces.values() for p in ps)
-    for ti in cands[:torsos]:
+    nears, statics = {}, {}
+    for ti in top:
         torso = blobs[ti]
-        t_pen = _root_pen(torso, root)
-        if best is not None and t_pen >= best.score:
-            continue
         scale = math.sqrt(torso.area / root.area)
         moving_body = min(1.0, 2 * torso.moving) if moving_clip else 0.0
         far = max_reach * scale * 1.4 + 20
         near = [i for i, b in enumerate(blobs) if not pairs.conflict[ti, i] and pairs.distinct[ti, i]
                 and 0.03 * torso.area <= b.area <= 1.3 * torso.area and b.solidity >= 0.35
                 and math.dist(b.centre, torso.centre) <= far]
+        # what it costs as each piece, wherever it is: a blob that fits no piece better than MISSING is no fabric
+        static = {(i, p.member): _static_pen(blobs[i], p, scale, moving_body)
+                  for c in names for p in layout.pieces[c] for i in near if _hue_prior(c, blobs[i].hue) < 4}
+        nears[ti] = [i for i in near if min((v for (j, _), v in static.items() if j == i), default=MISSING) < MISSING]
+        statics[ti] = static
+    use = sorted(set(top) | {i for near in nears.values() for i in near})
+    all_gaps = _gap_matrix(blobs, use, (1.5 * max_gap + 40) * s_max + 14)  # beyond: MISSING or worse
+    for ti in top:
+        torso = blobs[ti]
+        t_pen = _root_pen(torso, root)
+        if best is not None and t_pen >= best.score:
+            continue
+        near = nears[ti]
         if not near:
             continue
         ids = [ti, *near]
         at = {b: k for k, b in enumerate(ids)}
-        gaps = _gap_matrix(blobs, ids, 1.5 * max_gap * scale + 6 + 60 * scale + 12, gap_cache)
+        gaps = all_gaps[np.ix_(ids, ids)]
         ok = pairs.distinct[np.ix_(ids, ids)].copy()
         ok[:, 0] = True
         np.fill_diagonal(ok, False)
-        # the nearest fabric of another colour: the most its father's fabric can be (refined in _chain_pen)
+        # the nearest fabric of another colour: the most its father's fabric can be (refined in _link_pen)
         attached = np.where(ok, gaps, np.inf).min(axis=1)
-        options: dict[str, list[tuple[float, tuple[int, ...], float]]] = {}
-        for c in names:
-            pieces = layout.pieces[c]
-            single = {}
-            for i in near:
-                if _hue_prior(c, blobs[i].hue) < 4:
-                    single[i] = min(_blob_pen(blobs[i], p, torso, scale, moving_body)
-                                    + _gap_pen(attached[at[i]], p, scale) for p in pieces)
-            chosen = sorted(single, key=single.__getitem__)[:pool]
-            opts = []
-            for combo in itertools.combinations(chosen, len(pieces)):
-                if any(pairs.conflict[a, b] or pairs.alike[a, b] > 1.0 for a, b in itertools.combinations(combo, 2)):
-                    continue
-                bs = [blobs[i] for i in combo]
-                like = max((pairs.alike[a, b] for a, b in itertools.combinations(combo, 2)), default=0.0)
-                hue = _group_hue(bs)
-                base = _hue_prior(c, hue) + 2 * like ** 2
-                for perm in itertools.permutations(range(len(pieces))):
-                    pen = base + sum(_blob_pen(bs[k], pieces[perm[k]], torso, scale, moving_body)
-                                     + _gap_pen(attached[at[combo[k]]], pieces[perm[k]], scale)
-                                     for k in range(len(bs)))
-                    if pen < MISSING * len(pieces):
-                        opts.append((pen, tuple(combo[k] for k in perm), hue))
-            opts.sort(key=lambda o: o[0])
-            kept, seen = [], set()  # the best few groups, one per set of blobs
-            for o in opts:
-                key = frozenset(o[1])
-                if key not in seen:
-                    seen.add(key)
-                    kept.append(o)
-                    if len(kept) >= per_colour:
-                        break
-            options[c] = kept
-        # every choice of one group (or none) per colour: no blob twice, distinct colours, in hue order
-        combos = []
-        for choice in itertools.product(*[[None, *options[c]] for c in names]):
-            pen = t_pen + sum(MISSING * len(layout.pieces[c]) if o is None else o[0]
-                              for c, o in zip(names, choice, strict=True))
-            if best is not None and pen >= best.score:
+        static = statics[ti]
+        for frame in sorted(torso_frames(torso, root), key=lambda f: f.pen):
+            if best is not None and t_pen + frame.pen >= best.score:
                 continue
-            groups = {c: o for c, o in zip(names, choice, strict=True) if o is not None}
-            members = [i for o in groups.values() for i in o[1]]
-            if any(pairs.conflict[a, b] for a, b in itertools.combinations(members, 2)):
-                continue
-            heads = [o[1][0] for o in groups.values()]
-            if any(not pairs.distinct[a, b] for a, b in itertools.combinations(heads, 2)):
-                continue
-            hues = {c: o[2] for c, o in groups.items()}
-            seq = [(hues[c] - torso.hue) % 360 for c in name_order[1:] if c in hues]
-            if any(b <= a for a, b in itertools.pairwise(seq)):
-                continue
-            combos.append((pen, {c: o[1] for c, o in groups.items()}))
-        combos.sort(key=lambda x: x[0])
-        for pen, groups in combos[:30]:
-            exact = pen + _chain_pen(groups, layout, ti, gaps, at, attached, scale)
-            if best is None or exact < best.score:
-                best = Found(exact, ti, groups)
+            found = _search_frame(blobs, layout, pairs, ti, near, at, gaps, attached, frame, t_pen + frame.pen,
+                                  static, names, name_order, best, per_colour, pool)
+            if found is not None:
+                best = found
     return best
+
+
+def _search_frame(blobs: list[Blob], layout: Layout, pairs: _Pairs, ti: int, near: list[int], at: dict[int, int],
+                  gaps: np.ndarray, attached: np.ndarray, frame: TorsoFrame, t_pen: float,
+                  static: dict[tuple[int, str], float], names: list[str], name_order: list[str],
+                  best: Found | None, per_colour: int, pool: int) -> Found | None:
+    """The best groups for one torso held one way; None unless better than `best`."""
+    torso = blobs[ti]
+    scale = frame.scale
+    options: dict[str, list[tuple[float, tuple[int, ...], float]]] = {}
+
+    def _attach(piece: Piece, i: int) -> float:
+        """The gap to its father's fabric: known for the torso's limbs, at least the nearest fabric for others."""
+        return float(gaps[at[i], 0]) if piece.on_root else float(attached[at[i]])
+
+    for c in names:
+        pieces = layout.pieces[c]
+        single = {}
+        for i in near:
+            if _hue_prior(c, blobs[i].hue) < 4:
+                single[i] = min(static[i, p.member] + _place_pen(blobs[i], p, frame) + _gap_pen(_attach(p, i), p, scale)
+                                for p in pieces)
+        chosen = sorted(single, key=single.__getitem__)[:pool]
+        opts = []
+        for combo in itertools.combinations(chosen, len(pieces)):
+            if any(pairs.conflict[a, b] or pairs.alike[a, b] > 1.0 for a, b in itertools.combinations(combo, 2)):
+                continue
+            bs = [blobs[i] for i in combo]
+            like = max((pairs.alike[a, b] for a, b in itertools.combinations(combo, 2)), default=0.0)
+            hue = _group_hue(bs)
+            base = _hue_prior(c, hue) + 2 * like ** 2
+            for perm in itertools.permutations(range(len(pieces))):
+                pen = base + sum(static[combo[k], pieces[perm[k]].member] + _place_pen(bs[k], pieces[perm[k]], frame)
+                                 + _gap_pen(_attach(pieces[perm[k]], combo[k]), pieces[perm[k]], scale)
+                                 for k in range(len(bs)))
+                if pen < MISSING * len(pieces):
+                    opts.append((pen, tuple(combo[k] for k in perm), hue))
+        opts.sort(key=lambda o: o[0])
+        kept, seen = [], set()  # the best few groups, one per set of blobs
+        for o in opts:
+            key = frozenset(o[1])
+            if key not in seen:
+                seen.add(key)
+                kept.append(o)
+                if len(kept) >= per_colour:
+                    break
+        options[c] = kept
+    # every choice of one group (or none) per colour: no blob twice, distinct colours, in hue order (depth
+    # first, best groups first, cut where the penalty so far (a lower bound: the chain only adds) already
+    # loses to the best body found)
+    order_pos = {c: k for k, c in enumerate(name_order)}
+    state: dict[str, object] = {"bound": best.score if best is not None else math.inf, "found": None}
+    rest = [sum(min([MISSING * len(layout.pieces[c]), *(o[0] for o in options[c])]) for c in names[k:])
+            for k in range(len(names) + 1)]
+
+    piece_of = {p.member: p for ps in layout.pieces.values() for p in ps}
+    # the links each colour completes: (piece, its father's piece), once both colours are chosen
+    links: dict[str, list[tuple[Piece, Piece]]] = {c: [] for c in names}
+    for c in names:
+        for p in layout.pieces[c]:
+            fp = piece_of.get(p.father or "")
+            if fp is not None:
+                last = names[max(names.index(c), names.index(fp.colour))]
+                links[last].append((p, fp))
+    slot = {p.member: k for c in names for k, p in enumerate(layout.pieces[c])}
+
+    def dfs(k: int, pen: float, groups: dict[str, tuple[float, tuple[int, ...], float]]) -> None:
+        if pen + rest[k] >= state["bound"]:  # type: ignore[operator]
+            return
+        if k == len(names):
+            state["bound"] = pen
+            state["found"] = Found(pen, ti, {c: o[1] for c, o in groups.items()},
+                                   {root_colour: t_pen, **{g: pens[g] for g in groups}})
+            return
+        c = names[k]
+        for o in options[c]:
+            if any(pairs.conflict[a, b] for g in groups.values() for a in g[1] for b in o[1]):
+                continue
+            if any(not pairs.distinct[g[1][0], o[1][0]] for g in groups.values()):
+                continue
+            off = (o[2] - torso.hue) % 360
+            if any((order_pos[d] < order_pos[c]) != (((g[2] - torso.hue) % 360) < off) for d, g in groups.items()):
+                continue
+            groups[c] = o
+            added = [(p.colour, _link_pen(p, groups[p.colour][1][slot[p.member]], fp,
+                                          groups[fp.colour][1][slot[fp.member]], blobs, gaps, at, attached, frame))
+                     for p, fp in links[c] if p.colour in groups and fp.colour in groups] + [(c, o[0])]
+            for col, e in added:
+                pens[col] = pens.get(col, 0.0) + e
+            dfs(k + 1, pen + sum(e for _, e in added), groups)
+            for col, e in added:
+                pens[col] -= e
+            del groups[c]
+        dfs(k + 1, pen + MISSING * len(layout.pieces[c]), groups)
+
+    root_colour = layout.root.colour
+    pens: dict[str, float] = {}
+    dfs(0, t_pen, {})
+    return state["found"]  # type: ignore[return-value]
 
 
 def _rotate(order: list[str], first: str) -> list[str]:
@@ -600,21 +810,17 @@ def _group_hue(bs: list[Blob]) -> float:
     return math.degrees(math.atan2(y, x)) % 360
 
 
-def _chain_pen(groups: dict[str, tuple[int, ...]], layout: Layout, ti: int, gaps: np.ndarray, at: dict[int, int],
-               attached: np.ndarray, scale: float) -> float:
-    """The optimistic gaps (to any fabric) replaced by the gaps to each member's own father's fabric."""
-    where = {layout.root.member: ti}
-    piece_of = {}
-    for c, ids in groups.items():
-        for p, i in zip(layout.pieces[c], ids, strict=True):
-            where[p.member] = i
-            piece_of[p.member] = p
-    pen = 0.0
-    for member, p in piece_of.items():
-        i = where[member]
-        pen -= _gap_pen(attached[at[i]], p, scale)
-        if p.father in where:
-            pen += _gap_pen(gaps[at[i], at[where[p.father]]], p, scale)
+def _link_pen(p: Piece, i: int, fp: Piece | None, fi: int, blobs: list[Blob], gaps: np.ndarray,
+              at: dict[int, int], attached: np.ndarray, frame: TorsoFrame) -> float:
+    """A forearm's or a shin's fabric against its father's: the optimistic gap (to any fabric, in its option's
+    penalty) replaced by the gap to its father's, and beginning where the father's ends (the elbow, the knee)."""
+    scale = frame.scale
+    pen = _gap_pen(gaps[at[i], at[fi]], p, scale) - _gap_pen(attached[at[i]], p, scale)
+    if fp is not None and fp.on_root:
+        joint = frame.joint(fp)
+        far = max(blobs[fi].ends, key=lambda e: math.dist(e, joint))
+        near = min(math.dist(e, far) for e in blobs[i].ends)
+        pen += 4 * max(0.0, near / (1.5 * p.gap * scale + frame.slack) - 1.0) ** 2
     return pen
 
 
@@ -645,7 +851,7 @@ def swatches(blobs: list[Blob], colours: list[str], shape: tuple[int, int]) -> d
             best, best_pen = dict(zip(order, choice, strict=True)), pen
     if best is None:
         return None
-    for c, i in best.items():  # a second piece of one colour means a body's pair, not a swatch
+    for i in best.values():  # a second piece of one colour means a body's pair, not a swatch
         if any(j != i and _alike(blobs[j], blobs[i]) < 0.8 and blobs[j].area >= 0.3 * blobs[i].area for j in ok):
             return None
     return best
@@ -670,17 +876,23 @@ def _still_mask(bgr: np.ndarray, background: np.ndarray) -> np.ndarray:
 
 
 def _missing_line(colours: list[str], layout: Layout) -> str:
-    parts = []
-    for c in colours:
+    """One line: which fabric was not found (by colour and member) and what to do."""
+    def what(c: str) -> str:
         members = [layout.root.member] if c == layout.root.colour else [p.member for p in layout.pieces[c]]
-        parts.append(f"{c} ({', '.join(m.replace('_', ' ') for m in members)})")
-    what = " and ".join(parts)
-    return (f"no {what} fabric found: have every fabric wholly in view and lit, none touching a thing of its "
-            "colour, or calibrate from a few seconds of you moving (calibrate clip.avi --frames 60)")
+        return f"{c} ({', '.join(m.replace('_', ' ') for m in members)})"
+
+    fix = ("have every fabric wholly in view and lit, none in front of a thing of its colour, or calibrate from a "
+           "few seconds of you moving (calibrate clip.avi --frames 60)")
+    root = layout.root.colour
+    others = [c for c in colours if c != root]
+    if root in colours or len(others) >= 2:  # no body at all: most likely no torso to hang the rest from
+        tail = f" with {' and '.join(what(c) for c in others)} around it" if others else ""
+        return f"no {what(root)} fabric{tail} found: {fix}"
+    return f"no {what(others[0])} fabric found around the {root} torso one: {fix}"
 
 
 def calibrate(frames: np.ndarray | Sequence[np.ndarray], body: BodyModel | str = "full_body", *,
-              clusters: int = 16, min_fraction: float = 0.0005, analyse: int = 8, seed: int = 0) -> ColourTable:
+              clusters: int = 16, min_fraction: float = 0.0005, analyse: int = 6, seed: int = 0) -> ColourTable:
     """A colour table with exactly the body's colours, from one frame or a clip of the actor (see module doc)."""
     analysed, colours = find_fabrics(frames, body, clusters=clusters, min_fraction=min_fraction, analyse=analyse,
                                      seed=seed)
@@ -688,7 +900,7 @@ def calibrate(frames: np.ndarray | Sequence[np.ndarray], body: BodyModel | str =
 
 
 def find_fabrics(frames: np.ndarray | Sequence[np.ndarray], body: BodyModel | str = "full_body", *,
-                 clusters: int = 16, min_fraction: float = 0.0005, analyse: int = 8,
+                 clusters: int = 16, min_fraction: float = 0.0005, analyse: int = 6,
                  seed: int = 0) -> tuple[list[Frame], list[str]]:
     """The analysed frames, each with the blobs found per colour, and the body's colours."""
     if isinstance(frames, np.ndarray) and frames.ndim == 3:
@@ -698,23 +910,27 @@ def find_fabrics(frames: np.ndarray | Sequence[np.ndarray], body: BodyModel | st
         raise CalibrationError("no frames to calibrate from")
     model = load_body(body) if isinstance(body, str) else body
     layout = body_layout(model)
-    background = _still_background(frames)
+    full = frames[0].shape[:2]
+    if any(f.shape[:2] != full for f in frames):
+        raise CalibrationError("the frames differ in size: give frames of one camera")
+    factor = min(1.0, ANALYSE_SIDE / max(full))
+    small = [f if factor == 1.0 else cv2.resize(f, None, fx=factor, fy=factor, interpolation=cv2.INTER_AREA)
+             for f in frames]
+    background = _still_background(small)
     pick = np.linspace(0, len(frames) - 1, min(analyse, len(frames))).round().astype(int)
-    shape = frames[0].shape[:2]
-    min_px = max(40, int(min_fraction * shape[0] * shape[1]))
+    shape = small[0].shape[:2]
+    min_px = max(20, int(min_fraction * shape[0] * shape[1]))
     analysed: list[Frame] = []
     for i in sorted(set(pick.tolist())):
-        bgr = frames[i]
-        if bgr.shape[:2] != shape:
-            raise CalibrationError("the frames differ in size: give frames of one camera")
-        hsv = seed_hsv(bgr)
-        still = _still_mask(bgr, background) if background is not None else None
-        blobs = candidates(bgr, hsv, clusters, min_px, still, seed)
-        fr = Frame(*hsv, blobs)
+        hsv = seed_hsv(small[i])
+        still = _still_mask(small[i], background) if background is not None else None
+        blobs = candidates(hsv, clusters, min_px, still, seed)
+        fr = Frame(*seed_hsv(frames[i]), blobs, small=None if factor == 1.0 else shape)
         found = search(blobs, layout, shape, background is not None)
         if found is not None:
             fr.found = {layout.root.colour: [found.root], **{c: list(g) for c, g in found.groups.items()}}
             fr.score = found.score
+            fr.pens = found.pens
         analysed.append(fr)
     colours = layout.colours
     _agree(analysed, colours)
@@ -749,11 +965,13 @@ def _agree(analysed: list[Frame], colours: list[str]) -> None:
 
 
 # -- the filters --------------------------------------------------------------------------------
-S_BIN, V_BIN = 4, 4
+S_BIN, V_BIN = 4, 8  # histogram bins of the fit: S finer (a pink and a red can differ in S alone)
 
 
 def _codes(f: Frame) -> np.ndarray:
-    return (f.h.astype(np.int32).ravel() * (256 // S_BIN) + (f.s.ravel() >> 2)) * (256 // V_BIN) + (f.v.ravel() >> 2)
+    s_shift, v_shift = S_BIN.bit_length() - 1, V_BIN.bit_length() - 1
+    return ((f.h.astype(np.int32).ravel() * (256 // S_BIN) + (f.s.ravel() >> s_shift)) * (256 // V_BIN)
+            + (f.v.ravel() >> v_shift))
 
 
 def fit_table(analysed: list[Frame], colours: list[str], other_weight: float = 4.0) -> ColourTable:
@@ -770,14 +988,20 @@ def fit_table(analysed: list[Frame], colours: list[str], other_weight: float = 4
     for f in used:
         codes = _codes(f)
         hist_all += np.bincount(codes, minlength=nbins)
-        fabric = np.zeros(f.h.size, np.uint8)
+        sat = _saturated(f.h, f.s, f.v)
+        masks = {}
+        fabric = np.zeros(f.h.shape, np.uint8)
         for c, ids in f.found.items():
+            m = np.zeros(f.h.size, np.uint8)
             for i in ids:
-                idx = f.blobs[i].index
-                fabric[idx] = 1
-                hist_pos[c] += np.bincount(codes[idx], minlength=nbins)
-        fabric2 = fabric.reshape(f.h.shape)
-        ring = (cv2.dilate(fabric2, ring_k) > 0) & (fabric2 == 0)  # fabric edges: neither fabric nor room
+                m[f.pixels(i)] = 1
+            masks[c] = m.reshape(f.h.shape)
+            fabric |= masks[c]
+        for c, m in masks.items():
+            hist_pos[c] += np.bincount(codes[((m > 0) & sat).ravel()], minlength=nbins)
+        # just outside a fabric (blends of it and the clothes) and its folds too dark or sheen too pale to be
+        # told from the room: neither fabric nor room
+        ring = (cv2.dilate(fabric, ring_k) > 0) & ~((fabric > 0) & sat)
         hist_ring += np.bincount(codes[ring.ravel()], minlength=nbins)
     shape3 = (360, 256 // S_BIN, 256 // V_BIN)
     pos_total = sum(hist_pos.values())
@@ -803,34 +1027,38 @@ def _weighted_percentile(hist: np.ndarray, qs: Sequence[float]) -> list[int]:
     return [int(np.searchsorted(cdf, q / 100 * cdf[-1])) for q in qs]
 
 
-def _best_box(colour: str, pos: np.ndarray, neg: np.ndarray) -> Filter:
+def _best_box(colour: str, pos: np.ndarray, neg: np.ndarray, span: int = 70) -> Filter:
     """Exhaustive over S/V bounds (from the fabric's percentiles) and every hue interval around its hue."""
     ph = pos.sum(axis=(1, 2))
     hues = np.radians(np.arange(360))
-    centre = int(round(math.degrees(math.atan2((ph * np.sin(hues)).sum(), (ph * np.cos(hues)).sum())))) % 360
+    centre = round(math.degrees(math.atan2((ph * np.sin(hues)).sum(), (ph * np.cos(hues)).sum()))) % 360
+    rolled = (np.arange(centre - span, centre + span + 1)) % 360  # the hues a box around the centre can reach
+    pos, neg = pos[rolled], neg[rolled]
+    ns, nv = pos.shape[1] - 1, pos.shape[2] - 1
     ps, pv = pos.sum(axis=(0, 2)), pos.sum(axis=(0, 1))
-    s_lo = sorted({max(0, b - 2) for b in _weighted_percentile(ps, (0.5, 2, 5, 10, 20, 30))})
-    s_hi = sorted({63, min(63, _weighted_percentile(ps, (99.5,))[0] + 3)})
-    v_lo = sorted({max(0, b - 2) for b in _weighted_percentile(pv, (0.5, 2, 5, 10, 20))})
-    v_hi = sorted({63, min(63, _weighted_percentile(pv, (99.5,))[0] + 10)})
+    s_q = _weighted_percentile(ps, (0.5, 2, 5, 10, 20, 30))
+    # and wider: where nothing else in the picture is near, a wide box keeps the edges and copes with drift
+    s_lo = sorted({max(0, b - 8 // S_BIN) for b in s_q} | {int(s_q[1] * 0.8), int(s_q[1] * 0.65)})
+    s_hi = sorted({ns, min(ns, _weighted_percentile(ps, (99.5,))[0] + 12 // S_BIN)})
+    # the darkest folds are not worth their noise: nothing under half the fabric's median brightness
+    floor = _weighted_percentile(pv, (50,))[0] // 2
+    v_q = _weighted_percentile(pv, (0.5, 2, 5, 10, 20, 30))
+    v_lo = sorted({max(floor, b - 8 // V_BIN) for b in v_q} | {max(floor, int(v_q[1] * f)) for f in (0.75, 0.55)})
+    v_hi = sorted({nv, min(nv, _weighted_percentile(pv, (99.5,))[0] + 40 // V_BIN)})
     # suffix sums over S and V: count(s >= a, v >= b) per hue
-    cp = pos[:, ::-1, ::-1].cumsum(1).cumsum(2)[:, ::-1, ::-1]
-    cn = neg[:, ::-1, ::-1].cumsum(1).cumsum(2)[:, ::-1, ::-1]
-    cp = np.pad(cp, ((0, 0), (0, 1), (0, 1)))
-    cn = np.pad(cn, ((0, 0), (0, 1), (0, 1)))
+    cp = np.pad(pos[:, ::-1, ::-1].cumsum(1).cumsum(2)[:, ::-1, ::-1], ((0, 0), (0, 1), (0, 1)))
+    cn = np.pad(neg[:, ::-1, ::-1].cumsum(1).cumsum(2)[:, ::-1, ::-1], ((0, 0), (0, 1), (0, 1)))
     total = pos.sum()
-    span = 70
-    rolled = (np.arange(centre - span, centre + span + 1)) % 360
-    best = (-1.0, None)
+    lo = np.arange(0, span + 1)[:, None]  # interval [lo, hi] in window positions, around the centre
+    hi = np.arange(span, 2 * span + 1)[None, :]
+    best = (-1.0, (centre, centre, 0, ns, 0, nv))
     for a, b, lo_v, hi_v in itertools.product(s_lo, s_hi, v_lo, v_hi):
         if b < a or hi_v < lo_v:
             continue
         tp_h = cp[:, a, lo_v] - cp[:, b + 1, lo_v] - cp[:, a, hi_v + 1] + cp[:, b + 1, hi_v + 1]
         fp_h = cn[:, a, lo_v] - cn[:, b + 1, lo_v] - cn[:, a, hi_v + 1] + cn[:, b + 1, hi_v + 1]
-        tp_c = np.concatenate([[0], np.cumsum(tp_h[rolled])])
-        fp_c = np.concatenate([[0], np.cumsum(fp_h[rolled])])
-        lo = np.arange(0, span + 1)[:, None]  # interval [lo, hi] in rolled positions, around the centre
-        hi = np.arange(span, 2 * span + 1)[None, :]
+        tp_c = np.concatenate([[0], np.cumsum(tp_h)])
+        fp_c = np.concatenate([[0], np.cumsum(fp_h)])
         tp = tp_c[hi + 1] - tp_c[lo]
         fp = fp_c[hi + 1] - fp_c[lo]
         f1 = 2 * tp / (total + tp + fp)
@@ -838,7 +1066,6 @@ def _best_box(colour: str, pos: np.ndarray, neg: np.ndarray) -> Filter:
         if f1.flat[k] > best[0] + 1e-4:
             li, hj = divmod(k, f1.shape[1])
             best = (float(f1.flat[k]), (int(rolled[li]), int(rolled[span + hj]), a, b, lo_v, hi_v))
-    assert best[1] is not None
     h0, h1, a, b, lo_v, hi_v = best[1]
     return Filter(colour=colour, draw=1, h=(h0, h1), s=(a * S_BIN, min(255, b * S_BIN + S_BIN - 1)),
                   v=(lo_v * V_BIN, min(255, hi_v * V_BIN + V_BIN - 1)))
@@ -901,6 +1128,8 @@ def main(argv: list[str] | None = None) -> int:
                          "video of the actor moving (better: what moves with the body is fabric)")
     ap.add_argument("--out", type=Path, help="write the table here (YAML), for filters:=FILE")
     ap.add_argument("--frames", type=int, default=60, help="frames read from each video or folder (default 60)")
+    ap.add_argument("--analyse", type=int, default=6, help="frames, spread over the clip, searched for the body "
+                    "(default 6; the filters are fitted on those that agree)")
     ap.add_argument("--body", default="full_body", help="body model (full_body, upper_body or a YAML file): "
                     "how many fabrics of each colour to find")
     ap.add_argument("--min-fraction", type=float, default=0.0005, help="smallest fabric, as a fraction of the frame")
@@ -909,20 +1138,30 @@ def main(argv: list[str] | None = None) -> int:
     cv2.setNumThreads(1)
     where = ns.inputs[0] if len(ns.inputs) == 1 else f"{ns.inputs[0]} (+{len(ns.inputs) - 1})"
     try:
-        if ns.frames < 1:
-            raise CalibrationError("--frames must be at least 1")
+        if ns.frames < 1 or ns.analyse < 1:
+            raise CalibrationError("--frames and --analyse must be at least 1")
         body = load_body(ns.body)
-        frames = read_frames(ns.inputs, ns.frames)
-        table = calibrate(frames, body, clusters=ns.clusters, min_fraction=ns.min_fraction)
+        frames = read_frames(ns.inputs, ns.frames)  # its lines name the file
     except (CalibrationError, BodyError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    try:
+        analysed, colours = find_fabrics(frames, body, clusters=ns.clusters, min_fraction=ns.min_fraction,
+                                         analyse=ns.analyse)
+    except CalibrationError as exc:
         print(f"error: {where}: {exc}", file=sys.stderr)
         return 2
-    counts = label_counts(LabelLut(table, cache=False)(frames[0]) if len(frames) > 50 else
-                          method2(frames[0], table), table)
+    table = fit_table(analysed, colours)
+    counts = label_counts(method2(frames[0], table), table)
     print(f"found {len(table.filters)} fabric colours (from {len(frames)} frame{'s' if len(frames) > 1 else ''}):")
     for f in table.filters:
         print(f"  {f.colour:<8} H {f.h[0]:>3}-{f.h[1]:<3} S {f.s[0]:>3}-{f.s[1]:<3} V {f.v[0]:>3}-{f.v[1]:<3} "
               f"{counts[f.colour]:>7} px in the first frame")
+    loose = [c for c in colours if np.median([f.pens[c] for f in analysed if c in f.pens] or [0.0]) > LOOSE]
+    if loose:  # a fabric of this colour may be missing and a thing of the room taken for it
+        frame = ns.inputs[0] if ns.inputs[0].suffix.lower() in IMAGE_EXTENSIONS else "FRAME"
+        print(f"warning: the {' and '.join(loose)} fabrics fit the body loosely: check them with python -m "
+              f"nodes.segment {frame} --filters {ns.out or 'TABLE'} --out check.png")
     if ns.out:
         text = yaml.safe_dump(table.model_dump(mode="json"), sort_keys=False)
         try:

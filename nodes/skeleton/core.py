@@ -39,12 +39,14 @@ HISTORY = 150  # frames of each member's angle kept for forecasting a gap (5 s a
 MAX_GAP = 15  # frames a gap is forecast from the member's past
 ELONGATED = 1.25  # long/short side ratio above which the torso's long side is trusted
 SHORT_SIDE_COST = 0.6  # for taking a clearly elongated box's short side as the member's direction
-STATIC_COST = 0.45  # for a blob the room has shown in that colour for seconds (a still actor's fabric pays it too)
+STATIC_COST = 0.45  # for a blob the room has shown in that colour for seconds, beyond the actor's own share
 FLIP_MARGIN = 0.4  # cost by which the opposite direction must lose for a sighting to be sure of its way
-FIT_GOOD, FIT_POOR = 0.5, 1.3  # a sighting's cost: below FIT_GOOD it is sure, towards FIT_POOR less so
-SHORTLIST_SPARE = 2  # candidates searched per colour beyond its marker count
-TORSO_CANDIDATES = 3  # torso-colour blobs each tried with the limbs around it
+FIT_GOOD, FIT_POOR = 0.35, 0.9  # a sighting's cost: below FIT_GOOD it is sure, towards FIT_POOR less so
+SHORTLIST_SPARE = 3  # candidates searched per colour beyond its marker count
+TORSO_CANDIDATES = 3  # (each way: by the motion so far, and by size) torso-colour blobs each tried with the limbs around it
 RETRY_COST = 2.5  # a body costing more is tried with each side of its torso blob as the torso's direction
+REDETECT_JUMP = 0.75  # hips further than this (torso lengths) from the last frame's: a body found anew
+REDETECT_COST = 2.5  # for a body found anew (its limbs then pay no continuity with the motion so far)
 PARTIAL_COST = 0.5  # for keeping the torso as predicted because its candidate blob is small
 TORSO_TURN_COST = 1.0  # for turning the torso 90 degrees or more within a frame
 
@@ -134,6 +136,9 @@ class Hypothesis:
     scale: float
     abs_now: dict[str, float | None]  # each member's angle in this solution, seen or predicted
     across: bool = False  # the torso taken across its blob's long sides
+    candidate: int | None = None  # the torso candidate tried (also when kept as predicted)
+    trusted: bool = False  # the candidate taken as the whole torso at its own scale
+    bigger: bool = False  # the candidate is far bigger than the torso so far
 
     def sureness(self, solver: SkeletonSolver, boxes: list[MarkerBox]) -> dict[str, float]:
         """The confidence of each limb sighting (the torso's is 1)."""
@@ -172,6 +177,8 @@ class SkeletonSolver:
     torso_area: float = 0.0
     last_hips: tuple[float, float] | None = None
     last_joints: dict[str, tuple[tuple[float, float], tuple[float, float]]] = field(default_factory=dict)
+    actor_static: float = 0.0  # how static the actor's own blobs have been lately (a still actor: near 1)
+    _fresh: bool = False  # solving a body found away from the tracked one: no continuity with its motion
     _sides: dict[int, list[tuple[float, float, float]]] = field(default_factory=dict)  # (angle, its direction)
 
     def __post_init__(self) -> None:
@@ -221,12 +228,16 @@ class SkeletonSolver:
         return m[a].father == b or m[b].father == a
 
     # -- geometry helpers ----------------------------------------------------------
-    def _scale(self, torso_box: MarkerBox | None, commit: bool = False) -> float:
-        """The body's scale (pixels per model unit) from the torso blob's recent lengths."""
+    def _scale(self, torso_box: MarkerBox | None, commit: bool = False, own: bool = False) -> float:
+        """The body's scale (pixels per model unit) from the torso blob's recent lengths (`own`: its own)."""
         torso = self.body.members[self.body.root]
         history = self.scale_history
         if torso_box is not None:
             span = (MARKER_SPAN[1] - MARKER_SPAN[0]) * torso.length
+            if own:
+                if commit:
+                    self.scale_history = [torso_box.length / span]
+                return torso_box.length / span
             history = [*history, torso_box.length / span][-60:]
             if commit:
                 self.scale_history = history
@@ -272,14 +283,15 @@ class SkeletonSolver:
         sides = self._sides.get(id(box)) or self._sides.setdefault(id(box), [(a, *direction(a)) for a in side_angles(box)])
         short_cost = SHORT_SIDE_COST * min(1.0, max(0.0, (ratio - 1.0) / 0.5))
         candidates = [(*sides[0], 0.0), (*sides[1], 0.0), (*sides[2], short_cost), (*sides[3], short_cost)]
-        predicted = self._predict(name, father_now) if prev.missing < 5 else None
+        predicted = self._predict(name, father_now) if prev.missing < 5 and not self._fresh else None
         area_ratio = box.area / max(1.0, (MARKER_SPAN[1] - MARKER_SPAN[0]) * length * 0.92 * m.width * scale)
         stub = area_ratio < 0.6  # most of the marker hidden: its sides still follow the member, its centroid
         if ratio < 1.1 and not stub and math.hypot(vx, vy) > 1e-6:  # sits too near the joint to aim by
             toward = abs_angle(vx, vy)
             candidates.append((toward, *direction(toward), 0.0))
         continuity = 1.5 if stub else 0.5  # a stub says little about the direction: lean on the motion so far
-        shared = STATIC_COST * box.static + _ragged_cost(box) + (0.6 if area_ratio > 2.5 or area_ratio < 0.08 else 0.0)
+        shared = STATIC_COST * max(0.0, box.static - self.actor_static) + _ragged_cost(box)
+        shared += 0.6 if area_ratio > 2.5 or area_ratio < 0.08 else 0.0
         out = []
         for angle, dx, dy, cost in candidates:
             along = vx * dx + vy * dy
@@ -308,12 +320,22 @@ class SkeletonSolver:
         self._sides = {}  # each box's side angles and their directions, worked out once per frame
         by_colour = self._shortlist(boxes)
         torso_colour = self.body.members[self.body.root].colour
-        candidates: list[int | None] = list(by_colour.get(torso_colour, [])[:TORSO_CANDIDATES]) if torso_colour else []
+        candidates: list[int | None] = []
+        if torso_colour:  # the likeliest by the motion so far, and the biggest: a lost track is found again
+            biggest = [i for i, b in enumerate(boxes) if b.colour == torso_colour][:TORSO_CANDIDATES - 1]
+            for i in by_colour.get(torso_colour, [])[:TORSO_CANDIDATES - 1] + biggest:
+                if i not in candidates:
+                    candidates.append(i)
+            by_colour[torso_colour] = [*candidates, *(i for i in by_colour.get(torso_colour, []) if i not in candidates)]
         # every torso candidate is tried with the limbs it implies: a green sofa has no arms around it
         tried = sorted((self._hypothesis(i, boxes, by_colour) for i in candidates or [None]), key=lambda h: h.cost)
+        if tried[0].cost > RETRY_COST:  # a poor fit: perhaps the torso so far was not the torso
+            for h in list(tried):
+                if (h.partial or h.bigger) and h.candidate is not None:
+                    tried.append(self._hypothesis(h.candidate, boxes, by_colour, trust=True))
+            tried.sort(key=lambda h: h.cost)
         best = tried[0]
-        if best.torso is not None and (best.cost > RETRY_COST or self.states[self.body.root].angle is None
-                                       or best.across):
+        if best.torso is not None and (best.cost > RETRY_COST or self.states[self.body.root].angle is None):
             # a poor fit: perhaps the torso's direction is wrong (a square blob, arms in front at the start);
             # each side of the best torso blobs is tried with the limbs, so a wrong start does not lock in
             for h in tried[:2]:
@@ -321,14 +343,19 @@ class SkeletonSolver:
                     continue
                 for side in side_angles(boxes[h.torso]):
                     if abs(wrap(side - h.raw[self.body.root])) > 1:
-                        other = self._hypothesis(h.torso, boxes, by_colour, side)
+                        other = self._hypothesis(h.torso, boxes, by_colour, side, h.trusted)
                         best = other if other.cost < best.cost else best
         if best.torso is not None:
             box = boxes[best.torso]
-            if not best.partial:
+            if best.trusted:
+                self.torso_area = box.area
+            elif not best.partial:
                 self.torso_area = max(self.torso_area * 0.98, box.area)
-            self._scale(box, commit=True)
+            self._scale(box, commit=True, own=best.trusted)
         self.last_hips = best.hips
+        if best.assigned:  # an actor standing still is as static as the room: only more static than it is suspect
+            seen = [boxes[i].static for i in best.assigned.values()]
+            self.actor_static = 0.8 * self.actor_static + 0.2 * sum(seen) / len(seen)
         return self._finish(best.raw, best.sureness(self, boxes), best.assigned, best.joints, best.hips, best.scale, dt)
 
     def _shortlist(self, boxes: list[MarkerBox]) -> dict[str, list[int]]:
@@ -356,40 +383,45 @@ class SkeletonSolver:
                 size = b.area / (biggest * scale * scale)
                 cost = max(0.0, math.log(size / 2.5)) + max(0.0, math.log(0.05 / size)) + b.static
                 near = [self.last_joints[n] for n in members if n in self.last_joints]
-                if near:
-                    cost += min(_to_segment(b.centroid, j, e) for j, e in near) / max(torso_len, 1.0)
+                if near:  # bounded: last frame's solution may be the wrong one
+                    cost += 0.5 * min(2.0, min(_to_segment(b.centroid, j, e) for j, e in near) / max(torso_len, 1.0))
                 elif self.last_hips is not None:
                     cost += max(0.0, math.dist(b.centroid, self.last_hips) / max(2.5 * torso_len, 1.0) - 1.0)
                 return cost
 
-            out[colour] = sorted(idxs, key=score)[:room]
+            likely = sorted(idxs, key=score)[:room]
+            out[colour] = likely + [i for i in idxs[:2] if i not in likely]  # and the two biggest, always
         return out
 
     def _hypothesis(self, torso_idx: int | None, boxes: list[MarkerBox], by_colour: dict[str, list[int]],
-                    side: float | None = None) -> Hypothesis:
+                    side: float | None = None, trust: bool = False) -> Hypothesis:
         """The whole body solved around one torso candidate (or none), its direction the side nearest the
-        previous one or `side`, with its cost; no state changes."""
+        previous one or `side`, with its cost; no state changes. `trust`: the candidate is taken as the
+        whole torso at its own scale, whatever the torso looked like so far (which may have been wrong)."""
         body = self.body
         root = body.root
         torso_box = boxes[torso_idx] if torso_idx is not None else None
         cost = 0.0
-        partial = across = False
+        partial = across = bigger = False
+        area_ref = torso_box.area if trust and torso_box is not None else self.torso_area
         if torso_box is not None:
-            cost += STATIC_COST * torso_box.static + _ragged_cost(torso_box)
-            if self.torso_area:
-                ratio = torso_box.area / self.torso_area
-                cost += max(0.0, 0.4 - ratio) * 3 + max(0.0, ratio - 2.0)  # far smaller or bigger than the torso
+            cost += STATIC_COST * max(0.0, torso_box.static - self.actor_static) + _ragged_cost(torso_box)
+            if area_ref:
+                ratio = torso_box.area / area_ref
+                cost += max(0.0, 0.4 - ratio) * 3 + min(1.5, max(0.0, ratio - 2.0))  # far smaller or bigger
+                bigger = ratio > 2.0
                 partial = ratio < 0.75
-                cost += PARTIAL_COST if partial else 0.0  # the torso kept as predicted: seeing it is better
+                if partial:  # the torso kept as predicted: seeing it is better, the more so the longer unseen
+                    cost += PARTIAL_COST * (1 + min(10, self.states[root].missing) / 2)
         raw: dict[str, float | None] = {}
         assigned: dict[str, int] = {}
         use_box = torso_box if not partial else None  # mostly hidden (arms in front): keep the predicted torso
-        scale = self._scale(use_box)
+        scale = self._scale(use_box, own=trust)
         if use_box is not None:
             prior = self.states[root].angle
             raw[root] = self._root_angle(use_box, prior) if side is None else side
             ratio = use_box.length / max(1.0, use_box.width)
-            whole = ratio >= 1.3 and use_box.area >= 0.8 * self.torso_area  # a clean torso: its long axis holds
+            whole = ratio >= 1.3 and use_box.area >= 0.8 * area_ref  # a clean torso: its long axis holds
             across = min(abs(wrap(raw[root] - a)) for a in side_angles(use_box)[:2]) > 45
             if side is not None and not (whole and not across):  # a turn, or at the start not pointing up,
                 turn = wrap(side - prior) if prior is not None else wrap(side)  # costs: the limbs must show it
@@ -400,7 +432,7 @@ class SkeletonSolver:
         joints: dict[str, tuple[tuple[float, float], tuple[float, float]]] = {}
         torso_angle = raw.get(root) if raw.get(root) is not None else self._predict(root, None)
         torso_len = body.members[root].length * scale
-        half_hidden = torso_box is not None and self.torso_area and torso_box.area < 0.92 * self.torso_area
+        half_hidden = torso_box is not None and area_ref and torso_box.area < 0.92 * area_ref
         if torso_box is not None and torso_angle is not None and not (half_hidden and self.last_hips):
             dx, dy = direction(torso_angle)
             mid = 0.5 * (MARKER_SPAN[0] + MARKER_SPAN[1]) * torso_len
@@ -409,9 +441,13 @@ class SkeletonSolver:
             hips = self.last_hips
         else:
             hips = (body.position[0], body.position[1])
+        self._fresh = False
         if self.last_hips is not None and self.states[root].angle is not None:
             jump = math.hypot(hips[0] - self.last_hips[0], hips[1] - self.last_hips[1]) / max(torso_len, 1.0)
-            cost += min(3.0, (jump / 0.5) ** 2)  # the hips move a fraction of the torso's length a frame
+            # the hips move a fraction of the torso's length a frame; a body found elsewhere is judged
+            # afresh, without the motion so far (which belongs to what was tracked until now)
+            self._fresh = jump > REDETECT_JUMP
+            cost += REDETECT_COST if self._fresh else (jump / 0.5) ** 2
         if torso_angle is not None:
             dx, dy = direction(torso_angle)
             joints[root] = (hips, (hips[0] + dx * torso_len, hips[1] + dy * torso_len))
@@ -423,8 +459,9 @@ class SkeletonSolver:
                 if idx is not None:
                     raw[name] = angle
                     assigned[name] = idx
+        self._fresh = False
         return Hypothesis(cost, torso_idx if use_box is not None else None, partial, raw, assigned, joints, hips,
-                          scale, abs_now, use_box is not None and across)
+                          scale, abs_now, use_box is not None and across, torso_idx, trust, bigger)
 
     def _joint_of(self, name: str, abs_now: dict[str, float | None],
                   joints: dict[str, tuple[tuple[float, float], tuple[float, float]]], scale: float

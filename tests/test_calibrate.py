@@ -1,0 +1,127 @@
+"""Calibration in a user's room (the fake camera's `room` preset: photographs, marker-coloured things, shop
+fabric shades, room light, webcam noise and JPEG): exactly the body's five colours, filters as good as one
+H/S/V box can be against the fake camera's truth, a clip through the command line, the one-line error."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import pytest
+import yaml
+
+from body.model import load_body
+from nodes.capture.sources import SyntheticSource
+from nodes.capture.synthetic import FABRIC_BGR, PRESETS, Realism
+from nodes.segment.calibrate import Blob, Frame, calibrate, fit_table, main
+from nodes.segment.core import ColourTable, load_table, method2, seed_hsv
+
+BODY = load_body("full_body")
+COLOURS = ["blue", "green", "pink", "red", "yellow"]
+# backgrounds x seeds (the seed draws the shop shades, the distractors and the light)
+ROOMS = [("astronaut", 1), ("astronaut", 2), ("astronaut", 6), ("chelsea", 1), ("chelsea", 3), ("chelsea", 6),
+         ("coffee", 1), ("coffee", 5), ("coffee", 7), ("motorcycle_left", 2), ("motorcycle_left", 6), ("rocket", 2)]
+
+
+def room(background: str, seed: int, motion: str = "wave", frames: int = 1, body=BODY,
+         truth_at: tuple[int, ...] = (0,)) -> list[tuple[np.ndarray, dict[str, np.ndarray]]]:
+    """Frames of the room, those in `truth_at` with their truth: per colour, the fabric pixels (the same pose
+    drawn plain, with the seed's flat fabric colours and nothing else, so each colour is found by its value)."""
+    realism = PRESETS["room"].model_copy(update={"background": f"photo:{background}"})
+    cam = SyntheticSource(body, motion, 30, 640, 480, realism, seed)
+    plain = SyntheticSource(body, motion, 30, 640, 480, Realism(foreshorten=realism.foreshorten,
+                                                                 occlusion=realism.occlusion), seed)
+    out = []
+    for i in range(frames):
+        img, truth = cam.read().image, {}
+        if i in truth_at:
+            flat = plain.renderer.draw(plain.motion.pose(i / plain.fps), i)[0].astype(np.int16)
+            truth = {c: np.abs(flat - FABRIC_BGR[c]).max(axis=2) < 40 for c in FABRIC_BGR}
+        out.append((img, truth))
+    return out
+
+
+def measure(img: np.ndarray, truth: dict[str, np.ndarray], table: ColourTable) -> dict[str, dict[str, float]]:
+    """Per colour: recall of its fabric (edges aside), pixels taken off the fabric (a ragged edge aside), F1, and
+    the share of the other fabrics it takes."""
+    labels = method2(img, table)
+    out = {}
+    for c, m in truth.items():
+        mine = labels == table.colours.index(c) + 1
+        core = cv2.erode(m.astype(np.uint8), np.ones((3, 3), np.uint8)) > 0
+        near = cv2.dilate(m.astype(np.uint8), np.ones((9, 9), np.uint8)) > 0
+        others = np.logical_or.reduce([t for o, t in truth.items() if o != c])
+        tp, off = np.count_nonzero(mine & core), np.count_nonzero(mine & ~near)
+        out[c] = {"recall": tp / core.sum(), "off": off, "f1": 2 * tp / (core.sum() + tp + off),
+                  "others": np.count_nonzero(mine & others & ~near) / others.sum()}
+    return out
+
+
+def best_box(shots: list[tuple[np.ndarray, dict[str, np.ndarray]]]) -> ColourTable:
+    """The same fit given the true fabric pixels: the best one H/S/V box per colour can do in these pictures."""
+    frames = []
+    for img, truth in shots:
+        frame = Frame(*seed_hsv(img), [])
+        for c, m in truth.items():
+            idx = np.flatnonzero(m)
+            frame.blobs.append(Blob(idx, len(idx), (0.0, 0.0), 0.0, 0.0, 0.0, 1.0, 1.0, 1.0, False))
+            frame.found[c] = [len(frame.blobs) - 1]
+        frames.append(frame)
+    return fit_table(frames, COLOURS)
+
+
+def check_filters(shots: list[tuple[np.ndarray, dict[str, np.ndarray]]], table: ColourTable,
+                  slack: float = 0.1) -> None:
+    """Each filter about as good as the best box (a shop shade shared by a cushion or a sofa caps what any box can
+    do: measured against the best one), none taking another fabric's colour, and most fabric found."""
+    best_table = best_box(shots)
+    got = [measure(img, truth, table) for img, truth in shots]
+    best = [measure(img, truth, best_table) for img, truth in shots]
+    for c in COLOURS:
+        f1, best_f1 = np.mean([g[c]["f1"] for g in got]), np.mean([b[c]["f1"] for b in best])
+        assert f1 >= best_f1 - slack, (c, got, best)
+        assert min(g[c]["recall"] for g in got) >= 0.4, (c, got)
+        assert max(g[c]["others"] for g in got) < 0.02, (c, got)
+    assert np.mean([g[c]["recall"] for g in got for c in COLOURS]) >= 0.8, got
+
+
+@pytest.mark.parametrize(("background", "seed"), ROOMS)
+def test_one_frame_of_the_actor_in_a_room_gives_exactly_the_five_colours(background, seed):
+    shot = room(background, seed)
+    table = calibrate(shot[0][0])
+    assert sorted(table.colours) == COLOURS  # all five, named as the body model names them, nothing else
+    check_filters(shot, table)
+
+
+def test_a_clip_of_the_actor_walking_through_the_command_line(tmp_path, capsys):
+    """A video (MJPG) of a walk (real motion capture) through the room, its things still and moving: the colours
+    come from the frames that agree, the filters from all their fabric pixels, the table from one write."""
+    clip = room("rocket", 3, "mocap:walk@30", frames=20, truth_at=(0, 10, 19))
+    path = tmp_path / "clip.avi"
+    writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"MJPG"), 30, (640, 480))
+    for img, _ in clip:
+        writer.write(img)
+    writer.release()
+    out = tmp_path / "cal.yaml"
+    assert main([str(path), "--frames", "20", "--analyse", "4", "--out", str(out)]) == 0
+    assert "found 5 fabric colours (from 20 frames)" in capsys.readouterr().out
+    table = load_table(str(out))
+    assert sorted(table.colours) == COLOURS
+    check_filters([clip[0], clip[10], clip[19]], table)
+    assert not list(tmp_path.glob("*.tmp"))
+
+
+def test_a_missing_fabric_is_named_in_one_line_and_nothing_is_written(tmp_path, capsys):
+    members = {n: m.model_copy(update={"colour": None}) if m.colour == "pink" else m for n, m in BODY.members.items()}
+    [(img, _)] = room("chelsea", 1, body=BODY.model_copy(update={"members": members}))
+    frame = tmp_path / "frame.png"
+    cv2.imwrite(str(frame), img)
+    out = tmp_path / "cal.yaml"
+    out.write_text("old: table\n")
+    assert main([str(frame), "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert len(err.strip().splitlines()) == 1 and "Traceback" not in err
+    assert "no pink (shin left, thigh right) fabric found" in err and "calibrate clip.avi" in err
+    assert yaml.safe_load(out.read_text()) == {"old": "table"}  # the old table stays whole
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["cal.yaml", "frame.png"]
+    assert main([str(tmp_path / "nosuch.png")]) == 2
+    assert "nosuch.png" in capsys.readouterr().err
