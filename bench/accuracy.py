@@ -1,6 +1,7 @@
 """Accuracy on the corpus (`make bench-accuracy`): every clip decoded from its video, as a user's would be,
 through segment -> components -> skeleton, once with the built-in `seed` filters and once with filters
-calibrated the way the README says (`python -m nodes.segment.calibrate frame0.png --out cal.yaml`), for
+calibrated the way the README says (`python -m nodes.segment.calibrate calibration.png --out cal.yaml`, the
+actor standing in the same room with every fabric in view), for
 this tree's solver and, side by side in the same run, the session-4 solver (commit BASELINE: biggest
 blobs, torso taken as the biggest green one) read from git history.
 """
@@ -91,9 +92,10 @@ def decode(video: Path) -> list[np.ndarray]:
 
 
 def calibrate(folder: Path) -> tuple[Path | None, str]:
-    """The README's calibration on the clip's first frame: (filters file, or None with the tool's line)."""
+    """The README's calibration, on a frame of the actor standing in the clip's room with every fabric in
+    view: (filters file, or None with the tool's one line)."""
     out = folder / "cal.yaml"
-    r = subprocess.run([sys.executable, "-m", "nodes.segment.calibrate", str(folder / "frame0.png"),
+    r = subprocess.run([sys.executable, "-m", "nodes.segment.calibrate", str(folder / "calibration.png"),
                         "--out", str(out)], capture_output=True, text=True, cwd=REPO)
     if r.returncode != 0:
         return None, (r.stderr.strip().splitlines() or [f"exit {r.returncode}"])[-1]
@@ -141,8 +143,11 @@ def bench_corpus(table: Callable[[str, list[str], list[list[object]]], None], cl
     else:
         pipelines.append(Pipeline("s4", baseline(s4)))
     rows, totals, per_member = [], {}, {}
-    for spec in specs:
+    for k, spec in enumerate(specs, 1):
         reports = evaluate(spec, folder, pipelines, body)
+        now = reports.get("calibrated/now", {})
+        print(f"  evaluated [{k}/{len(specs)}] {spec.name}: calibrated now mean {_f(now.get('mean_deg'))} deg, "
+              f"coverage {_f(100 * now.get('coverage', 0.0), 1)} %", flush=True)
         for key, r in reports.items():
             fname = key.split("/")[0]
             if fname == "builtin" and spec.fabrics == "shop":

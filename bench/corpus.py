@@ -1,6 +1,7 @@
 """The accuracy corpus: clips as hard as a user's room, made from seeds (`bench/corpus.yaml`).
 
-    python -m bench.corpus build [--out runs/corpus] [--clips a,b]   # clip.avi|mp4, truth.csv, frame0.png
+    python -m bench.corpus build [--out runs/corpus] [--clips a,b]   # clip.avi|mp4, truth.csv, frame0.png,
+                                                                     # calibration.png (standing, same room)
     python -m bench.corpus list
 
 Each clip is the fake camera (a real node's core) playing real motion capture over a real photograph,
@@ -102,11 +103,12 @@ def clip_path(folder: Path, spec: ClipSpec) -> Path:
 
 
 def build_clip(spec: ClipSpec, folder: Path, body: BodyModel) -> Path:
-    """Write the clip's video, truth.csv and frame0.png (atomically: a half-built clip is never kept)."""
+    """Write the clip's video, truth.csv, frame0.png and calibration.png (the actor standing in the same room,
+    every fabric in view), atomically: a half-built clip is never kept."""
     out = folder / spec.name
     video = clip_path(folder, spec)
     stamp = out / "spec.sha"
-    if video.exists() and stamp.exists() and stamp.read_text() == spec.key():
+    if video.exists() and (out / "calibration.png").exists() and stamp.exists() and stamp.read_text() == spec.key():
         return video
     out.mkdir(parents=True, exist_ok=True)
     stamp.unlink(missing_ok=True)
@@ -127,6 +129,10 @@ def build_clip(spec: ClipSpec, folder: Path, body: BodyModel) -> Path:
             rows.writerow([i, *[f"{truth.abs_deg[m]:.4f}" for m in members],
                            *[f"{truth.visible.get(m, 1.0):.4f}" for m in members]])
     writer.release()
+    # what a user does before a take: stand in the same room, every fabric in view, for calibration
+    still = clip_source(spec.model_copy(update={"motion": "still"}), body).read()
+    assert still is not None
+    cv2.imwrite(str(out / "calibration.png"), still.image)
     tmp.replace(video)
     (out / "truth.csv.tmp").replace(out / "truth.csv")
     stamp.write_text(spec.key())

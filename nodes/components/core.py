@@ -294,8 +294,10 @@ class MarkerFinder:
                 if static is not None:
                     ph, pw = part.mask.shape
                     still = cv2.bitwise_and(static[part.y:part.y + ph, part.x:part.x + pw], 255, mask=part.mask)
-                    share = cv2.countNonZero(still) / part.area
-                    if share > 0.1:  # a fabric against a still thing of its colour: its moving part too
+                    still_px = cv2.countNonZero(still)
+                    share = still_px / part.area
+                    # a fabric against a still thing of its colour: its moving part too (none on a still actor)
+                    if share > 0.1 and part.area - still_px >= self.min_area:
                         moving = cv2.bitwise_and(part.mask, cv2.bitwise_not(still))
                         scored.extend((Component(part.label, a, part.x + x, part.y + y, m), 0.0)
                                       for x, y, a, m in _components_of(*_label_image(moving), self.min_area))

@@ -179,7 +179,8 @@ class SkeletonSolver:
     last_joints: dict[str, tuple[tuple[float, float], tuple[float, float]]] = field(default_factory=dict)
     actor_static: float = 0.0  # how static the actor's own blobs have been lately (a still actor: near 1)
     _fresh: bool = False  # solving a body found away from the tracked one: no continuity with its motion
-    _sides: dict[int, list[tuple[float, float, float]]] = field(default_factory=dict)  # (angle, its direction)
+    _sides: dict[int, list[tuple[float, float, float]]] = field(default_factory=dict)
+    _costs: dict[tuple, list[tuple[float, float]]] = field(default_factory=dict)  # (angle, its direction)
 
     def __post_init__(self) -> None:
         for n in self.body.members:
@@ -274,6 +275,10 @@ class SkeletonSolver:
         with the chain and the motion, not the one nearest a joint estimate that may be off by a few
         pixels; and how far apart the best and the opposite direction score says how sure it is.
         """
+        key = (name, id(box), joint, scale, father_now, self._fresh)
+        got = self._costs.get(key)
+        if got is not None:
+            return got
         m = self.body.members[name]
         prev = self.states[name]
         length = m.length * scale
@@ -300,6 +305,7 @@ class SkeletonSolver:
             if predicted is not None:
                 cost += continuity * min(1.0, (wrap(angle - predicted) / 60) ** 2)
             out.append((cost + shared, angle))
+        self._costs[key] = out
         return out
 
     def _sighting_conf(self, name: str, box: MarkerBox, joint: tuple[float, float], scale: float,
@@ -318,6 +324,7 @@ class SkeletonSolver:
         dt = (stamp_ns - self.last_stamp) / 1e9 if self.last_stamp is not None else 0.0
         self.last_stamp = stamp_ns
         self._sides = {}  # each box's side angles and their directions, worked out once per frame
+        self._costs = {}  # each (member, box, joint, ...)'s direction costs, the same across hypotheses
         by_colour = self._shortlist(boxes)
         torso_colour = self.body.members[self.body.root].colour
         candidates: list[int | None] = []
@@ -355,7 +362,7 @@ class SkeletonSolver:
         self.last_hips = best.hips
         if best.assigned:  # an actor standing still is as static as the room: only more static than it is suspect
             seen = [boxes[i].static for i in best.assigned.values()]
-            self.actor_static = 0.8 * self.actor_static + 0.2 * sum(seen) / len(seen)
+            self.actor_static = 0.5 * self.actor_static + 0.5 * sum(seen) / len(seen)
         return self._finish(best.raw, best.sureness(self, boxes), best.assigned, best.joints, best.hips, best.scale, dt)
 
     def _shortlist(self, boxes: list[MarkerBox]) -> dict[str, list[int]]:
