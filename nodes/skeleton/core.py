@@ -1,7 +1,13 @@
 """Skeleton solver core: marker boxes -> member angles, joints and confidences.
 
 Per frame:
-1. the torso from the torso-colour blob; its 180-degree ambiguity from the
+0. the candidate blobs of each colour are shortlisted by the body (near
+   where that colour's members were, of a fabric's size, not the room's still
+   things); each torso candidate (the likeliest and the biggest) is a
+   hypothesis, solved whole with steps 1-3, and the cheapest body wins; a poor
+   fit also tries every side of the torso blob and, where the torso so far may
+   not have been the torso, the candidate at its own scale (`_hypothesis`);
+1. the torso from its blob; its 180-degree ambiguity from the
    previous frame (first frame: pointing up); the body scale from its length;
 2. each limb chain jointly: every assignment of the candidate blobs of the
    reused colours to members (or to "missing") is scored by how well each
@@ -13,9 +19,11 @@ Per frame:
    angle is the box side (or, for a square blob, the joint-to-centroid line)
    that best fits the chain, the box's shape and the motion so far, so
    foreshortened, wide and half-hidden markers keep the member's direction;
-4. a missing member keeps a predicted angle (its angle to its father, with a
-   damped velocity, so a hidden forearm follows its upper arm) and its
-   confidence falls by half each frame;
+4. a seen member's confidence is below 0.5 where the opposite direction
+   scores nearly as well or its blob fits poorly; a missing member keeps a
+   predicted angle (its angle to its father, with a damped velocity, so a
+   hidden forearm follows its upper arm) and its confidence falls by half each
+   frame;
 5. One Euro smoothing of every angle (Casiez 2012).
 """
 
