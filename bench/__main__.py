@@ -230,8 +230,7 @@ def _single_process(frames: int, width: int = 640, height: int = 480, body_name:
     from body.model import load_body, relative_from_absolute
     from nodes.capture.sources import SyntheticSource
     from nodes.capture.synthetic import PRESETS
-    from nodes.components.core import MarkerFinder
-    from nodes.components.node import ComponentsParams
+    from nodes.components.node import make_finder
     from nodes.segment.core import LabelLut, load_table
     from nodes.skeleton.core import SkeletonSolver
     from nodes.skeleton.export import MotionFiles
@@ -239,9 +238,7 @@ def _single_process(frames: int, width: int = 640, height: int = 480, body_name:
     cv2.setNumThreads(1)
     body, table = load_body(body_name), load_table("seed")
     lut, solver = LabelLut(table), SkeletonSolver(body)
-    p = ComponentsParams()  # the components node's own defaults: both sides do the same work
-    find = MarkerFinder(table.colours, {c: n + p.spare for c, n in body.marker_counts().items()}, p.min_area,
-                        p.open_px, p.settle)
+    find = make_finder(body, table.colours)  # the components node's own: both sides do the same work
     realism = PRESETS["plain"].model_copy(update={"spurious": spurious})
     src = SyntheticSource(body, "wave", 30, width, height, realism, 0)
     files = MotionFiles(Path(tempfile.mkdtemp(prefix="emc-single-")), body)

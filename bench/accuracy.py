@@ -16,13 +16,14 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
-import cv2
 import numpy as np
 
 from bench.corpus import DEFAULT_OUT, ClipSpec, build, clip_path, read_truth
 from body.model import BodyModel, load_body
 from messages import MarkerBox
-from nodes.components.core import MarkerFinder, extract_markers
+from nodes.capture.sources import VideoSource
+from nodes.components.core import extract_markers
+from nodes.components.node import make_finder
 from nodes.segment.core import LabelLut, TableError, load_table
 from nodes.skeleton.accuracy import AccuracyTracker
 from nodes.skeleton.core import SkeletonSolver
@@ -58,7 +59,7 @@ class Pipeline:
 
 
 def current(body: BodyModel, colours: list[str]) -> Callable[[np.ndarray, int], tuple[dict, dict]]:
-    find = MarkerFinder(colours, {c: n + 6 for c, n in body.marker_counts().items()}, 40)
+    find = make_finder(body, colours)  # the components node's own
     solver = SkeletonSolver(body)
 
     def run(labels: np.ndarray, stamp: int) -> tuple[dict, dict]:
@@ -80,14 +81,11 @@ def baseline(solver_class: type) -> Callable[[BodyModel, list[str]], Callable[[n
 
 
 def decode(video: Path) -> list[np.ndarray]:
-    cap = cv2.VideoCapture(str(video))
+    """Every frame, read as the capture node reads a video file."""
+    src = VideoSource(video)
     frames = []
-    while True:
-        ok, frame = cap.read()
-        if not ok:
-            break
-        frames.append(frame)
-    cap.release()
+    while (f := src.read()) is not None:
+        frames.append(f.image)
     return frames
 
 
@@ -102,8 +100,10 @@ def calibrate(folder: Path) -> tuple[Path | None, str]:
     return out, ""
 
 
-def evaluate(spec: ClipSpec, folder: Path, pipelines: list[Pipeline], body: BodyModel) -> dict[str, dict]:
-    """Reports keyed 'filters/pipeline'; a calibration that failed gives a report with coverage 0."""
+def evaluate(spec: ClipSpec, folder: Path, pipelines: list[Pipeline], body: BodyModel
+             ) -> dict[str, tuple[AccuracyTracker, str]]:
+    """A tracker (and a note) per 'filters/pipeline'; a calibration that failed leaves every visible member
+    uncovered."""
     frames = decode(clip_path(folder, spec))
     truth = read_truth(folder / spec.name / "truth.csv")[: len(frames)]
     cal, why = calibrate(folder / spec.name)
@@ -113,23 +113,29 @@ def evaluate(spec: ClipSpec, folder: Path, pipelines: list[Pipeline], body: Body
             tables["calibrated"] = load_table(str(cal))
         except TableError as exc:
             why = str(exc)
-    out: dict[str, dict] = {}
+    out: dict[str, tuple[AccuracyTracker, str]] = {}
     for fname in ("builtin", "calibrated"):
         table = tables.get(fname)
-        labels = [LabelLut(table)(f) for f in frames] if table is not None else None
+        lut = LabelLut(table) if table is not None else None
+        labels = [lut(f) for f in frames] if lut is not None else None
         for p in pipelines:
             acc = AccuracyTracker(body)
-            if labels is None:
+            if table is None or labels is None:
                 for absd, vis in truth:  # no filters: nothing found, every visible member uncovered
                     acc.update(absd, {}, None, {}, vis)
-                out[f"{fname}/{p.name}"] = {**acc.report(), "note": why}
+                out[f"{fname}/{p.name}"] = (acc, why)
                 continue
             run = p.make(body, table.colours)
             for i, (lab, (absd, vis)) in enumerate(zip(labels, truth, strict=True)):
                 solved, conf = run(lab, int(i * 1e9 / 30))
                 acc.update(absd, solved, None, conf, vis)
-            out[f"{fname}/{p.name}"] = acc.report()
+            out[f"{fname}/{p.name}"] = (acc, "")
     return out
+
+
+def _row(r: dict) -> list[object]:
+    return [r["frames"], _f(r["mean_deg"]), _f(r["p95_deg"]), _f(r["gross_pct"]), _f(r["confident_gross_pct"]),
+            _f(100 * r["coverage"], 1), r["identity_swaps"]]
 
 
 def bench_corpus(table: Callable[[str, list[str], list[list[object]]], None], clips: list[str] | None = None,
@@ -142,51 +148,34 @@ def bench_corpus(table: Callable[[str, list[str], list[list[object]]], None], cl
         print(f"  (the session-4 solver is left out: {s4})")
     else:
         pipelines.append(Pipeline("s4", baseline(s4)))
-    rows, totals, per_member = [], {}, {}
+    rows, pooled, clip_count = [], {}, {}
     for k, spec in enumerate(specs, 1):
-        reports = evaluate(spec, folder, pipelines, body)
-        now = reports.get("calibrated/now", {})
-        print(f"  evaluated [{k}/{len(specs)}] {spec.name}: calibrated now mean {_f(now.get('mean_deg'))} deg, "
-              f"coverage {_f(100 * now.get('coverage', 0.0), 1)} %", flush=True)
-        for key, r in reports.items():
-            fname = key.split("/")[0]
-            if fname == "builtin" and spec.fabrics == "shop":
+        trackers = evaluate(spec, folder, pipelines, body)
+        for key, (acc, note) in trackers.items():
+            r = acc.report()
+            rows.append([spec.name, spec.fabrics, key, *_row(r), note[:60]])
+            if key.startswith("builtin/") and spec.fabrics == "shop":
                 continue  # shop fabrics are not meant for the built-in filters: reported, not targeted
-            totals.setdefault(key, []).append((spec, r))
-            for m, mr in r["members"].items():
-                per_member.setdefault((key, m), []).append(mr)
-        for key, r in reports.items():
-            rows.append([spec.name, spec.fabrics, key, r["frames"], _f(r["mean_deg"]), _f(r["p95_deg"]),
-                         _f(r["gross_pct"]), _f(r["confident_gross_pct"]), _f(100 * r["coverage"], 1),
-                         r["identity_swaps"], r.get("note", "")[:60]])
+            pooled.setdefault(key, AccuracyTracker(body)).merge(acc)
+            clip_count[key] = clip_count.get(key, 0) + 1
+        now = trackers["calibrated/now"][0].report()
+        print(f"  evaluated [{k}/{len(specs)}] {spec.name}: calibrated now mean {_f(now['mean_deg'])} deg, "
+              f"coverage {_f(100 * now['coverage'], 1)} %", flush=True)
     table("corpus clips (mean/p95 deg; gross = errors > 45 deg; conf-gross = those given with conf >= 0.5; "
           "coverage = visible member-frames with conf >= 0.5)",
           ["clip", "fabrics", "filters/solver", "frames", "mean", "p95", "gross %", "conf-gross %", "coverage %",
            "swaps", "note"], rows)
-    summary = []
-    for key, items in totals.items():
-        frames = sum(r["frames"] for _s, r in items)
-        w = [r["frames"] for _s, r in items]
-        def avg(field: str, items=items, w=w) -> str:
-            vals = [(r[field] if r[field] is not None else np.nan) for _s, r in items]
-            return _f(float(np.nansum(np.array(vals) * w) / np.sum(w)) if vals else None)
-        summary.append([key, len(items), frames, avg("mean_deg"), _f(max((r["p95_deg"] or 0) for _s, r in items)),
-                        avg("gross_pct"), avg("confident_gross_pct"), _f(100 * float(np.average(
-                            [r["coverage"] for _s, r in items], weights=w)), 1),
-                        sum(r["identity_swaps"] for _s, r in items)])
-    table("corpus totals, frame-weighted (built-in filters: the clips whose fabrics fit them; targets mean <= 2, "
-          "p95 <= 6, gross <= 0.5 %, coverage >= 97 %, 0 swaps)",
-          ["filters/solver", "clips", "frames", "mean", "worst p95", "gross %", "conf-gross %", "coverage %",
-           "swaps"], summary)
+    table("corpus totals, every member-frame pooled (built-in filters: the clips whose fabrics fit them; targets "
+          "mean <= 2, p95 <= 6, gross <= 0.5 %, coverage >= 97 %, 0 swaps)",
+          ["filters/solver", "clips", "frames", "mean", "p95", "gross %", "conf-gross %", "coverage %", "swaps"],
+          [[key, clip_count[key], *_row(acc.report())] for key, acc in pooled.items()])
     mrows = []
-    for (key, m), rs in sorted(per_member.items()):
-        means = [r["mean"] for r in rs if r["mean"] is not None]
-        mrows.append([key, m, _f(float(np.mean(means)) if means else None),
-                      _f(max((r["p95"] or 0) for r in rs)),
-                      _f(float(np.mean([r["gross_pct"] or 0 for r in rs]))),
-                      _f(100 * float(np.mean([r["coverage"] or 0 for r in rs])), 1), sum(r["swaps"] for r in rs)])
-    table("per member over the corpus (mean of clip means, worst clip p95, mean gross %, mean coverage %, swaps)",
-          ["filters/solver", "member", "mean", "worst p95", "gross %", "coverage %", "swaps"], mrows)
+    for key, acc in pooled.items():
+        for m, r in sorted(acc.report()["members"].items()):
+            mrows.append([key, m, _f(r["mean"]), _f(r["p95"]), _f(r["gross_pct"]), _f(r["confident_gross_pct"]),
+                          _f(100 * (r["coverage"] or 0), 1), r["swaps"]])
+    table("per member over the corpus, pooled",
+          ["filters/solver", "member", "mean", "p95", "gross %", "conf-gross %", "coverage %", "swaps"], mrows)
 
 
 def _f(x: float | None, digits: int = 2) -> str:

@@ -8,7 +8,8 @@ from bench.corpus import frames_of, load_corpus
 from body.model import load_body, wrap
 from nodes.capture.sources import SyntheticSource
 from nodes.capture.synthetic import PRESETS
-from nodes.components.core import MarkerFinder, StaticLabels, open_labels
+from nodes.components.core import StaticLabels, open_labels
+from nodes.components.node import make_finder
 from nodes.segment.core import LabelLut, load_table
 from nodes.skeleton.accuracy import AccuracyTracker
 from nodes.skeleton.core import SkeletonSolver
@@ -16,7 +17,6 @@ from nodes.skeleton.core import SkeletonSolver
 TABLE = load_table("seed")
 LUT = LabelLut(TABLE)
 BODY = load_body("full_body")
-KEEP = {c: n + 6 for c, n in BODY.marker_counts().items()}
 
 
 def _near(box, point, radius):
@@ -46,7 +46,7 @@ def test_opening_removes_specks_but_keeps_a_fabric():
 
 def test_a_green_sofa_bigger_than_the_torso_does_not_take_its_place():
     src = SyntheticSource(BODY, "wave", 30, 640, 480, PRESETS["plain"], 0)
-    find, solver = MarkerFinder(TABLE.colours, KEEP, 40), SkeletonSolver(BODY)
+    find, solver = make_finder(BODY, TABLE.colours), SkeletonSolver(BODY)
     for i in range(40):
         f = src.read()
         img = f.image.copy()
@@ -58,7 +58,7 @@ def test_a_green_sofa_bigger_than_the_torso_does_not_take_its_place():
 
 def test_still_marker_coloured_things_are_learned_and_moving_fabric_is_not():
     src = SyntheticSource(BODY, "wave", 30, 640, 480, PRESETS["room"].model_copy(update={"moving": 0, "fabrics": "seed"}), 3)
-    find = MarkerFinder(TABLE.colours, KEEP, 40)
+    find = make_finder(BODY, TABLE.colours)
     for _ in range(75):
         f = src.read()
         boxes = find(LUT(f.image))
@@ -79,7 +79,7 @@ def test_corpus_clips_through_webcam_compression(clip):
     """Two short corpus clips (real motion capture, real photos, JPEG like an MJPG webcam): regression guards
     at the accuracy measured when they were added (see the README's corpus table), not the issue's targets."""
     spec = next(s for s in load_corpus() if s.name == clip)
-    find, solver, acc = MarkerFinder(TABLE.colours, KEEP, 40), SkeletonSolver(BODY), AccuracyTracker(BODY)
+    find, solver, acc = make_finder(BODY, TABLE.colours), SkeletonSolver(BODY), AccuracyTracker(BODY)
     for i, (image, truth) in enumerate(frames_of(spec, BODY)):
         jpeg = cv2.imdecode(cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, spec.quality])[1], cv2.IMREAD_COLOR)
         sol = solver.solve(find(LUT(jpeg)), int(i * 1e9 / 30))

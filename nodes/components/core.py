@@ -83,6 +83,7 @@ class Component:
     x: int
     y: int
     mask: np.ndarray  # uint8, nonzero inside, over the bounding box
+    static: float = 0.0  # share of its pixels the room has shown in this colour for seconds (MarkerFinder)
 
 
 def _label_image(labels: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -181,18 +182,19 @@ def fast_partition(labels: np.ndarray) -> np.ndarray:
 
 
 def biggest(components: list[Component], keep: dict[int, int]) -> list[tuple[int, Component]]:
-    """The `keep[label]` biggest components of each colour, with their rank."""
+    """The `keep[label]` biggest components of each colour, with their rank; by moving area, so a big
+    still poster does not push a fabric out."""
     by_label: dict[int, list[Component]] = {}
     for c in components:
         by_label.setdefault(c.label, []).append(c)
     out = []
     for label, comps in sorted(by_label.items()):
-        comps.sort(key=lambda c: (-c.area, c.y, c.x))
+        comps.sort(key=lambda c: (-c.area * (1 - 0.9 * c.static), c.y, c.x))
         out.extend((rank, c) for rank, c in enumerate(comps[: keep.get(label, 0)]))
     return out
 
 
-def oriented_box(comp: Component, colour: str, rank: int, static: float = 0.0) -> MarkerBox:
+def oriented_box(comp: Component, colour: str, rank: int) -> MarkerBox:
     contours, _ = cv2.findContours(comp.mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
     # the box and the extents depend only on the hull; ragged fabric edges make it far smaller than the contour
     pts = cv2.convexHull(np.concatenate(contours)).reshape(-1, 2).astype(np.float32)
@@ -207,7 +209,7 @@ def oriented_box(comp: Component, colour: str, rank: int, static: float = 0.0) -
         centroid=(comp.x + mx, comp.y + my),
         center=(comp.x + cx, comp.y + cy), size=(bw + 1, bh + 1), angle_deg=angle,
         axis=(ax, ay),
-        length=float(extent[0]) + 1.0, width=float(extent[1]) + 1.0, static=static,
+        length=float(extent[0]) + 1.0, width=float(extent[1]) + 1.0, static=round(comp.static, 3),
     )
 
 
@@ -265,8 +267,8 @@ class MarkerFinder:
 
     Each component is reported with the share of its pixels the room has shown in that colour for seconds
     (`static`); where a blob is partly static (a fabric touching a cushion of its colour) its moving part
-    is a candidate of its own. Candidates are ranked by their moving area, so a big still poster does not
-    push the fabric out of the `keep` kept per colour; the skeleton decides between what is left.
+    is a candidate of its own. The `keep` per colour are chosen by `biggest` (by moving area); the skeleton
+    decides between them.
     """
 
     def __init__(self, colours: list[str], keep: dict[str, int], min_area: int, open_px: int = 3,
@@ -280,7 +282,7 @@ class MarkerFinder:
     def __call__(self, labels: np.ndarray) -> list[MarkerBox]:
         labels = open_labels(labels, self.open_px)
         static = self.static.update(labels) if self.static is not None else None
-        scored: list[tuple[Component, float]] = []
+        scored: list[Component] = []
         for comp in find_components(labels, self.min_area):
             parts = [comp]
             h, w = comp.mask.shape
@@ -290,24 +292,15 @@ class MarkerFinder:
                 parts += [Component(comp.label, a, comp.x + x, comp.y + y, m)
                           for x, y, a, m in _components_of(*_label_image(solid), self.min_area)]
             for part in parts:
-                share = 0.0
                 if static is not None:
                     ph, pw = part.mask.shape
                     still = cv2.bitwise_and(static[part.y:part.y + ph, part.x:part.x + pw], 255, mask=part.mask)
                     still_px = cv2.countNonZero(still)
-                    share = still_px / part.area
+                    part.static = still_px / part.area
                     # a fabric against a still thing of its colour: its moving part too (none on a still actor)
-                    if share > 0.1 and part.area - still_px >= self.min_area:
+                    if part.static > 0.1 and part.area - still_px >= self.min_area:
                         moving = cv2.bitwise_and(part.mask, cv2.bitwise_not(still))
-                        scored.extend((Component(part.label, a, part.x + x, part.y + y, m), 0.0)
+                        scored.extend(Component(part.label, a, part.x + x, part.y + y, m)
                                       for x, y, a, m in _components_of(*_label_image(moving), self.min_area))
-                scored.append((part, share))
-        by_label: dict[int, list[tuple[Component, float]]] = {}
-        for comp, share in scored:
-            by_label.setdefault(comp.label, []).append((comp, share))
-        out = []
-        for label, cands in sorted(by_label.items()):
-            cands.sort(key=lambda cs: (-cs[0].area * (1 - 0.9 * cs[1]), cs[0].y, cs[0].x))
-            for rank, (comp, share) in enumerate(cands[: self.keep.get(label, 0)]):
-                out.append(oriented_box(comp, self.colours[label - 1], rank, round(share, 3)))
-        return out
+                scored.append(part)
+        return [oriented_box(c, self.colours[c.label - 1], rank) for rank, c in biggest(scored, self.keep)]

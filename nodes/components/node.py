@@ -17,7 +17,7 @@ from __future__ import annotations
 
 from pydantic import Field
 
-from body.model import BodyError, load_body
+from body.model import BodyError, BodyModel, load_body
 from graph import Node, NodeError, NodeParams, Port
 from messages import LabelImage, MarkerSet
 from nodes.components.core import MarkerFinder
@@ -31,6 +31,13 @@ class ComponentsParams(NodeParams):
     settle: int = Field(60, ge=0, description="frames after which a still blob is the room's (0 = never)")
 
 
+def make_finder(body: BodyModel, colours: list[str], p: ComponentsParams | None = None) -> MarkerFinder:
+    """The components node's finder for `body` (also what the benchmarks and tests run, so all do the same)."""
+    p = p or ComponentsParams()
+    return MarkerFinder(colours, {c: n + p.spare for c, n in body.marker_counts().items()}, p.min_area,
+                        p.open_px, p.settle)
+
+
 class ComponentsNode(Node):
     Params = ComponentsParams
     inputs = {"labels": Port("/segment/labels", LabelImage, borrowed=True)}
@@ -38,18 +45,14 @@ class ComponentsNode(Node):
 
     def setup(self) -> None:
         try:
-            body = load_body(self.params.body)
+            self.body = load_body(self.params.body)
         except BodyError as exc:
             raise NodeError(str(exc)) from None
-        self.keep = {c: n + self.params.spare for c, n in body.marker_counts().items()}
-        self.finders: dict[tuple[str, ...], MarkerFinder] = {}
+        self.find: MarkerFinder | None = None
 
     def on_labels(self, msg: LabelImage) -> None:
-        key = tuple(msg.colours)
-        find = self.finders.get(key)
-        if find is None:
-            p = self.params
-            find = self.finders.setdefault(key, MarkerFinder(msg.colours, self.keep, p.min_area, p.open_px, p.settle))
-        boxes = find(msg.data)
+        if self.find is None or self.find.colours != msg.colours:  # what it learned of the room is per colour table
+            self.find = make_finder(self.body, msg.colours, self.params)
+        boxes = self.find(msg.data)
         h, w = msg.data.shape
         self.publish("markers", MarkerSet(header=msg.header, width=w, height=h, fps=msg.fps, boxes=boxes))

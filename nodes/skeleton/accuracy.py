@@ -115,6 +115,19 @@ class AccuracyTracker:
                 if any(truth_abs.get(t) is not None and abs(wrap(s - truth_abs[t])) < 10 for t in twins):
                     tally.swaps += 1
 
+    def merge(self, other: AccuracyTracker) -> None:
+        """Add another run's tallies: figures over several clips pooled, not averaged."""
+        self.frames += other.frames
+        if other.occluded_max is not None:
+            self.occluded_max = max(self.occluded_max or 0.0, other.occluded_max)
+        for name, t in other.members.items():
+            mine = self.members.setdefault(name, MemberTally())
+            mine.errors.merge(t.errors)
+            mine.visible += t.visible
+            mine.covered += t.covered
+            mine.missing += t.missing
+            mine.swaps += t.swaps
+
     @staticmethod
     def _figures(e: ErrorStats, visible: int, covered: int) -> dict[str, float | None]:
         measured = e.count > 0

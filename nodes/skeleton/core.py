@@ -143,20 +143,9 @@ class Hypothesis:
     hips: tuple[float, float]
     scale: float
     abs_now: dict[str, float | None]  # each member's angle in this solution, seen or predicted
-    across: bool = False  # the torso taken across its blob's long sides
     candidate: int | None = None  # the torso candidate tried (also when kept as predicted)
     trusted: bool = False  # the candidate taken as the whole torso at its own scale
     bigger: bool = False  # the candidate is far bigger than the torso so far
-
-    def sureness(self, solver: SkeletonSolver, boxes: list[MarkerBox]) -> dict[str, float]:
-        """The confidence of each limb sighting (the torso's is 1)."""
-        out = {}
-        for name, idx in self.assigned.items():
-            father = solver.body.members[name].father
-            if father is not None and name in self.joints:
-                out[name] = solver._sighting_conf(name, boxes[idx], self.joints[name][0], self.scale,
-                                                  self.abs_now.get(father))
-        return out
 
 
 def _to_segment(p: tuple[float, float], a: tuple[float, float], b: tuple[float, float]) -> float:
@@ -187,8 +176,8 @@ class SkeletonSolver:
     last_joints: dict[str, tuple[tuple[float, float], tuple[float, float]]] = field(default_factory=dict)
     actor_static: float = 0.0  # how static the actor's own blobs have been lately (a still actor: near 1)
     _fresh: bool = False  # solving a body found away from the tracked one: no continuity with its motion
-    _sides: dict[int, list[tuple[float, float, float]]] = field(default_factory=dict)
-    _costs: dict[tuple, list[tuple[float, float]]] = field(default_factory=dict)  # (angle, its direction)
+    _sides: dict[int, list[tuple[float, float, float]]] = field(default_factory=dict)  # (angle, its direction)
+    _costs: dict[tuple, list[tuple[float, float]]] = field(default_factory=dict)  # (cost, angle) per direction
 
     def __post_init__(self) -> None:
         for n in self.body.members:
@@ -297,7 +286,7 @@ class SkeletonSolver:
         short_cost = SHORT_SIDE_COST * min(1.0, max(0.0, (ratio - 1.0) / 0.5))
         candidates = [(*sides[0], 0.0), (*sides[1], 0.0), (*sides[2], short_cost), (*sides[3], short_cost)]
         predicted = self._predict(name, father_now) if prev.missing < 5 and not self._fresh else None
-        area_ratio = box.area / max(1.0, (MARKER_SPAN[1] - MARKER_SPAN[0]) * length * 0.92 * m.width * scale)
+        area_ratio = box.area / max(1.0, self._fabric_area(name, scale))
         stub = area_ratio < 0.6  # most of the marker hidden: its sides still follow the member, its centroid
         if ratio < 1.1 and not stub and math.hypot(vx, vy) > 1e-6:  # sits too near the joint to aim by
             toward = abs_angle(vx, vy)
@@ -371,7 +360,22 @@ class SkeletonSolver:
         if best.assigned:  # an actor standing still is as static as the room: only more static than it is suspect
             seen = [boxes[i].static for i in best.assigned.values()]
             self.actor_static = 0.5 * self.actor_static + 0.5 * sum(seen) / len(seen)
-        return self._finish(best.raw, best.sureness(self, boxes), best.assigned, best.joints, best.hips, best.scale, dt)
+        return self._finish(best.raw, self._sureness(best, boxes), best.assigned, best.joints, best.hips, best.scale,
+                            dt)
+
+    def _sureness(self, h: Hypothesis, boxes: list[MarkerBox]) -> dict[str, float]:
+        """The confidence of each limb sighting of the chosen body (the torso's is 1)."""
+        out = {}
+        for name, idx in h.assigned.items():
+            father = self.body.members[name].father
+            if father is not None and name in h.joints:
+                out[name] = self._sighting_conf(name, boxes[idx], h.joints[name][0], h.scale, h.abs_now.get(father))
+        return out
+
+    def _fabric_area(self, name: str, scale: float) -> float:
+        """Pixels of member `name`'s fabric, whole and facing the camera, at `scale`."""
+        m = self.body.members[name]
+        return (MARKER_SPAN[1] - MARKER_SPAN[0]) * (m.length * scale) * 0.92 * m.width * scale
 
     def _shortlist(self, boxes: list[MarkerBox]) -> dict[str, list[int]]:
         """Per colour, the candidate blobs worth a place in the search, best first: near where that colour's
@@ -391,11 +395,11 @@ class SkeletonSolver:
                 out[colour] = idxs
                 continue
             members = [n for n, m in self.body.members.items() if m.colour == colour]
-            biggest = max(0.72 * 0.92 * self.body.members[n].length * self.body.members[n].width for n in members)
+            biggest = max(self._fabric_area(n, scale) for n in members)
 
             def score(i: int, members: list[str] = members, biggest: float = biggest) -> float:
                 b = boxes[i]
-                size = b.area / (biggest * scale * scale)
+                size = b.area / biggest
                 cost = max(0.0, math.log(size / 2.5)) + max(0.0, math.log(0.05 / size)) + b.static
                 near = [self.last_joints[n] for n in members if n in self.last_joints]
                 if near:  # bounded: last frame's solution may be the wrong one
@@ -476,7 +480,7 @@ class SkeletonSolver:
                     assigned[name] = idx
         self._fresh = False
         return Hypothesis(cost, torso_idx if use_box is not None else None, partial, raw, assigned, joints, hips,
-                          scale, abs_now, use_box is not None and across, torso_idx, trust, bigger)
+                          scale, abs_now, torso_idx, trust, bigger)
 
     def _joint_of(self, name: str, abs_now: dict[str, float | None],
                   joints: dict[str, tuple[tuple[float, float], tuple[float, float]]], scale: float
