@@ -143,7 +143,7 @@ def bench_vision() -> None:
     cv2.setNumThreads(1)
     table = load_table("seed")
     body = load_body("full_body")
-    frame = SyntheticSource(body, "wave", 30, 640, 480, PRESETS["hard"], 0).read().image
+    frame = SyntheticSource(body, "wave", 30, 640, 480, PRESETS["studio"], 0).read().image
     keep = {i: n + 1 for i, (c, n) in enumerate(((f.colour, body.marker_counts().get(f.colour, 0))
                                                    for f in table.filters), start=1)}
     lut = LabelLut(table)
@@ -374,7 +374,7 @@ def bench_accuracy_presets() -> None:
         w.write(lp.root, rel)
     w.close()
     rows, per_member = [], {}
-    for preset in ("plain", "hard"):
+    for preset in ("plain", "studio"):
         for motion in [*[k for k in SCRIPTED if k != "still"], str(bvh)]:
             r = run_clip(motion, PRESETS[preset], frames=150)
             name = "bvh:" + Path(motion).name if motion.endswith(".bvh") else motion
@@ -383,18 +383,18 @@ def bench_accuracy_presets() -> None:
             for member, m in r["members"].items():
                 per_member.setdefault(member, {}).setdefault(preset, []).append(m)
     _table("accuracy vs fake-camera truth, 150 frames each, degrees (targets plain mean <= 1, p95 <= 3; "
-           "hard <= 2.5, <= 6; 0 swaps; occluded <= 20)",
+           "studio <= 2.5, <= 6; 0 swaps; occluded <= 20)",
            ["preset", "motion", "mean", "p95", "max", "swaps", "missing", "occluded max"], rows)
     mrows = []
     for member, by in per_member.items():
         row: list[object] = [member]
-        for preset in ("plain", "hard"):
+        for preset in ("plain", "studio"):
             ms = by.get(preset, [])
             row += [f"{np.mean([m['mean'] for m in ms]):.2f}", f"{max(m['p95'] for m in ms):.2f}",
                     sum(m["missing"] for m in ms)]
         mrows.append(row)
     _table("per member over all clips: mean of the clip means, worst clip p95, frames missing",
-           ["member", "plain mean", "plain p95", "missing", "hard mean", "hard p95", "missing"], mrows)
+           ["member", "plain mean", "plain p95", "missing", "studio mean", "studio p95", "missing"], mrows)
 
 
 SECTIONS = {"transport": bench_transport, "vision": bench_vision, "render": bench_render,

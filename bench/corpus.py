@@ -46,7 +46,7 @@ class ClipSpec(BaseModel):
     background: str
     seed: int
     fabrics: Literal["seed", "shop"]
-    preset: str = "room"
+    preset: str = "hard"
     codec: Literal["mjpg", "mp4v"] = "mjpg"
     quality: int = Field(80, ge=10, le=100)
     frames: int = Field(0, ge=0, description="0 = the whole motion")

@@ -4,7 +4,7 @@
 # motion blur, webcam noise, and written as real compressed video. Regenerated from these seeds; never
 # committed as video. `fabrics: seed` clips wear shades the built-in `seed` filters take; `shop` clips
 # wear what a shop sells under each colour's name and need calibrated filters.
-defaults: {preset: room, codec: mjpg, quality: 80}
+defaults: {preset: hard, codec: mjpg, quality: 80}
 clips:
   - {name: walk_cat,        motion: "mocap:walk@30",           background: photo:chelsea,         seed: 1, fabrics: seed}
   - {name: run_astronaut,   motion: "mocap:run@25",            background: photo:astronaut,       seed: 2, fabrics: seed}

@@ -1,4 +1,4 @@
-"""Calibration in a user's room (the fake camera's `room` preset: photographs, marker-coloured things, shop
+"""Calibration in a user's room (the fake camera's `hard` preset: photographs, marker-coloured things, shop
 fabric shades, room light, webcam noise and JPEG): exactly the body's five colours, filters as good as one
 H/S/V box can be against the fake camera's truth, a clip through the command line, the one-line error."""
 
@@ -26,7 +26,7 @@ def room(background: str, seed: int, motion: str = "wave", frames: int = 1, body
          truth_at: tuple[int, ...] = (0,)) -> list[tuple[np.ndarray, dict[str, np.ndarray]]]:
     """Frames of the room, those in `truth_at` with their truth: per colour, the fabric pixels (the same pose
     drawn plain, with the seed's flat fabric colours and nothing else, so each colour is found by its value)."""
-    realism = PRESETS["room"].model_copy(update={"background": f"photo:{background}"})
+    realism = PRESETS["hard"].model_copy(update={"background": f"photo:{background}"})
     cam = SyntheticSource(body, motion, 30, 640, 480, realism, seed)
     plain = SyntheticSource(body, motion, 30, 640, 480, Realism(foreshorten=realism.foreshorten,
                                                                  occlusion=realism.occlusion), seed)

@@ -36,7 +36,7 @@ def test_fake_camera_is_deterministic_and_knows_the_truth():
 def test_the_seed_alone_decides_the_hard_presets_randomness():
     """Every random knob on (noise, clutter, texture, ragged edges, spurious objects): one seed gives the
     same frames every time, another seed other frames of the same motion and preset."""
-    hard = PRESETS["hard"]
+    hard = PRESETS["studio"]
     a, b, c = synth(realism=hard, seed=5), synth(realism=hard, seed=5), synth(realism=hard, seed=6)
     for _ in range(3):
         fa, fb, fc = a.read(), b.read(), c.read()

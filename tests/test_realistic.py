@@ -57,7 +57,7 @@ def test_a_green_sofa_bigger_than_the_torso_does_not_take_its_place():
 
 
 def test_still_marker_coloured_things_are_learned_and_moving_fabric_is_not():
-    src = SyntheticSource(BODY, "wave", 30, 640, 480, PRESETS["room"].model_copy(update={"moving": 0, "fabrics": "seed"}), 3)
+    src = SyntheticSource(BODY, "wave", 30, 640, 480, PRESETS["hard"].model_copy(update={"moving": 0, "fabrics": "seed"}), 3)
     find = make_finder(BODY, TABLE.colours)
     for _ in range(75):
         f = src.read()
@@ -68,7 +68,7 @@ def test_still_marker_coloured_things_are_learned_and_moving_fabric_is_not():
     assert fabric and fabric[0].static < 0.2, [(b.centroid, b.static) for b in boxes if b.colour == "blue"]
     actor = [pt for pair in f.truth.joints.values() for pt in pair]
     far = [b for b in boxes if min(np.hypot(b.centroid[0] - x, b.centroid[1] - y) for x, y in actor) > 120]
-    assert far, "the room preset has marker-coloured things away from the actor"
+    assert far, "the hard preset (a room) has marker-coloured things away from the actor"
     # by area: a thing whose colour sits on the edge of two filters flickers between them and is not learned
     learned = sum(b.area * b.static for b in far) / sum(b.area for b in far)
     assert learned > 0.6, [(b.colour, b.area, b.static) for b in far]

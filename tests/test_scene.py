@@ -1,4 +1,4 @@
-"""The fake camera's room (`room` preset): deterministic, and hard the way a user's room is: real photos,
+"""The fake camera's room (`hard` preset): deterministic, and hard the way a user's room is: real photos,
 marker-coloured things, shop fabric shades that leave the seed filters, JPEG; members drawn in depth order."""
 
 import math
@@ -26,8 +26,8 @@ def frames(realism: Realism, seed: int, n: int, motion: str = "wave") -> list[np
 
 
 @needs_photos
-def test_room_preset_is_deterministic_per_seed_and_seeds_differ():
-    room = PRESETS["room"]
+def test_hard_preset_is_a_room_and_is_deterministic_per_seed_and_seeds_differ():
+    room = PRESETS["hard"]
     assert room.fabrics == "shop" and room.distractors and room.moving and room.light and room.motion_blur
     assert room.sensor_noise and room.jpeg and room.background.startswith("photo:")
     a, b = frames(room, 4, 4), frames(room, 4, 4)

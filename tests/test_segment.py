@@ -125,7 +125,7 @@ def test_calibration_finds_the_five_fabrics_of_the_real_frame(real):
     assert np.count_nonzero((labels > 0) & ~near) < 0.01 * fabrics.sum()  # nothing on the wall or the floor
 
 
-@pytest.mark.parametrize("preset", ["mild", "hard"])
+@pytest.mark.parametrize("preset", ["mild", "studio"])
 def test_calibration_on_a_synthetic_frame(preset):
     from body.model import load_body
     from nodes.capture.sources import SyntheticSource

@@ -45,7 +45,7 @@ def test_plain_clips_are_accurate(motion):
 
 @pytest.mark.parametrize("motion", ["arms_up_down", "wave"])
 def test_hard_clip_within_targets(motion):
-    r = run_clip(motion, PRESETS["hard"], frames=140)  # half of forearm_left hidden in frames 40-48, 130-138
+    r = run_clip(motion, PRESETS["studio"], frames=140)  # half of forearm_left hidden in frames 40-48, 130-138
     assert r["coverage"] >= COVERED and r["confident_gross_pct"] == 0.0, r
     assert r["mean_deg"] <= 2.5 and r["p95_deg"] <= 6.0, r
     assert r["identity_swaps"] == 0

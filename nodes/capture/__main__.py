@@ -1,6 +1,6 @@
 """Write frames of any source as PNG files, for calibration or use outside the graph.
 
-    python -m nodes.capture --source synthetic --motion wave --frames 90 --write DIR [--preset hard]
+    python -m nodes.capture --source synthetic --motion wave --frames 90 --write DIR [--preset studio]
     python -m nodes.capture --source camera --frames 1 --write DIR   # a frame to calibrate the colours on
 
 Writes DIR/frame_000000.png ...; the fake camera also writes DIR/truth.csv

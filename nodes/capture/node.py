@@ -28,7 +28,7 @@ class CaptureParams(NodeParams):
     fps: float = 30.0  # image folders and the fake camera
     motion: str = "wave"
     body: str = "full_body"
-    preset: str = "plain"  # fake camera realism: plain, mild, hard, room (see nodes/capture/synthetic.py)
+    preset: str = "plain"  # fake camera realism: plain, mild, studio, hard (see nodes/capture/synthetic.py)
     realism: dict[str, float | int | bool | str] = {}  # per-knob overrides of the preset
     width: int = 640
     height: int = 480

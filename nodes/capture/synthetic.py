@@ -71,10 +71,11 @@ class Realism(BaseModel):
 PRESETS = {
     "plain": Realism(),
     "mild": Realism(noise=2.0, blur=0.6, lighting=0.05),
-    "hard": Realism(noise=6.0, blur=1.0, lighting=0.15, cast=0.06, background="clutter", texture=0.12,
-                    ragged=2.0, occlusion=0.5, foreshorten=0.35, spurious=2),
+    # a studio: grey clutter (no filter takes it), texture, ragged fabric, a hidden forearm, foreshortening
+    "studio": Realism(noise=6.0, blur=1.0, lighting=0.15, cast=0.06, background="clutter", texture=0.12,
+                      ragged=2.0, occlusion=0.5, foreshorten=0.35, spurious=2),
     # a user's room: a photo behind, marker-coloured things still and moving, shop fabrics, room light, webcam
-    "room": Realism(blur=0.7, background="photo:any", texture=0.1, ragged=1.5, occlusion=0.5, foreshorten=0.35,
+    "hard": Realism(blur=0.7, background="photo:any", texture=0.1, ragged=1.5, occlusion=0.5, foreshorten=0.35,
                     fabrics="shop", folds=0.5, distractors=6, moving=2, light=0.5, motion_blur=0.5,
                     sensor_noise=3.0, jpeg=70),
 }

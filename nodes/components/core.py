@@ -146,10 +146,12 @@ def _regions(labels: np.ndarray, min_area: int) -> list[tuple[int, int, np.ndarr
     return out
 
 
-def find_components(labels: np.ndarray, min_area: int = 1) -> list[Component]:
-    """Every single-colour 8-connected component with at least `min_area` pixels."""
+def find_components(labels: np.ndarray, min_area: int = 1, open_px: int = 0) -> list[Component]:
+    """Every single-colour 8-connected component with at least `min_area` pixels (of the labels opened by
+    `open_px` first: done per region, which gives the same as opening the whole image, at a fraction)."""
     out: list[Component] = []
     for ox, oy, part in _regions(labels, min_area):
+        part = open_labels(part, open_px)
         for x, y, area, mask in _components_of(*_label_image(part), min_area):
             roi = part[y:y + mask.shape[0], x:x + mask.shape[1]]
             lo, hi, _, _ = cv2.minMaxLoc(roi, mask)
@@ -197,13 +199,15 @@ def biggest(components: list[Component], keep: dict[int, int]) -> list[tuple[int
 def oriented_box(comp: Component, colour: str, rank: int) -> MarkerBox:
     contours, _ = cv2.findContours(comp.mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
     # the box and the extents depend only on the hull; ragged fabric edges make it far smaller than the contour
-    pts = cv2.convexHull(np.concatenate(contours)).reshape(-1, 2).astype(np.float32)
-    (cx, cy), (bw, bh), angle = cv2.minAreaRect(pts)
+    hull = cv2.convexHull(contours[0] if len(contours) == 1 else np.concatenate(contours))
+    (cx, cy), (bw, bh), angle = cv2.minAreaRect(hull)
     m = cv2.moments(comp.mask, binaryImage=True)
     mx, my = m["m10"] / m["m00"], m["m01"] / m["m00"]
     theta = 0.5 * math.atan2(2 * m["mu11"], m["mu20"] - m["mu02"])
     ax, ay = math.cos(theta), math.sin(theta)
-    extent = np.ptp(pts @ np.array([[ax, -ay], [ay, ax]], np.float32), axis=0)  # along, across the axis
+    pts = hull.reshape(-1, 2)
+    along, across = pts[:, 0] * ax + pts[:, 1] * ay, pts[:, 1] * ax - pts[:, 0] * ay
+    extent = (float(along.max() - along.min()), float(across.max() - across.min()))
     return MarkerBox(
         colour=colour, rank=rank, area=comp.area,
         centroid=(comp.x + mx, comp.y + my),
@@ -254,12 +258,18 @@ def open_labels(labels: np.ndarray, size: int) -> np.ndarray:
     if size <= 1:
         return labels
     kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (size, size))
-    solid = cv2.morphologyEx(cv2.compare(labels, 0, cv2.CMP_GT), cv2.MORPH_OPEN, kernel)
+    # beyond the edge is background (not OpenCV's default for erosion), so a crop opens as the whole image does
+    solid = cv2.morphologyEx(cv2.compare(labels, 0, cv2.CMP_GT), cv2.MORPH_OPEN, kernel,
+                             borderType=cv2.BORDER_CONSTANT, borderValue=0)
     return cv2.bitwise_and(labels, solid)
 
 
 RAGGED_FILL = 0.35  # a component filling less of its bounding box than this is searched for a solid core
 _CORE_KERNEL = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (9, 9))
+_SLIVER_KERNEL = cv2.getStructuringElement(cv2.MORPH_RECT, (3, 3))
+
+
+STATIC_STEP = 2  # the room is learned on every 2nd pixel of every 2nd row: a quarter of the work, same verdicts
 
 
 class MarkerFinder:
@@ -279,11 +289,21 @@ class MarkerFinder:
         self.open_px = open_px
         self.static = StaticLabels(settle) if settle > 0 else None
 
+    def _still(self, static: np.ndarray, part: Component) -> np.ndarray:
+        """The part's pixels whose sample of the room is static (uint8 0/255 over its bounding box)."""
+        h, w = part.mask.shape
+        s = STATIC_STEP
+        y0, x0 = part.y // s, part.x // s
+        cells = static[y0:(part.y + h + s - 1) // s, x0:(part.x + w + s - 1) // s]
+        full = cv2.resize(cells, (cells.shape[1] * s, cells.shape[0] * s), interpolation=cv2.INTER_NEAREST)
+        dy, dx = part.y - y0 * s, part.x - x0 * s
+        return cv2.bitwise_and(full[dy:dy + h, dx:dx + w], part.mask)
+
     def __call__(self, labels: np.ndarray) -> list[MarkerBox]:
-        labels = open_labels(labels, self.open_px)
-        static = self.static.update(labels) if self.static is not None else None
+        s = STATIC_STEP
+        static = self.static.update(np.ascontiguousarray(labels[::s, ::s])) if self.static is not None else None
         scored: list[Component] = []
-        for comp in find_components(labels, self.min_area):
+        for comp in find_components(labels, self.min_area, self.open_px):
             parts = [comp]
             h, w = comp.mask.shape
             if comp.area < RAGGED_FILL * w * h and comp.area >= 3 * self.min_area:
@@ -293,13 +313,14 @@ class MarkerFinder:
                           for x, y, a, m in _components_of(*_label_image(solid), self.min_area)]
             for part in parts:
                 if static is not None:
-                    ph, pw = part.mask.shape
-                    still = cv2.bitwise_and(static[part.y:part.y + ph, part.x:part.x + pw], 255, mask=part.mask)
+                    still = self._still(static, part)
                     still_px = cv2.countNonZero(still)
                     part.static = still_px / part.area
                     # a fabric against a still thing of its colour: its moving part too (none on a still actor)
                     if part.static > 0.1 and part.area - still_px >= self.min_area:
-                        moving = cv2.bitwise_and(part.mask, cv2.bitwise_not(still))
+                        # opened: the room's coarser grid leaves slivers of "moving" pixels along still edges
+                        moving = cv2.morphologyEx(cv2.bitwise_and(part.mask, cv2.bitwise_not(still)),
+                                                  cv2.MORPH_OPEN, _SLIVER_KERNEL)
                         scored.extend(Component(part.label, a, part.x + x, part.y + y, m)
                                       for x, y, a, m in _components_of(*_label_image(moving), self.min_area))
                 scored.append(part)
