@@ -1,10 +1,10 @@
 """BVH for the body model: an incremental writer (DESIGN.md's contract) and a reader.
 
-Writer: one joint per member, named as the member, at the member's joint; the
-rest pose has every member pointing up its own Y axis, so a joint's
-Zrotation is exactly the member's `rel` angle (the torso's is its `abs`).
-Each joint has `Zrotation Xrotation Yrotation` (X and Y always 0); X right,
-Y up, units are pixels with Y = frame height - image y.
+Writer: the joints of a `body.rig.Rig` (one per member, named as the member,
+at the member's joint; or Mixamo's tree), at rest in the T-pose, so a
+member's Zrotation is its `rel` angle less its T-pose one. Each joint has
+`Zrotation Xrotation Yrotation` (X and Y always 0); X right, Y up, the image
+plane is X-Y; units are metres (or the model's pixels, for the fake camera).
 
 Reader: any BVH (ours, CMU- or Mixamo-style names); joint positions by
 forward kinematics, projected onto the X-Y plane, mapped onto members.
@@ -21,6 +21,7 @@ from typing import IO
 import numpy as np
 
 from body.model import BodyModel, abs_angle
+from body.rig import Rig
 
 
 class BvhError(ValueError):
@@ -31,56 +32,55 @@ class BvhError(ValueError):
 FRAMES_FIELD = 12  # "Frames:" is rewritten in place, padded to this width
 
 
+def _numbers(values) -> str:
+    return " ".join(f"{v + 0.0:.6f}" for v in values)  # + 0.0: no "-0.000000"
+
+
 class BvhWriter:
-    def __init__(self, path: Path, body: BodyModel, frame_time: float, height: float) -> None:
+    """`rig` None: our member names in the model's pixels, Y = `height` (the image's) - image y, the fake
+    camera's `motion:=FILE.bvh`; a rig: its names and metres, the first frame's hips on the floor's origin at
+    the rig's hip height (DESIGN.md's world without a calibration board)."""
+
+    def __init__(self, path: Path, body: BodyModel, frame_time: float, height: float, rig: Rig | None = None
+                 ) -> None:
         self.path = path
-        self.body = body
-        self.height = height
+        self.rig = rig or Rig.build(body, "members")
+        self.origin: tuple[float, float] | None = None if rig else (0.0, height)
+        self.lift = self.rig.hip_height if rig else 0.0
         self.frames = 0
         self.fh: IO[str] = open(path, "w")
         lines = ["HIERARCHY"]
-        self._joint(body.root, 0, lines, root=True)
+        self._joint(0, 0, lines)
         lines += ["MOTION", "Frames: " + "0".ljust(FRAMES_FIELD)]
         self.fh.write("\n".join(lines) + "\n")
         self._frames_pos = self.fh.tell() - FRAMES_FIELD - 1
         self.fh.write(f"Frame Time: {frame_time:.9f}\n")
         self.fh.flush()
-        self._channels = self._order()  # the members in the hierarchy's order, once: write() runs per frame
 
-    def _joint(self, name: str, depth: int, lines: list[str], root: bool = False) -> None:
+    def _joint(self, index: int, depth: int, lines: list[str]) -> None:
         pad = "  " * depth
-        m = self.body.members[name]
-        if root:
-            lines += [f"ROOT {name}", "{", "  OFFSET 0.000000 0.000000 0.000000",
+        j = self.rig.joints[index]
+        if j.parent < 0:
+            lines += [f"ROOT {j.name}", "{", f"  OFFSET {_numbers(j.offset)}",
                       "  CHANNELS 6 Xposition Yposition Zposition Zrotation Xrotation Yrotation"]
         else:
-            lines += [f"{pad}JOINT {name}", f"{pad}{{", f"{pad}  OFFSET {m.offset:.6f} {m.fixation:.6f} 0.000000",
+            lines += [f"{pad}JOINT {j.name}", f"{pad}{{", f"{pad}  OFFSET {_numbers(j.offset)}",
                       f"{pad}  CHANNELS 3 Zrotation Xrotation Yrotation"]
-        kids = self.body.children(name)
-        for kid in kids:
+        for kid in (k for k, c in enumerate(self.rig.joints) if c.parent == index):
             self._joint(kid, depth + 1, lines)
-        if not kids:
-            lines += [f"{pad}  End Site", f"{pad}  {{", f"{pad}    OFFSET 0.000000 {m.length:.6f} 0.000000", f"{pad}  }}"]
+        if j.end is not None:
+            lines += [f"{pad}  End Site", f"{pad}  {{", f"{pad}    OFFSET {_numbers(j.end)}", f"{pad}  }}"]
         lines.append(f"{pad}}}")
 
     def write(self, root: tuple[float, float], rel: dict[str, float | None]) -> None:
-        vals = [root[0], self.height - root[1], 0.0]
-        for name in self._channels:
-            r = rel.get(name)
-            vals += [r if r is not None else self.body.members[name].angle, 0.0, 0.0]
-        self.fh.write(" ".join(f"{v:.6f}" for v in vals) + "\n")
+        """One frame: the hips' image position and each member's rel angle (None: never seen)."""
+        if self.origin is None:
+            self.origin = root
+        vals = list(self.rig.root_position(root, self.origin, self.lift))
+        for z in self.rig.rotations(rel):
+            vals += [z, 0.0, 0.0]
+        self.fh.write(_numbers(vals) + "\n")
         self.frames += 1
-
-    def _order(self) -> list[str]:
-        out: list[str] = []
-
-        def walk(n: str) -> None:
-            out.append(n)
-            for k in self.body.children(n):
-                walk(k)
-
-        walk(self.body.root)
-        return out
 
     def flush(self) -> None:
         """Make the file on disk valid for the frames written so far."""

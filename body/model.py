@@ -44,6 +44,8 @@ class BodyModel(BaseModel):
     model_config = ConfigDict(extra="forbid")
     name: str
     position: tuple[float, float] = Field(description="rest root (hips) position in a 640x480 frame")
+    stature: float | None = Field(None, gt=0, description="the actor's standing height in these pixels (default: "
+                                  "the T-pose's height; a model without legs must say)")
     members: dict[str, Member]
 
     @model_validator(mode="after")

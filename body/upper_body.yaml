@@ -1,6 +1,7 @@
 # The seed's own tests: torso, head and arms only (legs off camera or unmarked).
 name: upper_body
 position: [320, 400]
+stature: 510                  # standing height: no legs here to measure it (full_body's 360 x 170/120)
 members:
   torso:           {length: 170, width: 96, angle: 0, colour: green}
   head:            {father: torso, fixation: 170, length: 70, width: 60, angle: 0}

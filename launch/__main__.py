@@ -150,6 +150,11 @@ def run_description(desc: LaunchDescription, print_only: bool = False, mermaid: 
         if mermaid:
             print(graph.mermaid())
             return 0
+        try:
+            desc.make_folders()
+        except LaunchError as exc:
+            print(f"error: {exc}", file=sys.stderr)
+            return 2
         stamp = stamp or time.strftime("%Y%m%d-%H%M%S")
         return _run(desc, graph, run_dir, log_dir or Path("runs") / "logs" / stamp, quiet)
     finally:

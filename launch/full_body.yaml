@@ -6,22 +6,24 @@
 #   python -m launch full_body.yaml source:=clip.mp4 out:=out/clip render:=false
 #   python -m launch --show-args full_body.yaml
 #
-# Outputs in out:=DIR (default runs/<stamp>): motion.csv, motion.bvh, render.mp4,
+# Outputs in out:=DIR (default runs/<stamp>): motion.csv, motion.bvh, motion.glb, render.mp4,
 # overlay.mp4, session.mcap (record:=true), summary.json.
 summary: $(var out)/summary.json
 launch:
   - arg: {name: source, default: synthetic, description: "synthetic | camera | device index | video file | image folder | .mcap log"}
-  - arg: {name: out, default: "runs/$(now)", description: output folder}
-  - arg: {name: realtime, default: false, description: "true: pace at the source rate, keep only the latest frame; false: lossless, as fast as possible"}
-  - arg: {name: frames, default: 0, description: "stop after N frames (0 = whole source; the fake camera: 300)"}
-  - arg: {name: render, default: true, description: write render.mp4 and overlay.mp4}
-  - arg: {name: record, default: false, description: "record every topic to session.mcap"}
-  - arg: {name: evaluate, default: true, description: "compare the pose with the source's truth (the fake camera, a log of it) in summary.json"}
+  - arg: {name: out, default: "runs/$(now)", type: folder, description: output folder}
+  - arg: {name: realtime, default: false, type: bool, description: "true: pace at the source rate, keep only the latest frame; false: lossless, as fast as possible"}
+  - arg: {name: frames, default: 0, type: int, min: 0, description: "stop after N frames (0 = whole source; the fake camera: 300)"}
+  - arg: {name: render, default: true, type: bool, description: write render.mp4 and overlay.mp4}
+  - arg: {name: record, default: false, type: bool, description: "record every topic to session.mcap"}
+  - arg: {name: evaluate, default: true, type: bool, description: "compare the pose with the source's truth (the fake camera, a log of it) in summary.json"}
   - arg: {name: preview, default: "off", description: "port for the live browser preview on 127.0.0.1, or off"}
   - arg: {name: motion, default: wave, description: "fake camera motion: wave, arms_up_down, jumping_jack, walk, cross_arms, squat, turn, a .bvh file, or real 3-D motion capture mocap:NAME[@YAW] (DeepMimic clips: walk, run, jump, dance_a, kick, getup_faceup, ...; FILE.bvh@YAW)"}
-  - arg: {name: preset, default: plain, description: "fake camera realism: plain, mild, hard, room (a photo behind, marker-coloured things, shop fabrics, room light, webcam)"}
+  - arg: {name: preset, default: plain, description: "fake camera realism: plain, mild, studio (grey clutter, a hidden forearm), hard (a user's room: a photo behind, marker-coloured things, shop fabrics, room light, webcam; calibrate the filters)"}
   - arg: {name: filters, default: seed, description: "colour table: seed, seed-demo, or a YAML file (python -m nodes.segment.calibrate)"}
   - arg: {name: body, default: full_body, description: "body model: full_body, upper_body, or a YAML file"}
+  - arg: {name: height, default: 1.75, type: float, min: 0.3, max: 3.0, description: "the actor's height in metres: the scale of motion.bvh and motion.glb"}
+  - arg: {name: skeleton, default: members, choices: [members, mixamo], description: "joint names in motion.bvh and motion.glb: members (ours) or mixamo (Hips, Spine, LeftArm, ...: retargets as it is)"}
   - node:
       name: capture
       scheduling: $(if $(var realtime) normal batch)
@@ -49,7 +51,7 @@ launch:
       module: nodes.skeleton
       required: true
       delivery: $(if $(var realtime) latest reliable)
-      params: {body: $(var body), out: $(var out)}
+      params: {body: $(var body), out: $(var out), actor_height: $(var height), skeleton: $(var skeleton)}
   - node:
       name: evaluate
       scheduling: $(if $(var realtime) normal batch)
@@ -64,7 +66,8 @@ launch:
       if: $(var render)
       nice: 10  # the heaviest node, off the pose latency path
       delivery: $(if $(var realtime) latest reliable)
-      params: {body: $(var body), out: $(var out), preview: $(var preview)}
+      params: {body: $(var body), out: $(var out), preview: $(var preview), actor_height: $(var height),
+               skeleton: $(var skeleton)}
   - node:
       name: record
       scheduling: $(if $(var realtime) normal batch)

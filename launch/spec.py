@@ -1,10 +1,11 @@
-"""Launch description: YAML -> validated, fully substituted data. No side effects.
+"""Launch description: YAML -> validated, fully substituted data. Parsing has no side effects.
 
 Format (modelled on ROS 2's YAML launch files):
 
     network: {transport: ipc}          # or tcp on 127.0.0.1; another host only if set
     launch:
       - arg: {name: source, default: synthetic, description: what to capture}
+      - arg: {name: frames, default: 0, type: int, min: 0}   # also float, bool, str, folder; max, choices
       - node:
           name: capture
           module: nodes.capture
@@ -30,13 +31,14 @@ from __future__ import annotations
 
 import os
 import re
+import tempfile
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Literal
+from typing import Annotated, Any, Literal
 
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError
+from pydantic import BaseModel, ConfigDict, Field, TypeAdapter, ValidationError
 
 LAUNCH_DIR = Path(__file__).resolve().parent
 SUBST = re.compile(r"\$\(([^()$]*)\)")
@@ -52,9 +54,67 @@ class Strict(BaseModel):
 
 
 class ArgSpec(Strict):
+    """A launch argument; `type`, `min`, `max` and `choices` make a bad value one line at launch, naming the
+    argument, instead of a node's failure (or a silent zero-frame run) later."""
+
     name: str = Field(pattern=r"^[A-Za-z_][A-Za-z0-9_]*$")
     default: Any = None
     description: str = ""
+    type: Literal["str", "int", "float", "bool", "folder"] | None = None  # folder: one the run can make
+    min: float | None = None
+    max: float | None = None
+    choices: list[Any] | None = None
+
+    def check(self, value: Any, where: str) -> Any:
+        """The value, validated; LaunchError `WHERE: name:=value: what is wrong; what to pass`."""
+        if self.type is None and self.choices is None:
+            return value
+        kind = {"int": int, "float": float, "bool": bool}.get(self.type or "str", str)
+        schema: Any = Annotated[kind, Field(ge=self.min, le=self.max, strict=kind in (int, bool) or None,
+                                            allow_inf_nan=False if kind is float else None,
+                                            min_length=1 if kind is str else None)]
+        if self.choices is not None:
+            schema = Literal[tuple(self.choices)]
+        try:
+            value = TypeAdapter(schema).validate_python(value)
+        except ValidationError as exc:
+            raise LaunchError(f"{where}: {self.name}:={_text(value)}: {exc.errors()[0]['msg'].lower()}; "
+                              f"pass {self.name}:={self._hint()}") from None
+        if self.type == "folder":
+            _check_folder(self.name, Path(value), where)
+        return value
+
+    def _hint(self) -> str:
+        if self.choices is not None:
+            return " | ".join(_text(c) for c in self.choices)
+        what = {"int": "N", "float": "X", "bool": "true|false", "folder": "DIR"}.get(self.type or "", "VALUE")
+        if self.min is not None and self.max is not None:
+            what += f", {self.min:g} to {self.max:g}"
+        elif self.min is not None or self.max is not None:
+            what += f" {'>=' if self.min is not None else '<='} {self.min if self.min is not None else self.max:g}"
+        return what + (f" ({self.description})" if self.description else "")
+
+
+def _check_folder(name: str, folder: Path, where: str) -> None:
+    """Without making it (parsing has no side effects): the nearest existing ancestor is a folder."""
+    for parent in (folder, *folder.absolute().parents):
+        if parent.exists():
+            if not parent.is_dir():
+                raise LaunchError(f"{where}: {name}:={folder}: {parent} is a file, not a folder; "
+                                  f"pass {name}:= a folder that can be made")
+            return
+
+
+def make_folder(name: str, folder: Path, where: str) -> None:
+    """Make a `folder` argument's folder and prove it writable, before any node starts (so a run that
+    cannot write its outputs stops at once and leaves nothing behind)."""
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        with tempfile.TemporaryFile(dir=folder):
+            pass
+    except OSError as exc:
+        raise LaunchError(f"{where}: {name}:={folder}: cannot make or write this folder ({exc.strerror}); "
+                          f"pass {name}:= a folder you can write") from None
 
 
 class Conditional(Strict):
@@ -119,6 +179,13 @@ class LaunchDescription:
     nodes: list[ResolvedNode] = field(default_factory=list)
     network: NetworkSpec = field(default_factory=NetworkSpec)
     summary: str | None = None
+    where: dict[str, str] = field(default_factory=dict)  # arg name -> "file:line" of its declaration
+
+    def make_folders(self) -> None:
+        """Every `type: folder` argument's folder, made and writable (the one side effect, run by the CLI)."""
+        for name, arg in self.args.items():
+            if arg.type == "folder":
+                make_folder(name, Path(self.values[name]), self.where[name])
 
 
 # -- YAML with line numbers -------------------------------------------------------
@@ -294,12 +361,13 @@ def _parse_list(items: list[Any], at: tuple, path: Path, lines: dict[tuple, int]
         if kind == "arg":
             arg = _validate(ArgSpec, body, path, lines, body_at, "arg")
             if arg.name in given:
-                values[arg.name] = _typed(given[arg.name])
+                values[arg.name] = arg.check(_typed(given[arg.name]), where)
             elif arg.default is not None:
-                values[arg.name] = substitute(arg.default, values, where)
+                values[arg.name] = arg.check(substitute(arg.default, values, where), where)
             else:
                 raise LaunchError(f"{where}: arg {arg.name!r} is required: pass {arg.name}:=VALUE")
             desc.args.setdefault(arg.name, arg)
+            desc.where.setdefault(arg.name, where)
             continue
         body = substitute(body, values, where)
         if kind == "node":

@@ -85,24 +85,86 @@ def test_the_rendered_character_follows_the_solved_pose(run):
         assert drawn(frames[other], points, bg) <= 0.05, shown
 
 
-def test_blender_imports_motion_bvh_with_the_angles_of_motion_csv(run):
-    out, _ = run
+@pytest.fixture(scope="module")
+def mixamo_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("mixamo")
+    r = launch("full_body.yaml", f"out:={out}", "frames:=60", "motion:=jumping_jack", "skeleton:=mixamo",
+               "height:=1.62", "render:=false", "evaluate:=false", timeout=240)
+    assert r.returncode == 0, r.stdout[-3000:] + r.stderr
+    return out, r
+
+
+# member -> (bone at its joint, where its free end is: "tail" of that bone, or the head of the bone named)
+BONES = {
+    "members": {m: (m, "tail") for m in ("head", "forearm_left", "forearm_right", "shin_left", "shin_right")}
+    | {"upper_arm_left": ("upper_arm_left", "forearm_left"), "thigh_right": ("thigh_right", "shin_right"),
+       "upper_arm_right": ("upper_arm_right", "forearm_right"), "thigh_left": ("thigh_left", "shin_left")},
+    "mixamo": {"torso": ("Hips", "Neck"), "head": ("Head", "tail"), "upper_arm_left": ("LeftArm", "LeftForeArm"),
+               "forearm_left": ("LeftForeArm", "LeftHand"), "upper_arm_right": ("RightArm", "RightForeArm"),
+               "forearm_right": ("RightForeArm", "RightHand"), "thigh_left": ("LeftUpLeg", "LeftLeg"),
+               "shin_left": ("LeftLeg", "LeftFoot"), "thigh_right": ("RightUpLeg", "RightLeg"),
+               "shin_right": ("RightLeg", "RightFoot")},
+}
+MIXAMO_NAMES = {"Hips", "Spine", "Spine1", "Spine2", "Neck", "Head"} | {
+    f"{side}{part}" for side in ("Left", "Right")
+    for part in ("Shoulder", "Arm", "ForeArm", "Hand", "UpLeg", "Leg", "Foot", "ToeBase")}
+
+
+def blender_import(path, *args):
     assert BLENDER.exists(), "make test installs .venv-blender (requirements-blender.txt)"
-    r = subprocess.run([str(BLENDER), str(ROOT / "tools" / "blender_check.py"), str(out / "motion.bvh")],
+    r = subprocess.run([str(BLENDER), str(ROOT / "tools" / "blender_check.py"), str(path), *args],
                        capture_output=True, text=True, timeout=180)
     assert r.returncode == 0, r.stderr[-2000:]
-    data = json.loads(r.stdout.strip().splitlines()[-1])
+    return json.loads(r.stdout.strip().splitlines()[-1])
+
+
+@pytest.mark.parametrize("variant, height", [("members", 1.75), ("mixamo", 1.62)])
+def test_blender_imports_motion_bvh_with_the_angles_of_motion_csv(run, mixamo_run, variant, height):
+    """Each naming, as Blender imports it: every member's angle from the joint positions, and the rest pose
+    (the T-pose) as tall as the actor, feet on the floor once the motion plays."""
+    out = (run if variant == "members" else mixamo_run)[0]
+    data = blender_import(out / "motion.bvh")
     rows = read_motion_csv(out / "motion.csv")
-    leaves = ["head", "forearm_left", "forearm_right", "shin_left", "shin_right", "upper_arm_left", "thigh_right"]
+    if variant == "mixamo":
+        assert set(data["rest"]) == MIXAMO_NAMES
     checked = 0
     for row, joints in zip(rows, data["frames"], strict=False):
-        for name in leaves:
-            (hx, _, hz), (tx, _, tz) = joints[name]
+        for name, (bone, end) in BONES[variant].items():
+            (hx, _, hz) = joints[bone][0]
+            (tx, _, tz) = joints[bone][1] if end == "tail" else joints[end][0]
             blender_abs = math.degrees(math.atan2(-(tx - hx), tz - hz))
-            diff = (blender_abs - float(row[f"abs_{name}"]) + 180) % 360 - 180
-            assert abs(diff) < 0.05, (name, row["frame"], blender_abs, row[f"abs_{name}"])
+            diff = abs((blender_abs - float(row[f"abs_{name}"]) + 180) % 360 - 180)
+            assert diff < 0.05, (name, row["frame"], blender_abs, row[f"abs_{name}"])
             checked += 1
-    assert checked == 60 * len(leaves)
+    assert checked == 60 * len(BONES[variant])
+    tops = [z for head, tail in data["rest"].values() for z in (head[2], tail[2])]
+    assert max(tops) - min(tops) == pytest.approx(height, rel=0.005)  # metres, head top to soles
+    hips = BONES[variant]["torso"][0] if variant == "mixamo" else "torso"
+    assert data["frames"][0][hips][0][2] == pytest.approx(-min(tops), abs=1e-4)  # playing: the soles at 0
+    for name in ("upper_arm_left", "forearm_right"):  # a T-pose: the arms level
+        (_, _, hz), (_, _, tz) = data["rest"][BONES[variant][name][0]]
+        assert tz == pytest.approx(hz, abs=1e-4)
+
+
+def test_blender_imports_motion_glb_the_character_skinned_to_the_motion(run):
+    """motion.glb through Blender's own glTF importer: the rig's bones, one keyframe per row of motion.csv at
+    its time, the joint positions giving its angles, and the character's mesh bound to those bones."""
+    out, _ = run
+    data = blender_import(out / "motion.glb", "--fps", "30")
+    rows = read_motion_csv(out / "motion.csv")
+    bones = {n for n in load_body("full_body").members} | {f"{n}_end" for n in ("head", "forearm_left",
+             "forearm_right", "shin_left", "shin_right")}
+    assert set(data["rest"]) == bones
+    assert data["keys"] == pytest.approx([float(r["time_s"]) * 30 for r in rows], abs=1e-3) and len(rows) == 60
+    ends = {"upper_arm_left": "forearm_left", "thigh_right": "shin_right", "torso": "head"} | {
+        n: f"{n}_end" for n in ("head", "forearm_left", "forearm_right", "shin_left", "shin_right")}
+    for row, joints in zip(rows, data["frames"], strict=True):
+        for name, end in ends.items():
+            (hx, _, hz), (tx, _, tz) = joints[name][0], joints[end][0]
+            diff = (math.degrees(math.atan2(-(tx - hx), tz - hz)) - float(row[f"abs_{name}"]) + 180) % 360 - 180
+            assert abs(diff) < 0.05, (name, row["frame"], diff)
+    character = next(m for m in data["meshes"] if m["name"] == "gingy")
+    assert character["vertices"] > 1000 and set(load_body("full_body").members) <= set(character["groups"])
 
 
 def test_replaying_the_log_gives_an_identical_motion_csv(run, tmp_path):

@@ -1,5 +1,6 @@
 """Launch files become validated data; every mistake names the file and the line."""
 
+import re
 from pathlib import Path
 
 import pytest
@@ -144,3 +145,70 @@ def test_launch_file_found_by_name_in_launch_dir():
     assert "capture  (nodes.capture)  [required, scheduling batch]" in r.stdout
     live = launch("--print", "full_body", "realtime:=true")
     assert "render  (nodes.render)  [nice 10]" in live.stdout and "scheduling" not in live.stdout
+
+
+TYPED = """
+launch:
+  - arg: {name: count, default: 5, type: int, min: 1, max: 9, description: how many}
+  - arg: {name: gain, default: 0.5, type: float, min: 0}
+  - arg: {name: fast, default: true, type: bool}
+  - arg: {name: mode, default: a, choices: [a, b]}
+  - arg: {name: out, default: out, type: folder}
+  - node: {name: ticker, module: tests.nodes.ticker, params: {count: $(var count)}}
+"""
+
+
+def test_typed_arguments_take_valid_values(tmp_path):
+    desc = parse(write(tmp_path / "a.yaml", TYPED), {"count": "9", "gain": "2", "fast": "false", "mode": "b",
+                                                      "out": str(tmp_path / "new" / "deeper")})
+    assert desc.values["count"] == 9 and desc.values["gain"] == 2.0 and desc.values["fast"] is False
+    assert not (tmp_path / "new").exists()  # parsing makes nothing
+    desc.make_folders()
+    assert (tmp_path / "new" / "deeper").is_dir() and not list((tmp_path / "new" / "deeper").iterdir())
+
+
+@pytest.mark.parametrize("name, value, expected", [
+    ("count", "0", r"a\.yaml:2: count:=0: input should be greater than or equal to 1; pass count:=N, 1 to 9 "
+                   r"\(how many\)"),
+    ("count", "-1", r"count:=-1: input should be greater than or equal to 1"),
+    ("count", "10", r"count:=10: input should be less than or equal to 9"),
+    ("count", "2.5", r"count:=2.5: input should be a valid integer"),
+    ("count", "true", r"count:=true: input should be a valid integer"),
+    ("count", "many", r"count:=many: input should be a valid integer"),
+    ("gain", "-0.1", r"a\.yaml:3: gain:=-0.1: input should be greater than or equal to 0; pass gain:=X >= 0"),
+    ("gain", ".nan", r"gain:=nan: input should be a finite number"),
+    ("fast", "maybe", r"a\.yaml:4: fast:=maybe: input should be a valid boolean; pass fast:=true\|false"),
+    ("mode", "c", r"a\.yaml:5: mode:=c: input should be 'a' or 'b'; pass mode:=a \| b"),
+    ("out", "", r"a\.yaml:6: out:=: string should have at least 1 character"),
+])
+def test_bad_argument_values_name_the_argument_and_what_to_pass(tmp_path, name, value, expected):
+    with pytest.raises(LaunchError, match=expected):
+        parse(write(tmp_path / "a.yaml", TYPED), {name: value})
+
+
+def test_a_folder_under_a_file_is_refused_without_making_anything(tmp_path):
+    (tmp_path / "file").write_text("x")
+    with pytest.raises(LaunchError, match=rf"out:={tmp_path}/file/sub: {tmp_path}/file is a file, not a folder"):
+        parse(write(tmp_path / "a.yaml", TYPED), {"out": str(tmp_path / "file" / "sub")})
+
+
+@pytest.mark.parametrize("args, expected", [
+    (["frames:=-1"], r"full_body\.yaml:\d+: frames:=-1: input should be greater than or equal to 0; pass frames:=N"),
+    (["frames:=ten"], r"frames:=ten: input should be a valid integer"),
+    (["height:=0"], r"height:=0: input should be greater than or equal to 0.3"),
+    (["skeleton:=cmu"], r"skeleton:=cmu: input should be 'members' or 'mixamo'"),
+    (["out:=/proc/emc-test/out"], r"out:=/proc/emc-test/out: cannot make or write this folder \(No such file or "
+                                  r"directory\); pass out:= a folder you can write"),
+    (["out:={tmp}/file/out"], r"out:={tmp}/file/out: {tmp}/file is a file, not a folder"),
+])
+def test_bad_run_arguments_are_one_line_exit_2_and_write_nothing(tmp_path, args, expected):
+    """The product's own launch file, run as a user would (not --print): stopped before any node starts."""
+    (tmp_path / "file").write_text("x")
+    args = [a.format(tmp=tmp_path) for a in args]
+    out = [] if any(a.startswith("out:=") for a in args) else [f"out:={tmp_path / 'run'}"]
+    r = launch("full_body.yaml", *args, *out, "--log-dir", str(tmp_path / "logs"), timeout=60)
+    assert r.returncode == 2, r.stdout + r.stderr
+    assert "Traceback" not in r.stderr and len(r.stderr.strip().splitlines()) == 1, r.stderr
+    assert re.search(expected.format(tmp=tmp_path), r.stderr), r.stderr
+    assert not (tmp_path / "run").exists() and not (tmp_path / "logs").exists()
+    assert not Path("/proc/emc-test").exists() and (tmp_path / "file").read_text() == "x"

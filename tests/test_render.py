@@ -234,3 +234,52 @@ def test_no_egl_is_one_clear_line_naming_the_library(monkeypatch):
     monkeypatch.setattr(ctypes.util, "find_library", lambda name: None)
     with pytest.raises(renderer.RenderError, match=r"libEGL\.so\.1 is missing"):
         renderer.create_context()
+
+
+JOINTS = [("upper_arm_left", "forearm_left", -90.0), ("upper_arm_right", "forearm_right", 90.0),
+          ("thigh_left", "shin_left", 180.0), ("thigh_right", "shin_right", 180.0)]  # father, child, father abs
+BENDS = [-150.0, -120.0, -90.0, -60.0, -30.0, 0.0, 30.0, 60.0, 90.0, 120.0, 150.0]
+
+
+def joint_points(joint, father_abs, child_abs, radius):
+    """Around a joint: across the father's end and the child's base, and out along the bend's outside (where
+    two capsules part), every pixel up to `radius` from the joint."""
+    points = []
+    for a in (father_abs, child_abs):
+        points += along(joint, a + 90, -radius, radius + 0.01, 1.0)
+    outside = (father_abs + child_abs) / 2 + (180 if abs(wrap(child_abs - father_abs)) < 1e-9 else 0)
+    for side in (outside, outside + 180):  # the outside of the bend is one of the two bisectors
+        points += along(joint, side, 0, radius + 0.01, 1.0)
+    return points
+
+
+def uncovered_joints(character):
+    """(father, bend) where some pixel between the two members' ends at their joint is not drawn."""
+    r = CharacterRenderer(BODY, character, 640, 480)
+    bg, bad = background_bgr(r), []
+    try:
+        for father, child, father_abs in JOINTS:
+            for bend in BENDS:
+                rel = {n: 0.0 for n in BODY.members} | {father: father_abs, child: bend}
+                fk = forward_kinematics(BODY, rel)
+                image = r.render({n: (fk[n].joint, fk[n].abs_deg) for n in (father, child)})  # those two alone
+                radius = 0.8 * min(BODY.members[father].width, BODY.members[child].width) / 2
+                if drawn(image, joint_points(fk[child].joint, fk[father].abs_deg, fk[child].abs_deg, radius),
+                         bg) < 1.0:
+                    bad.append((father, bend))
+    finally:
+        r.release()
+    return bad
+
+
+def test_the_default_character_bends_in_one_piece():
+    """Elbows and knees at every bend from -150 to 150 degrees: no gap between upper arm and forearm, thigh
+    and shin (the old capsules, like the cylinders below, parted at the joint's outside)."""
+    assert uncovered_joints("gingy") == []
+
+
+def test_separate_members_do_part_at_a_bend():
+    """The check above can fail: the seed's cylinders (one rigid piece per member) leave the outside of every
+    bent joint open."""
+    bad = uncovered_joints("cylinders")
+    assert {b for _, b in bad} >= {b for b in BENDS if abs(b) >= 60}

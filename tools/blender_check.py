@@ -1,38 +1,57 @@
-"""Import a motion.bvh into Blender (bpy) and print each joint's world head/tail per frame as JSON.
+"""Import a motion.bvh or motion.glb into Blender (bpy) and print, as JSON, each joint's world head and tail
+per frame (a .glb: at each of its keyframes, with their times) and at rest.
 
-Run with a Python that has `bpy` (see `make blender-venv`):
+Run with a Python that has `bpy` (`make test` installs .venv-blender):
     .venv-blender/bin/python tools/blender_check.py motion.bvh > joints.json
+    .venv-blender/bin/python tools/blender_check.py motion.glb --fps 30 > joints.json
 """
 
 from __future__ import annotations
 
+import argparse
 import json
+import os
 import sys
 
 
-def main(path: str) -> int:
+def main(argv: list[str]) -> int:
     import bpy
 
+    ap = argparse.ArgumentParser()
+    ap.add_argument("path")
+    ap.add_argument("--fps", type=int, default=30, help="a .glb's scene rate: its keyframes land on whole frames")
+    ns = ap.parse_args(argv)
     bpy.ops.wm.read_factory_settings(use_empty=True)
-    result = bpy.ops.import_anim.bvh(filepath=path, axis_forward="-Z", axis_up="Y", rotate_mode="NATIVE",
-                                     update_scene_fps=True, update_scene_duration=True)
-    if "FINISHED" not in result:
-        print(json.dumps({"error": f"import_anim.bvh returned {result}"}))
-        return 1
-    arm = next(o for o in bpy.context.scene.objects if o.type == "ARMATURE")
     scene = bpy.context.scene
+    if ns.path.endswith(".glb"):
+        scene.render.fps = ns.fps
+        result = bpy.ops.import_scene.gltf(filepath=ns.path)
+    else:
+        result = bpy.ops.import_anim.bvh(filepath=ns.path, axis_forward="-Z", axis_up="Y", rotate_mode="NATIVE",
+                                         update_scene_fps=True, update_scene_duration=True)
+    if "FINISHED" not in result:
+        print(json.dumps({"error": f"import returned {result}"}))
+        return 1
+    arm = next(o for o in scene.objects if o.type == "ARMATURE")
+    if arm.animation_data and arm.animation_data.action:  # a .glb: exactly its keyframes
+        keys = sorted({round(k.co[0], 4) for fc in arm.animation_data.action.fcurves for k in fc.keyframe_points})
+    else:
+        keys = list(range(scene.frame_start, scene.frame_end + 1))
     frames = []
-    for f in range(scene.frame_start, scene.frame_end + 1):
-        scene.frame_set(f)
-        joints = {}
-        for pb in arm.pose.bones:
-            head = arm.matrix_world @ pb.head
-            tail = arm.matrix_world @ pb.tail
-            joints[pb.name] = [list(head), list(tail)]
-        frames.append(joints)
-    print(json.dumps({"fps": scene.render.fps, "frames": frames}))
+    for f in keys:
+        scene.frame_set(int(f), subframe=f - int(f))
+        frames.append({pb.name: [list(arm.matrix_world @ pb.head), list(arm.matrix_world @ pb.tail)]
+                       for pb in arm.pose.bones})
+    rest = {b.name: [list(arm.matrix_world @ b.head_local), list(arm.matrix_world @ b.tail_local)]
+            for b in arm.data.bones}  # the rest pose (the armature's own): how tall the skeleton is
+    meshes = [o for o in scene.objects if o.type == "MESH"]
+    print(json.dumps({"fps": scene.render.fps, "keys": keys, "frames": frames, "rest": rest,
+                      "meshes": [{"name": o.name, "vertices": len(o.data.vertices),
+                                  "groups": sorted(g.name for g in o.vertex_groups)} for o in meshes]}))
     return 0
 
 
 if __name__ == "__main__":
-    sys.exit(main(sys.argv[1]))
+    code = main(sys.argv[1:])
+    sys.stdout.flush()
+    os._exit(code)  # bpy 4.2 as a module can crash in its own teardown after a glTF import: the output is whole

@@ -8,18 +8,28 @@
       head:  {mesh: "builtin:gingy"}                             # the procedural gingerbread part
       shin_left: {mesh: cylinder}                                # the seed's white cylinder
 Members not listed wear a white oriented cylinder, as in the seed.
+
+The renderer draws a character as one skinned mesh (`skinned_character`): every
+member's mesh placed in the T-pose, each vertex tied to its member, and where two
+built-in Gingy limbs meet (elbows, knees) one tube runs on through a ball at the
+joint, its vertices blended between the two members, so the limb bends in one
+piece instead of two capsules parting at the joint.
 """
 
 from __future__ import annotations
 
+import math
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
-from body.model import BodyModel
+from body.gltf import SkinData
+from body.model import BodyModel, forward_kinematics
+from body.rig import Rig, t_pose
 from graph.yamlfile import find_builtin_or_file, load_model
-from nodes.render.meshes import Mesh, MeshError, capsule, cylinder, ellipsoid, load_obj, load_rtg
+from nodes.render.meshes import Mesh, MeshError, capsule, cylinder, ellipsoid, indexed, load_obj, load_rtg, tube
 
 CHARACTER_DIR = Path(__file__).resolve().parent / "characters"
 DOUGH = (0.76, 0.45, 0.16)
@@ -52,10 +62,15 @@ def load_character(name_or_path: str | Path) -> tuple[Character, Path]:
 
 
 DETAIL = {"rings": 4, "segments": 8}  # icing, eyes, buttons: a few pixels wide, 64 triangles do
+# arms in front of the torso, legs behind it (pixels towards the camera)
+DEPTH = {"upper_arm_left": 40.0, "upper_arm_right": 40.0, "forearm_left": 45.0, "forearm_right": 45.0,
+         "thigh_left": -8.0, "thigh_right": -8.0, "shin_left": -8.0, "shin_right": -8.0, "head": 5.0}
+BONES = 16  # skinning matrices the shader holds: one per member, the last one the ground's (never moves)
 
 
-def gingy_part(member: str, length: float, width: float) -> Mesh:
-    """A gingerbread member in pixels: rounded dough, icing zigzags, face and buttons."""
+def gingy_part(member: str, length: float, width: float, open_base: bool = False, open_end: bool = False) -> Mesh:
+    """A gingerbread member in pixels: rounded dough, icing zigzags, face and buttons. A limb joined in one
+    piece to its father (`open_base`) or its child (`open_end`) runs on as a tube to that joint."""
     r = width / 2
     z = r * 0.9  # icing sits on the front surface
     if member == "head":
@@ -82,7 +97,12 @@ def gingy_part(member: str, length: float, width: float) -> Mesh:
             y = length * (0.14 if k % 2 else 0.19)
             parts.append(ellipsoid((x, y, r * 0.52), (r * 0.12, r * 0.06, r * 0.06), ICING, **DETAIL))
         return Mesh.concat(parts)
-    parts = [capsule(r, length, DOUGH)]
+    if open_base or open_end:
+        parts = [tube(r, 0.0 if open_base else r, length if open_end else length - r, DOUGH)]
+        parts += [ellipsoid((0, y, 0), (r,) * 3, DOUGH, rings=8, segments=16)
+                  for y, is_open in ((r, open_base), (length - r, open_end)) if not is_open]
+    else:
+        parts = [capsule(r, length, DOUGH)]
     for k in range(5):  # icing squiggle near the free end (wrists, ankles)
         x = -r * 0.6 + k * r * 0.3
         y = length * (0.82 if k % 2 else 0.87)
@@ -90,7 +110,8 @@ def gingy_part(member: str, length: float, width: float) -> Mesh:
     return Mesh.concat(parts)
 
 
-def member_meshes(body: BodyModel, character: Character, base: Path) -> dict[str, Mesh]:
+def member_meshes(body: BodyModel, character: Character, base: Path, joined: dict[str, str] | None = None
+                  ) -> dict[str, Mesh]:
     """Each member's mesh in pixels, base at the joint, pointing up +Y.
 
     A mesh file is stretched along Y to its member's length; across (X, Z)
@@ -104,7 +125,8 @@ def member_meshes(body: BodyModel, character: Character, base: Path) -> dict[str
         look = character.members.get(name, MemberLook(mesh=character.default_mesh))
         try:
             if look.mesh == "builtin:gingy":
-                mesh = gingy_part(name, m.length, m.width)
+                joins = joined or {}
+                mesh = gingy_part(name, m.length, m.width, name in joins, name in joins.values())
             elif look.mesh == "cylinder":
                 mesh = cylinder(m.width / 2, m.length, (1.0, 1.0, 1.0))
             else:
@@ -123,3 +145,103 @@ def member_meshes(body: BodyModel, character: Character, base: Path) -> dict[str
         scale = look.scale if isinstance(look.scale, tuple) else (look.scale,) * 3
         out[name] = Mesh(mesh.positions * scale + look.offset, mesh.normals, mesh.colours)
     return out
+
+
+def joined_limbs(body: BodyModel, character: Character) -> dict[str, str]:
+    """member -> its father, where both wear the built-in Gingy limb and the member hangs off the father's
+    end: the joints (elbows, knees) the character bends in one piece."""
+    def limb(name: str) -> bool:
+        look = character.members.get(name, MemberLook(mesh=character.default_mesh))
+        return look.mesh == "builtin:gingy" and name not in ("torso", "head") and name != body.root
+
+    out = {}
+    for name, m in body.members.items():
+        if m.father and limb(name) and limb(m.father) and abs(m.offset) < 1e-9 \
+                and abs(m.fixation - body.members[m.father].length) < 1e-9:
+            out[name] = m.father
+    return out
+
+
+def placement(x: float, y: float, z: float, angle_deg: float) -> np.ndarray:
+    """A member's frame (base at the origin, pointing up +Y) turned by its abs angle about Z and moved to its
+    joint (X right, Y up): DESIGN.md's angle convention."""
+    c, s = math.cos(math.radians(angle_deg)), math.sin(math.radians(angle_deg))
+    return np.array([[c, -s, 0, x], [s, c, 0, y], [0, 0, 1, z], [0, 0, 0, 1]], np.float32)
+
+
+@dataclass
+class SkinnedMesh:
+    """A character as one mesh in its bind pose, the T-pose (model pixels, X right, Y up, Z towards the
+    camera, the hips at the origin). Each vertex row: position, normal, colour, four member indices, four
+    weights; the first index is the member the vertex belongs to (the renderer hides a member by it)."""
+
+    names: list[str]  # members, in the order of the indices
+    bind: np.ndarray  # (members, 4, 4): each member's T-pose placement
+    vertices: np.ndarray  # (v, 17) float32
+    indices: np.ndarray  # uint32, three per triangle
+
+    @property
+    def triangles(self) -> int:
+        return len(self.indices) // 3
+
+
+BLEND = 1.2  # a joined joint blends over this many limb radii on each side
+
+
+def _smooth(t: np.ndarray) -> np.ndarray:
+    t = np.clip(t, 0.0, 1.0)
+    return t * t * (3 - 2 * t)
+
+
+def skinned_character(body: BodyModel, character: Character, base: Path) -> SkinnedMesh:
+    """Every member's mesh in the T-pose, tied to its member; joined limbs blended near their joint, with a
+    ball there, the father's width, that fills the joint's outside at any bend."""
+    names = body.order
+    if len(names) >= BONES:
+        raise CharacterError(f"a character has at most {BONES - 1} members, body {body.name!r} has {len(names)}")
+    joined = joined_limbs(body, character)
+    meshes = member_meshes(body, character, base, joined)
+    fk = forward_kinematics(body, t_pose(body), root=(0.0, 0.0))
+    bind = np.stack([placement(fk[n].joint[0], -fk[n].joint[1], DEPTH.get(n, 0.0), fk[n].abs_deg) for n in names])
+    index = {n: i for i, n in enumerate(names)}
+    rows = []
+
+    def add(mesh: Mesh, member: str, ties: list[tuple[str, np.ndarray]]) -> None:
+        """`ties`: (other member, weight per vertex); the member itself keeps the rest."""
+        n = len(mesh.positions)
+        joints = np.zeros((n, 4), np.float32)
+        weights = np.zeros((n, 4), np.float32)
+        joints[:, 0] = index[member]
+        weights[:, 0] = 1.0
+        for k, (other, w) in enumerate(ties, start=1):
+            joints[:, k], weights[:, k] = index[other], w
+            weights[:, 0] -= w
+        m = bind[index[member]]
+        pos = mesh.positions @ m[:3, :3].T + m[:3, 3]
+        rows.append(np.hstack([pos, mesh.normals @ m[:3, :3].T, mesh.colours, joints, weights]))
+
+    for name in names:
+        mesh, y = meshes[name], meshes[name].positions[:, 1]
+        ties = []
+        if name in joined:
+            father = joined[name]
+            reach = BLEND * max(body.members[name].width, body.members[father].width) / 2
+            ties.append((father, 0.5 * (1 - _smooth(y / reach))))
+        for child in (c for c, f in joined.items() if f == name):
+            reach = BLEND * max(body.members[name].width, body.members[child].width) / 2
+            ties.append((child, 0.5 * (1 - _smooth((body.members[name].length - y) / reach))))
+        add(mesh, name, ties)
+        if name in joined:  # rigid: blended matrices would shrink it (by cos(bend / 2)), where it is needed most
+            add(ellipsoid((0, 0, 0), (body.members[joined[name]].width / 2,) * 3, DOUGH, rings=8, segments=16),
+                name, [])
+    vertices, indices = indexed(np.vstack(rows).astype(np.float32))
+    return SkinnedMesh(names, bind, vertices, indices)
+
+
+def skin_data(skinned: SkinnedMesh, rig: Rig) -> SkinData:
+    """The character bound to a rig (motion.glb): metres, and each vertex's members as the rig's joints."""
+    carrier = {j.member: i for i, j in enumerate(rig.joints) if j.member is not None}
+    v = skinned.vertices
+    members = v[:, 9:13].astype(int)
+    joints = np.array([carrier[n] for n in skinned.names])[members]
+    return SkinData(v[:, :3] * rig.metres_per_px, v[:, 3:6], v[:, 6:9], joints, v[:, 13:17], skinned.indices)

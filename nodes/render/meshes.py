@@ -43,12 +43,16 @@ class Mesh:
     def indexed(self) -> tuple[np.ndarray, np.ndarray]:
         """(unique interleaved vertices in order of first use, uint32 index per corner): triangles share
         corners five times over in the seed's meshes, and llvmpipe shades a shared vertex once."""
-        corners = self.interleaved()
-        unique, first, inverse = np.unique(corners, axis=0, return_index=True, return_inverse=True)
-        order = np.argsort(first)
-        rank = np.empty_like(order)
-        rank[order] = np.arange(len(order))
-        return unique[order], rank[inverse.ravel()].astype(np.uint32)
+        return indexed(self.interleaved())
+
+
+def indexed(corners: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Rows of `corners` (one per triangle corner) as unique rows in order of first use and an index per corner."""
+    unique, first, inverse = np.unique(corners, axis=0, return_index=True, return_inverse=True)
+    order = np.argsort(first)
+    rank = np.empty_like(order)
+    rank[order] = np.arange(len(order))
+    return unique[order], rank[inverse.ravel()].astype(np.uint32)
 
 
 def _fan(indices: list[int]) -> list[tuple[int, int, int]]:
@@ -195,7 +199,7 @@ def ellipsoid(centre: tuple[float, float, float], radii: tuple[float, float, flo
 
 
 def cylinder(radius: float = 0.5, length: float = 1.0, colour: tuple[float, float, float] = (1, 1, 1),
-             segments: int = 20) -> Mesh:
+             segments: int = 16) -> Mesh:
     """The seed's default member: an oriented cylinder from y=0 to y=length."""
     ang = np.linspace(0, 2 * math.pi, segments + 1)
     pos, nor = [], []
@@ -212,6 +216,21 @@ def cylinder(radius: float = 0.5, length: float = 1.0, colour: tuple[float, floa
                 nor.append((0.0, ny, 0.0))
     arr = np.array(pos, np.float32)
     return Mesh(arr, np.array(nor, np.float32), np.tile(np.array(colour, np.float32), (len(arr), 1)))
+
+
+def tube(radius: float, y0: float, y1: float, colour: tuple[float, float, float], step: float = 6.0,
+         segments: int = 16) -> Mesh:
+    """An open cylinder along Y from `y0` to `y1`, in rings `step` apart: a skinned limb bends between them."""
+    ys = np.linspace(y0, y1, max(2, math.ceil((y1 - y0) / step) + 1))
+    ang = np.linspace(0, 2 * math.pi, segments + 1)
+    ring = np.stack([np.cos(ang), np.zeros_like(ang), np.sin(ang)], axis=1)
+    quads = []
+    for ya, yb in itertools.pairwise(ys):
+        for a0, a1 in itertools.pairwise(range(segments + 1)):
+            quads += [(a0, ya), (a0, yb), (a1, yb), (a0, ya), (a1, yb), (a1, ya)]
+    nor = np.array([ring[k] for k, _ in quads], np.float32)
+    pos = nor * radius + np.array([[0.0, y, 0.0] for _, y in quads], np.float32)
+    return Mesh(pos.astype(np.float32), nor, np.tile(np.array(colour, np.float32), (len(pos), 1)))
 
 
 def capsule(radius: float, length: float, colour: tuple[float, float, float]) -> Mesh:

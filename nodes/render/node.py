@@ -3,19 +3,28 @@
     - node:
         name: render
         module: nodes.render
-        params: {out: runs/demo, character: gingy, preview: 8080, snapshot_every: 0}
+        params: {out: runs/demo, character: gingy, preview: 8080, snapshot_every: 0, actor_height: 1.75,
+                 skeleton: members}
+
+With `out`, motion.glb too: the character skinned to the motion's rig (body.rig: `actor_height` metres tall,
+`skeleton`'s joint names), keyed at each pose's source time, written at the end of the stream.
 """
 
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Literal
 
 import cv2
+import numpy as np
+from pydantic import Field
 
+from body.gltf import write_glb
 from body.model import BodyError, load_body
+from body.rig import Rig, RigError
 from graph import Node, NodeError, NodeParams, Port
 from messages import BodyPose, Image, MarkerSet, NodeStats
-from nodes.render.character import CharacterError
+from nodes.render.character import CharacterError, skin_data
 from nodes.render.renderer import CharacterRenderer, RenderError, draw_overlay
 from nodes.render.video import VideoFile
 
@@ -30,6 +39,8 @@ class RenderParams(NodeParams):
     height: int = 480
     preview: int | bool | str = False  # a port on 127.0.0.1, or off
     snapshot_every: int = 0  # write render_<seq>.png every N frames (0 = never)
+    actor_height: float = Field(1.75, gt=0)  # metres: motion.glb's scale
+    skeleton: Literal["members", "mixamo"] = "members"  # motion.glb's joint names
 
 
 class RenderNode(Node):
@@ -46,12 +57,14 @@ class RenderNode(Node):
         try:
             self.body = load_body(p.body)
             self.renderer = CharacterRenderer(self.body, p.character, p.width, p.height)
-        except (BodyError, CharacterError, RenderError) as exc:
+            self.rig = Rig.build(self.body, p.skeleton, p.actor_height)
+        except (BodyError, CharacterError, RenderError, RigError) as exc:
             raise NodeError(f"render: {exc}") from None
         self.images: dict[int, Image] = {}
         self.markers: dict[int, MarkerSet] = {}
         self.pending: list[BodyPose] = []
         self.videos: dict[str, VideoFile] = {}
+        self.motion: list[tuple[int, tuple[float, float], dict[str, float | None]]] = []  # for motion.glb
         self.out = Path(p.out) if p.out else None
         if self.out:
             self.out.mkdir(parents=True, exist_ok=True)
@@ -84,6 +97,7 @@ class RenderNode(Node):
 
     def on_pose(self, msg: BodyPose) -> None:
         self.pending.append(msg)
+        self.motion.append((msg.header.stamp_ns, msg.root, {m.name: m.rel_deg for m in msg.members}))
         self._flush_pending()
 
     def _trim(self, buf: dict) -> None:
@@ -131,6 +145,21 @@ class RenderNode(Node):
             v.close()
         if self.videos:
             self.log(", ".join(f"{v.path} ({v.frames} frames)" for v in self.videos.values()))
+        if self.out and self.motion:
+            self._write_glb()
         if self.preview is not None:
             self.preview.close()
         self.renderer.release()
+
+    def _write_glb(self) -> None:
+        start, origin = self.motion[0][0], self.motion[0][1]
+        times = np.array([(stamp - start) / 1e9 for stamp, _, _ in self.motion])
+        rotations = np.array([self.rig.rotations(rel) for _, _, rel in self.motion])
+        roots = np.array([self.rig.root_position(root, origin, self.rig.hip_height) for _, root, _ in self.motion])
+        path = self.out / "motion.glb"
+        try:
+            write_glb(path, self.rig, skin_data(self.renderer.skin, self.rig), times, rotations, roots,
+                      self.renderer.character.name)
+        except OSError as exc:
+            raise NodeError(f"render: cannot write {path}: {exc.strerror}") from None
+        self.log(f"{path} ({len(times)} keyframes)")

@@ -1,9 +1,10 @@
 """Offscreen OpenGL character (moderngl over EGL) and the OpenCV overlay.
 
 World coordinates are pixels with Y up (Y = height - image y), Z towards the
-camera: a member's mesh (base at the origin, pointing up +Y) is rotated by
-its absolute angle about Z and moved to its joint, exactly the angle
-convention of DESIGN.md.
+camera. The character is one skinned mesh in the T-pose (character.py), drawn
+in one call: each member's matrix takes its T-pose placement to the pose's (its
+absolute angle about Z, moved to its joint: DESIGN.md's angle convention), and
+the vertex shader blends up to four of them per vertex (linear blend skinning).
 """
 
 from __future__ import annotations
@@ -17,20 +18,27 @@ import numpy as np
 
 from body.model import BodyModel, forward_kinematics
 from messages import BodyPose, MarkerSet
-from nodes.render.character import load_character, member_meshes
+from nodes.render.character import BONES, DEPTH, load_character, placement, skinned_character
 
 VERTEX_SHADER = """
 #version 330
 uniform mat4 mvp;
-uniform mat4 model;
+uniform mat4 bones[16];
+uniform float shown[16];
 in vec3 in_pos;
 in vec3 in_norm;
 in vec3 in_col;
+in vec4 in_joints;
+in vec4 in_weights;
 out vec3 v_norm;
 out vec3 v_col;
 void main() {
-    gl_Position = mvp * model * vec4(in_pos, 1.0);
-    v_norm = mat3(model) * in_norm;
+    ivec4 j = ivec4(in_joints);
+    mat4 skin = in_weights.x * bones[j.x] + in_weights.y * bones[j.y] + in_weights.z * bones[j.z]
+              + in_weights.w * bones[j.w];
+    // a hidden member's triangles (all three corners its own) land outside the clip volume
+    gl_Position = shown[j.x] > 0.5 ? mvp * skin * vec4(in_pos, 1.0) : vec4(2.0, 2.0, 2.0, 1.0);
+    v_norm = mat3(skin) * in_norm;
     v_col = in_col;
 }
 """
@@ -48,9 +56,7 @@ void main() {
     f_colour = vec4(v_col * (0.38 + 0.62 * diffuse) + vec3(spec), 1.0);
 }
 """
-# arms in front of the torso, legs behind it (pixels towards the camera)
-DEPTH = {"upper_arm_left": 40.0, "upper_arm_right": 40.0, "forearm_left": 45.0, "forearm_right": 45.0,
-         "thigh_left": -8.0, "thigh_right": -8.0, "shin_left": -8.0, "shin_right": -8.0, "head": 5.0}
+LAYOUT = ("3f 3f 3f 4f 4f", "in_pos", "in_norm", "in_col", "in_joints", "in_weights")
 
 
 class RenderError(RuntimeError):
@@ -78,39 +84,34 @@ def _ortho(width: float, height: float) -> np.ndarray:
     return m
 
 
-def _model(x: float, y: float, z: float, angle_deg: float) -> np.ndarray:
-    c, s = math.cos(math.radians(angle_deg)), math.sin(math.radians(angle_deg))
-    return np.array([[c, -s, 0, x], [s, c, 0, y], [0, 0, 1, z], [0, 0, 0, 1]], np.float32)
-
-
 class CharacterRenderer:
     def __init__(self, body: BodyModel, character: str | Path = "gingy", width: int = 640, height: int = 480,
                  samples: int = 0) -> None:
         self.body = body
         self.width, self.height = width, height
         self.character, base = load_character(character)
-        meshes = member_meshes(body, self.character, base)
-        self.triangles = sum(m.triangles for m in meshes.values())
+        self.skin = skinned_character(body, self.character, base)
+        self.triangles = self.skin.triangles
         self.ctx = create_context()
         self.ctx.enable(self.ctx.DEPTH_TEST)
         self.prog = self.ctx.program(vertex_shader=VERTEX_SHADER, fragment_shader=FRAGMENT_SHADER)
         self.prog["light_dir"].value = tuple(np.array([0.35, 0.55, 0.76]) / np.linalg.norm([0.35, 0.55, 0.76]))
         self.prog["mvp"].write(_ortho(width, height).T.copy().tobytes())
-        self.vaos = {}
-        for name, mesh in meshes.items():
-            vertices, indices = mesh.indexed()
-            self.vaos[name] = self.ctx.vertex_array(
-                self.prog, [(self.ctx.buffer(vertices.tobytes()), "3f 3f 3f", "in_pos", "in_norm", "in_col")],
-                index_buffer=self.ctx.buffer(indices.tobytes()), index_element_size=4)
+        self.mesh = self.ctx.vertex_array(self.prog, [(self.ctx.buffer(self.skin.vertices.tobytes()), *LAYOUT)],
+                                          index_buffer=self.ctx.buffer(self.skin.indices.tobytes()),
+                                          index_element_size=4)
+        self.unbind = np.linalg.inv(self.skin.bind)
+        self.fathers = [self.skin.names.index(f) if (f := body.members[n].father) else -1 for n in self.skin.names]
+        self.bones = np.tile(np.eye(4, dtype=np.float32), (BONES, 1, 1))  # the last one: the ground's
+        self.shown = np.ones(BONES, np.float32)
         ground = np.array([[0, 0, -300], [width, 0, -300], [width, height * 0.07, -300],
                            [0, 0, -300], [width, height * 0.07, -300], [0, height * 0.07, -300]], np.float32)
         g = np.hstack([ground, np.tile([0, 0, 1], (6, 1)), np.tile(np.array(self.character.background) * 1.8 + 0.05,
-                                                                   (6, 1))]).astype(np.float32)
-        self.ground = self.ctx.vertex_array(self.prog, [(self.ctx.buffer(g.tobytes()), "3f 3f 3f", "in_pos",
-                                                         "in_norm", "in_col")])
+                                                                   (6, 1)), np.tile([BONES - 1, 0, 0, 0, 1, 0, 0, 0],
+                                                                                    (6, 1))]).astype(np.float32)
+        self.ground = self.ctx.vertex_array(self.prog, [(self.ctx.buffer(g.tobytes()), *LAYOUT)])
         self.fbo = self.ctx.simple_framebuffer((width, height), samples=samples)
         self.resolve = self.ctx.simple_framebuffer((width, height)) if samples else self.fbo
-        self.identity = np.eye(4, dtype=np.float32).tobytes()
         self._rgba = np.empty((height, width, 4), np.uint8)
 
     def segments_from_pose(self, pose: BodyPose, frame_size: tuple[int, int] | None = None
@@ -132,18 +133,21 @@ class CharacterRenderer:
         return length / self.body.members[self.body.root].length if length > 0 else 1.0
 
     def render(self, segments: dict[str, tuple[tuple[float, float], float]]) -> np.ndarray:
-        """BGR image of the character with each member at (joint, abs angle)."""
+        """BGR image of the character with each member at (joint, abs angle); members not given are hidden."""
         self.fbo.use()
         self.fbo.clear(*self.character.background, 1.0, depth=1.0)
+        for i, name in enumerate(self.skin.names):  # fathers first
+            if name in segments:
+                (x, y), angle = segments[name]
+                self.bones[i] = placement(x, self.height - y, DEPTH.get(name, 0.0), angle) @ self.unbind[i]
+            elif self.fathers[i] >= 0:  # hidden: what is blended with it moves with its father
+                self.bones[i] = self.bones[self.fathers[i]]
+            self.shown[i] = name in segments
+        self.prog["bones"].write(self.bones.transpose(0, 2, 1).tobytes())
+        self.prog["shown"].write(self.shown.tobytes())
         if self.character.ground:
-            self.prog["model"].write(self.identity)
             self.ground.render()
-        for name, vao in self.vaos.items():
-            if name not in segments:
-                continue
-            (x, y), angle = segments[name]
-            self.prog["model"].write(_model(x, self.height - y, DEPTH.get(name, 0.0), angle).T.copy().tobytes())
-            vao.render()
+        self.mesh.render()
         if self.resolve is not self.fbo:
             self.ctx.copy_framebuffer(self.resolve, self.fbo)
         # RGBA is the framebuffer's own layout: Mesa copies it out 4-5x quicker than it packs RGB

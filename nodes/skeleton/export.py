@@ -12,16 +12,19 @@ from pathlib import Path
 from body.bvh import BvhWriter
 from body.model import BodyModel
 from body.motion_csv import MotionCsvWriter
+from body.rig import Rig
 from nodes.skeleton.core import Solution
 
 
 class MotionFiles:
-    """Opened on the first pose (its frame rate and image height fix the BVH header); flushed once a second
-    of motion, so a killed run leaves whole rows behind."""
+    """Opened on the first pose (its frame rate fixes the BVH header, its hips the BVH's origin); flushed
+    once a second of motion, so a killed run leaves whole rows behind. The BVH is in metres for an actor
+    `height` m tall, with `skeleton`'s joint names (body.rig)."""
 
-    def __init__(self, out: Path, body: BodyModel) -> None:
+    def __init__(self, out: Path, body: BodyModel, height: float = 1.75, skeleton: str = "members") -> None:
         self.out = out
         self.body = body
+        self.rig = Rig.build(body, skeleton, height)
         self.csv: MotionCsvWriter | None = None
         self.bvh: BvhWriter | None = None
         self.first_stamp = 0
@@ -32,7 +35,7 @@ class MotionFiles:
         if self.csv is None or self.bvh is None:
             self.out.mkdir(parents=True, exist_ok=True)
             self.csv = MotionCsvWriter(self.out / "motion.csv", self.body, flush_every=max(1, int(fps)))
-            self.bvh = BvhWriter(self.out / "motion.bvh", self.body, 1.0 / fps, height)
+            self.bvh = BvhWriter(self.out / "motion.bvh", self.body, 1.0 / fps, height, self.rig)
             self.first_stamp = stamp_ns
         self.csv.write(seq, (stamp_ns - self.first_stamp) / 1e9, sol.root, sol.abs_deg, rel, sol.conf)
         self.bvh.write(sol.root, rel)

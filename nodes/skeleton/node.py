@@ -3,14 +3,18 @@
     - node:
         name: skeleton
         module: nodes.skeleton
-        params: {body: full_body, out: runs/demo, min_cutoff: 1.5, beta: 0.5, d_cutoff: 2.0}
+        params: {body: full_body, out: runs/demo, actor_height: 1.75, skeleton: members, min_cutoff: 1.5, beta: 0.5}
 """
 
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Literal
+
+from pydantic import Field
 
 from body.model import BodyError, load_body, relative_from_absolute
+from body.rig import RigError
 from graph import Node, NodeError, NodeParams, Port
 from messages import BodyPose, MarkerSet, MemberPose
 from nodes.skeleton.core import SkeletonSolver
@@ -20,6 +24,8 @@ from nodes.skeleton.export import MotionFiles
 class SkeletonParams(NodeParams):
     body: str = "full_body"
     out: str = ""  # folder for motion.csv and motion.bvh; empty = no files
+    actor_height: float = Field(1.75, gt=0)  # metres: motion.bvh's scale
+    skeleton: Literal["members", "mixamo"] = "members"  # motion.bvh's joint names (body.rig)
     min_cutoff: float = 1.5  # One Euro: Hz
     beta: float = 0.5  # One Euro: cutoff increase per deg/s
     d_cutoff: float = 2.0  # One Euro: derivative cutoff, Hz
@@ -35,10 +41,10 @@ class SkeletonNode(Node):
         p = self.params
         try:
             self.body = load_body(p.body)
-        except BodyError as exc:
+            self.files = MotionFiles(Path(p.out), self.body, p.actor_height, p.skeleton) if p.out else None
+        except (BodyError, RigError) as exc:
             raise NodeError(str(exc)) from None
         self.solver = SkeletonSolver(self.body, p.min_cutoff, p.beta, p.d_cutoff, p.smoothing)
-        self.files = MotionFiles(Path(p.out), self.body) if p.out else None
 
     def on_markers(self, msg: MarkerSet) -> None:
         sol = self.solver.solve(msg.boxes, msg.header.stamp_ns)
