@@ -397,8 +397,14 @@ def bench_accuracy_presets() -> None:
            ["member", "plain mean", "plain p95", "missing", "studio mean", "studio p95", "missing"], mrows)
 
 
+def bench_cameras() -> None:
+    from bench import cameras
+
+    cameras.main()
+
+
 SECTIONS = {"transport": bench_transport, "vision": bench_vision, "render": bench_render,
-            "pipeline": bench_pipeline, "accuracy": bench_accuracy}
+            "pipeline": bench_pipeline, "accuracy": bench_accuracy, "cameras": bench_cameras}
 
 
 def main(argv: list[str]) -> int:
