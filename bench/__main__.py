@@ -231,13 +231,13 @@ def _single_process(frames: int, width: int = 640, height: int = 480, body_name:
     from nodes.capture.sources import SyntheticSource
     from nodes.capture.synthetic import PRESETS
     from nodes.components.node import make_finder
-    from nodes.segment.core import LabelLut, load_table
+    from nodes.segment.core import LabelLut, RoomModel, load_table
     from nodes.skeleton.core import SkeletonSolver
     from nodes.skeleton.export import MotionFiles
 
     cv2.setNumThreads(1)
     body, table = load_body(body_name), load_table("seed")
-    lut, solver = LabelLut(table), SkeletonSolver(body)
+    lut, room, solver = LabelLut(table), RoomModel(), SkeletonSolver(body)
     find = make_finder(body, table.colours)  # the components node's own: both sides do the same work
     realism = PRESETS["plain"].model_copy(update={"spurious": spurious})
     src = SyntheticSource(body, "wave", 30, width, height, realism, 0)
@@ -251,7 +251,7 @@ def _single_process(frames: int, width: int = 640, height: int = 480, body_name:
         t = time.perf_counter()
         f = src.read()
         t1 = time.perf_counter()
-        boxes = find(lut(f.image))
+        boxes = find(lut(f.image), room.update(f.image))
         t2 = time.perf_counter()
         sol = solver.solve(boxes, int(i * 1e9 / 30))
         t3 = time.perf_counter()  # where the skeleton node publishes the pose: its latency ends here

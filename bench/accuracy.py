@@ -24,7 +24,7 @@ from messages import MarkerBox
 from nodes.capture.sources import VideoSource
 from nodes.components.core import extract_markers
 from nodes.components.node import make_finder
-from nodes.segment.core import LabelLut, TableError, load_table
+from nodes.segment.core import LabelLut, RoomModel, TableError, load_table
 from nodes.skeleton.accuracy import AccuracyTracker
 from nodes.skeleton.core import SkeletonSolver
 
@@ -50,30 +50,33 @@ def _baseline_solver_class() -> type | str:
     return module.SkeletonSolver
 
 
+Run = Callable[[np.ndarray, np.ndarray, int], tuple[dict, dict]]  # (labels, the room's still mask, stamp)
+
+
 @dataclass
 class Pipeline:
     """components -> skeleton, fresh for each clip."""
 
     name: str
-    make: Callable[[BodyModel, list[str]], Callable[[np.ndarray, int], tuple[dict, dict]]]
+    make: Callable[[BodyModel, list[str]], Run]
 
 
-def current(body: BodyModel, colours: list[str]) -> Callable[[np.ndarray, int], tuple[dict, dict]]:
+def current(body: BodyModel, colours: list[str]) -> Run:
     find = make_finder(body, colours)  # the components node's own
     solver = SkeletonSolver(body)
 
-    def run(labels: np.ndarray, stamp: int) -> tuple[dict, dict]:
-        sol = solver.solve(find(labels), stamp)
+    def run(labels: np.ndarray, still: np.ndarray, stamp: int) -> tuple[dict, dict]:
+        sol = solver.solve(find(labels, still), stamp)
         return sol.abs_deg, sol.conf
     return run
 
 
-def baseline(solver_class: type) -> Callable[[BodyModel, list[str]], Callable[[np.ndarray, int], tuple[dict, dict]]]:
-    def make(body: BodyModel, colours: list[str]) -> Callable[[np.ndarray, int], tuple[dict, dict]]:
+def baseline(solver_class: type) -> Callable[[BodyModel, list[str]], Run]:
+    def make(body: BodyModel, colours: list[str]) -> Run:
         keep = {c: n + 1 for c, n in body.marker_counts().items()}
         solver = solver_class(body)
 
-        def run(labels: np.ndarray, stamp: int) -> tuple[dict, dict]:
+        def run(labels: np.ndarray, _still: np.ndarray, stamp: int) -> tuple[dict, dict]:
             sol = solver.solve(extract_markers(labels, colours, keep, 40), stamp)
             return sol.abs_deg, sol.conf
         return run
@@ -106,6 +109,8 @@ def evaluate(spec: ClipSpec, folder: Path, pipelines: list[Pipeline], body: Body
     uncovered."""
     frames = decode(clip_path(folder, spec))
     truth = read_truth(folder / spec.name / "truth.csv")[: len(frames)]
+    room = RoomModel()  # the segment node's: what it learns does not depend on the filters
+    stills = [room.update(f) for f in frames]
     cal, why = calibrate(folder / spec.name)
     tables = {"builtin": load_table("seed")}
     if cal is not None:
@@ -126,8 +131,8 @@ def evaluate(spec: ClipSpec, folder: Path, pipelines: list[Pipeline], body: Body
                 out[f"{fname}/{p.name}"] = (acc, why)
                 continue
             run = p.make(body, table.colours)
-            for i, (lab, (absd, vis)) in enumerate(zip(labels, truth, strict=True)):
-                solved, conf = run(lab, int(i * 1e9 / 30))
+            for i, (lab, still, (absd, vis)) in enumerate(zip(labels, stills, truth, strict=True)):
+                solved, conf = run(lab, still, int(i * 1e9 / 30))
                 acc.update(absd, solved, None, conf, vis)
             out[f"{fname}/{p.name}"] = (acc, "")
     return out

@@ -102,6 +102,9 @@ class LabelImage(Message):
     colours: list[str]
     fps: float = Field(gt=0, default=30.0, description="source frame rate")
     data: array("uint8", 2)
+    still: array("uint8", 2) = Field(default_factory=lambda: np.zeros((0, 0), np.uint8), description=(
+        "half resolution, 255 where the room's own colour shows, unchanged for seconds (a sofa, a mug: not "
+        "a fabric); empty when not learned"))
 
 
 class MarkerBox(BaseModel):

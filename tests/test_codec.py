@@ -83,7 +83,7 @@ def test_type_mismatch_and_wrong_dtype_rejected():
                                                   data=np.zeros((4, 4), np.uint8)))
     with pytest.raises(CodecError, match="expected Image"):
         decode(frames, Image)
-    bad = [frames[0], frames[1].replace(b'"|u1"', b'"<f4"'), bytes(16 * 4)]
+    bad = [frames[0], frames[1].replace(b'"|u1"', b'"<f4"', 1), bytes(16 * 4), *frames[3:]]
     with pytest.raises(CodecError, match="LabelImage"):
         decode(bad, LabelImage)
 

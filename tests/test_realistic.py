@@ -8,9 +8,9 @@ from bench.corpus import frames_of, load_corpus
 from body.model import load_body, wrap
 from nodes.capture.sources import SyntheticSource
 from nodes.capture.synthetic import PRESETS
-from nodes.components.core import StaticLabels, open_labels
+from nodes.components.core import open_labels
 from nodes.components.node import make_finder
-from nodes.segment.core import LabelLut, load_table
+from nodes.segment.core import LabelLut, RoomModel, load_table
 from nodes.skeleton.accuracy import AccuracyTracker
 from nodes.skeleton.core import SkeletonSolver
 
@@ -23,16 +23,20 @@ def _near(box, point, radius):
     return np.hypot(box.centroid[0] - point[0], box.centroid[1] - point[1]) < radius
 
 
-def test_static_labels_learn_still_things_and_not_moving_ones():
-    labels = np.zeros((48, 64), np.uint8)
-    labels[5:15, 5:15] = 2  # a still poster
-    static = StaticLabels(settle=10)
+def test_the_room_model_learns_still_things_and_not_a_fabric_passing_over_one_of_its_colour():
+    room_bgr = np.full((48, 64, 3), 120, np.uint8)
+    room_bgr[4:20, 4:60] = (40, 110, 230)  # a still orange cushion, which the red filter may take too
+    room = RoomModel(settle=10)
     for i in range(30):
-        moving = labels.copy()
-        moving[30:38, i:i + 8] = 1  # a fabric sliding across
-        still = static.update(moving)
-    assert still[5:15, 5:15].all() and not still[30:38].any()
-    assert not static.update(np.zeros_like(labels))[5:15, 5:15].any()  # gone: no longer static
+        frame = room_bgr.copy()
+        frame[8:14, 20 + i:28 + i] = (50, 30, 200)  # a red fabric sliding over it
+        still = room.update(frame)
+    assert still.shape == (24, 32)  # half resolution
+    assert still[8:10, 2:30].all() and still[14:, :].all()  # the cushion beside the fabric, the floor
+    assert not still[4:7, 25:28].any()  # where the fabric is now: its colour is not the cushion's
+    moved = room_bgr.copy()
+    moved[4:20, 4:60] = 120  # the cushion taken away: no longer still
+    assert not room.update(moved)[2:10, 2:30].any()
 
 
 def test_opening_removes_specks_but_keeps_a_fabric():
@@ -46,22 +50,22 @@ def test_opening_removes_specks_but_keeps_a_fabric():
 
 def test_a_green_sofa_bigger_than_the_torso_does_not_take_its_place():
     src = SyntheticSource(BODY, "wave", 30, 640, 480, PRESETS["plain"], 0)
-    find, solver = make_finder(BODY, TABLE.colours), SkeletonSolver(BODY)
+    find, room, solver = make_finder(BODY, TABLE.colours), RoomModel(), SkeletonSolver(BODY)
     for i in range(40):
         f = src.read()
         img = f.image.copy()
         cv2.rectangle(img, (470, 300), (630, 420), (39, 180, 62), -1)  # the fabric's own green, 2.5x its area
-        sol = solver.solve(find(LUT(img)), int(i * 1e9 / 30))
+        sol = solver.solve(find(LUT(img), room.update(img)), int(i * 1e9 / 30))
         assert sol.abs_deg["torso"] is not None and abs(wrap(sol.abs_deg["torso"] - f.truth.abs_deg["torso"])) < 5
         assert abs(sol.root[0] - f.truth.root[0]) < 15 and abs(sol.root[1] - f.truth.root[1]) < 15
 
 
 def test_still_marker_coloured_things_are_learned_and_moving_fabric_is_not():
     src = SyntheticSource(BODY, "wave", 30, 640, 480, PRESETS["hard"].model_copy(update={"moving": 0, "fabrics": "seed"}), 3)
-    find = make_finder(BODY, TABLE.colours)
+    find, room = make_finder(BODY, TABLE.colours), RoomModel()
     for _ in range(75):
         f = src.read()
-        boxes = find(LUT(f.image))
+        boxes = find(LUT(f.image), room.update(f.image))
     joint, end = f.truth.joints["forearm_left"]  # the waving forearm
     mid = ((joint[0] + end[0]) / 2, (joint[1] + end[1]) / 2)
     fabric = [b for b in boxes if b.colour == "blue" and _near(b, mid, 25)]
@@ -79,10 +83,10 @@ def test_corpus_clips_through_webcam_compression(clip):
     """Two short corpus clips (real motion capture, real photos, JPEG like an MJPG webcam): regression guards
     at the accuracy measured when they were added (see the README's corpus table), not the issue's targets."""
     spec = next(s for s in load_corpus() if s.name == clip)
-    find, solver, acc = make_finder(BODY, TABLE.colours), SkeletonSolver(BODY), AccuracyTracker(BODY)
+    find, room, solver, acc = make_finder(BODY, TABLE.colours), RoomModel(), SkeletonSolver(BODY), AccuracyTracker(BODY)
     for i, (image, truth) in enumerate(frames_of(spec, BODY)):
         jpeg = cv2.imdecode(cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, spec.quality])[1], cv2.IMREAD_COLOR)
-        sol = solver.solve(find(LUT(jpeg)), int(i * 1e9 / 30))
+        sol = solver.solve(find(LUT(jpeg), room.update(jpeg)), int(i * 1e9 / 30))
         acc.update(truth.abs_deg, sol.abs_deg, None, sol.conf, truth.visible)
     r = acc.report()
     assert r["frames"] >= 39 and r["coverage"] >= GUARDS[clip][0], r

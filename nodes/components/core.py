@@ -83,7 +83,7 @@ class Component:
     x: int
     y: int
     mask: np.ndarray  # uint8, nonzero inside, over the bounding box
-    static: float = 0.0  # share of its pixels the room has shown in this colour for seconds (MarkerFinder)
+    static: float = 0.0  # share of its pixels showing the room's own colour, unchanged for seconds (MarkerFinder)
 
 
 def _label_image(labels: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -225,33 +225,6 @@ def extract_markers(labels: np.ndarray, colours: list[str], keep: dict[str, int]
 
 
 # -- markers in a real room --------------------------------------------------------
-class StaticLabels:
-    """Which labelled pixels have shown the same colour for `settle` frames: a mug, a sofa, a poster.
-
-    Per pixel, a count of frames with the same label as its background estimate: up by one when the label
-    agrees, down by two when it does not (a fabric that passes over a pixel clears it within a few frames),
-    and the estimate taken from the current label once the count is back at zero. All saturating uint8
-    operations, so a VGA frame costs well under a millisecond.
-    """
-
-    def __init__(self, settle: int = 60) -> None:
-        self.settle = min(settle, 255)
-        self.label: np.ndarray | None = None
-        self.count: np.ndarray | None = None
-
-    def update(self, labels: np.ndarray) -> np.ndarray:
-        """This frame's static pixels (uint8 0/255)."""
-        if self.label is None or self.label.shape != labels.shape:
-            self.label = labels.copy()
-            self.count = np.zeros(labels.shape, np.uint8)
-        same = cv2.compare(labels, self.label, cv2.CMP_EQ)
-        cv2.add(self.count, 1, dst=self.count, mask=same)
-        cv2.subtract(self.count, 2, dst=self.count, mask=cv2.bitwise_not(same))
-        cv2.copyTo(labels, cv2.compare(self.count, 0, cv2.CMP_EQ), self.label)
-        settled = cv2.compare(self.count, self.settle, cv2.CMP_GE)
-        return cv2.bitwise_and(cv2.bitwise_and(same, settled), cv2.compare(labels, 0, cv2.CMP_GT))
-
-
 def open_labels(labels: np.ndarray, size: int) -> np.ndarray:
     """Labels less the specks and threads thinner than `size` pixels: a textured background (fur, wood, a
     print) speckles in marker colours, and its specks would merge with a fabric that touches them."""
@@ -269,25 +242,24 @@ _CORE_KERNEL = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (9, 9))
 _SLIVER_KERNEL = cv2.getStructuringElement(cv2.MORPH_RECT, (3, 3))
 
 
-STATIC_STEP = 2  # the room is learned on every 2nd pixel of every 2nd row: a quarter of the work, same verdicts
+STATIC_STEP = 2  # the room's still mask comes at half resolution (nodes/segment/core.py: RoomModel)
 
 
 class MarkerFinder:
     """Label images -> candidate marker boxes in a real room, several per colour, for the body to choose.
 
-    Each component is reported with the share of its pixels the room has shown in that colour for seconds
-    (`static`); where a blob is partly static (a fabric touching a cushion of its colour) its moving part
+    Each component is reported with the share of its pixels that show the room's own colour, unchanged for
+    seconds (`static`, from the segment's RoomModel); where a blob is partly static (a fabric touching a
+    cushion of its colour) its moving part
     is a candidate of its own. The `keep` per colour are chosen by `biggest` (by moving area); the skeleton
     decides between them.
     """
 
-    def __init__(self, colours: list[str], keep: dict[str, int], min_area: int, open_px: int = 3,
-                 settle: int = 60) -> None:
+    def __init__(self, colours: list[str], keep: dict[str, int], min_area: int, open_px: int = 3) -> None:
         self.colours = colours
         self.keep = {i: keep.get(c, 0) for i, c in enumerate(colours, start=1)}
         self.min_area = min_area
         self.open_px = open_px
-        self.static = StaticLabels(settle) if settle > 0 else None
 
     def _still(self, static: np.ndarray, part: Component) -> np.ndarray:
         """The part's pixels whose sample of the room is static (uint8 0/255 over its bounding box)."""
@@ -297,11 +269,14 @@ class MarkerFinder:
         cells = static[y0:(part.y + h + s - 1) // s, x0:(part.x + w + s - 1) // s]
         full = cv2.resize(cells, (cells.shape[1] * s, cells.shape[0] * s), interpolation=cv2.INTER_NEAREST)
         dy, dx = part.y - y0 * s, part.x - x0 * s
+        short_y, short_x = dy + h - full.shape[0], dx + w - full.shape[1]
+        if short_y > 0 or short_x > 0:  # an odd frame size: its last row or column has no cell
+            full = cv2.copyMakeBorder(full, 0, max(0, short_y), 0, max(0, short_x), cv2.BORDER_CONSTANT, value=0)
         return cv2.bitwise_and(full[dy:dy + h, dx:dx + w], part.mask)
 
-    def __call__(self, labels: np.ndarray) -> list[MarkerBox]:
-        s = STATIC_STEP
-        static = self.static.update(np.ascontiguousarray(labels[::s, ::s])) if self.static is not None else None
+    def __call__(self, labels: np.ndarray, still: np.ndarray | None = None) -> list[MarkerBox]:
+        """`still`: the segment's RoomModel mask (half resolution, 255 = the room's colour, unchanged)."""
+        static = still if still is not None and still.any() else None
         scored: list[Component] = []
         for comp in find_components(labels, self.min_area, self.open_px):
             parts = [comp]
@@ -313,13 +288,13 @@ class MarkerFinder:
                           for x, y, a, m in _components_of(*_label_image(solid), self.min_area)]
             for part in parts:
                 if static is not None:
-                    still = self._still(static, part)
-                    still_px = cv2.countNonZero(still)
+                    room = self._still(static, part)
+                    still_px = cv2.countNonZero(room)
                     part.static = still_px / part.area
                     # a fabric against a still thing of its colour: its moving part too (none on a still actor)
                     if part.static > 0.1 and part.area - still_px >= self.min_area:
                         # opened: the room's coarser grid leaves slivers of "moving" pixels along still edges
-                        moving = cv2.morphologyEx(cv2.bitwise_and(part.mask, cv2.bitwise_not(still)),
+                        moving = cv2.morphologyEx(cv2.bitwise_and(part.mask, cv2.bitwise_not(room)),
                                                   cv2.MORPH_OPEN, _SLIVER_KERNEL)
                         scored.extend(Component(part.label, a, part.x + x, part.y + y, m)
                                       for x, y, a, m in _components_of(*_label_image(moving), self.min_area))

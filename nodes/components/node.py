@@ -3,14 +3,14 @@
     - node:
         name: components
         module: nodes.components
-        params: {body: full_body, min_area: 40, spare: 6, open_px: 3, settle: 60}
+        params: {body: full_body, min_area: 40, spare: 6, open_px: 3}
 
 Keeps, per colour, as many components as the body model has markers of that
 colour plus `spare` extra candidates, so that the skeleton chooses by the body
 (a mug or a poster of a marker colour is not where a member can be). Specks
 thinner than `open_px` are removed first (fur, wood grain); a blob's pixels
-that have shown its colour for `settle` frames are the room's, not a fabric's
-(`MarkerBox.static`; 0 turns this off).
+that the segment node's room model marks still are the room's, not a
+fabric's (`MarkerBox.static`).
 """
 
 from __future__ import annotations
@@ -28,14 +28,13 @@ class ComponentsParams(NodeParams):
     min_area: int = 40
     spare: int = Field(6, ge=0, description="candidates kept per colour beyond the body's marker count")
     open_px: int = Field(3, ge=0, description="specks and threads thinner than this are not fabric")
-    settle: int = Field(60, ge=0, description="frames after which a still blob is the room's (0 = never)")
 
 
 def make_finder(body: BodyModel, colours: list[str], p: ComponentsParams | None = None) -> MarkerFinder:
     """The components node's finder for `body` (also what the benchmarks and tests run, so all do the same)."""
     p = p or ComponentsParams()
     return MarkerFinder(colours, {c: n + p.spare for c, n in body.marker_counts().items()}, p.min_area,
-                        p.open_px, p.settle)
+                        p.open_px)
 
 
 class ComponentsNode(Node):
@@ -53,6 +52,6 @@ class ComponentsNode(Node):
     def on_labels(self, msg: LabelImage) -> None:
         if self.find is None or self.find.colours != msg.colours:  # what it learned of the room is per colour table
             self.find = make_finder(self.body, msg.colours, self.params)
-        boxes = self.find(msg.data)
+        boxes = self.find(msg.data, msg.still)
         h, w = msg.data.shape
         self.publish("markers", MarkerSet(header=msg.header, width=w, height=h, fps=msg.fps, boxes=boxes))

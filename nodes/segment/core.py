@@ -242,3 +242,43 @@ class LabelLut:
 def label_counts(labels: np.ndarray, table: ColourTable) -> dict[str, int]:
     counts = np.bincount(labels.ravel(), minlength=len(table.filters) + 1)
     return {f.colour: int(counts[i]) for i, f in enumerate(table.filters, start=1)}
+
+
+# -- the room, learned ------------------------------------------------------------------
+STILL_STEP = 2  # the room is learned at half resolution: a quarter of the work, and 2x2 averaging calms noise
+
+
+class RoomModel:
+    """Which pixels show the room's own colour, unchanged for `settle` frames: a mug, a sofa, a poster.
+
+    Learned on the colour image, not the labels: a red fabric passing over an orange cushion that the red
+    filter also takes keeps its label, but not its colour, so the fabric is told from the cushion. Per pixel
+    (at half resolution, 2x2 averaged) a background colour and a count: up by one while every channel stays
+    within `tolerance` of it, down by two when not (a fabric passing clears it within frames); at zero the
+    background is taken anew from the frame, so a changed light is learned again within `settle` frames.
+    """
+
+    def __init__(self, settle: int = 60, tolerance: int = 28) -> None:
+        self.settle = min(settle, 255)
+        self.tolerance = (tolerance, tolerance, tolerance)
+        self.background: np.ndarray | None = None
+        self.count: np.ndarray | None = None
+
+    def update(self, bgr: np.ndarray) -> np.ndarray:
+        """This frame's still pixels, uint8 0/255 at half resolution (H // 2, W // 2); empty while learning
+        is off (`settle` 0)."""
+        if self.settle <= 0:
+            return np.zeros((0, 0), np.uint8)
+        h, w = bgr.shape[0] // STILL_STEP, bgr.shape[1] // STILL_STEP
+        small = cv2.resize(bgr, (w, h), interpolation=cv2.INTER_AREA)
+        if self.background is None or self.background.shape[:2] != (h, w):
+            self.background = small
+            self.count = np.zeros((h, w), np.uint8)
+        # a channel off by more than the tolerance: grey of the 3-channel verdict is nonzero
+        off = cv2.cvtColor(cv2.compare(cv2.absdiff(small, self.background), self.tolerance, cv2.CMP_GT),
+                           cv2.COLOR_BGR2GRAY)
+        same = cv2.compare(off, 0, cv2.CMP_EQ)
+        cv2.add(self.count, 1, dst=self.count, mask=same)
+        cv2.subtract(self.count, 2, dst=self.count, mask=off)
+        cv2.copyTo(small, cv2.compare(self.count, 0, cv2.CMP_EQ), self.background)
+        return cv2.bitwise_and(same, cv2.compare(self.count, self.settle, cv2.CMP_GE))
