@@ -12,7 +12,7 @@ import yaml
 from body.model import load_body
 from nodes.capture.sources import SyntheticSource
 from nodes.capture.synthetic import FABRIC_BGR, PRESETS, Realism
-from nodes.segment.calibrate import Blob, Frame, calibrate, fit_table, main
+from nodes.segment.calibrate import Blob, Frame, calibrate, find_fabrics, fit_table, main
 from nodes.segment.core import ColourTable, load_table, method2, seed_hsv
 
 BODY = load_body("full_body")
@@ -23,10 +23,11 @@ ROOMS = [("astronaut", 1), ("astronaut", 2), ("astronaut", 6), ("chelsea", 1), (
 
 
 def room(background: str, seed: int, motion: str = "wave", frames: int = 1, body=BODY,
-         truth_at: tuple[int, ...] = (0,)) -> list[tuple[np.ndarray, dict[str, np.ndarray]]]:
+         truth_at: tuple[int, ...] = (0,), jpeg: int = PRESETS["hard"].jpeg
+         ) -> list[tuple[np.ndarray, dict[str, np.ndarray]]]:
     """Frames of the room, those in `truth_at` with their truth: per colour, the fabric pixels (the same pose
     drawn plain, with the seed's flat fabric colours and nothing else, so each colour is found by its value)."""
-    realism = PRESETS["hard"].model_copy(update={"background": f"photo:{background}"})
+    realism = PRESETS["hard"].model_copy(update={"background": f"photo:{background}", "jpeg": jpeg})
     cam = SyntheticSource(body, motion, 30, 640, 480, realism, seed)
     plain = SyntheticSource(body, motion, 30, 640, 480, Realism(foreshorten=realism.foreshorten,
                                                                  occlusion=realism.occlusion), seed)
@@ -90,6 +91,28 @@ def test_one_frame_of_the_actor_in_a_room_gives_exactly_the_five_colours(backgro
     table = calibrate(shot[0][0])
     assert sorted(table.colours) == COLOURS  # all five, named as the body model names them, nothing else
     check_filters(shot, table)
+
+
+def test_a_fabric_merged_with_a_thing_of_its_colour_is_left_out_and_its_twin_gives_the_colour(tmp_path, capsys):
+    """The corpus's walk_coffee_shop calibration frame (no JPEG: the corpus's video codec compresses the clip, not
+    this frame): the left shin's pink fabric stands in front of a pink sofa and is one blob with it, the right
+    thigh's is clean. Pink comes from the thigh, the sofa is no fabric, and the filter still takes the shin."""
+    [shot] = room("coffee", 36, "still", jpeg=0)
+    img, truth = shot
+    analysed, colours = find_fabrics(img)
+    assert analysed[0].hidden == ["shin_left"]
+    assert len(analysed[0].found["pink"]) == 1 and all(len(analysed[0].found[c]) == 2 for c in ("red", "blue",
+                                                                                                 "yellow"))
+    table = fit_table(analysed, colours)
+    assert sorted(table.colours) == COLOURS
+    check_filters([shot], table)
+    pink = measure(img, truth, table)["pink"]
+    assert pink["recall"] >= 0.95 and pink["off"] < 300, pink  # both legs' pink, not the sofa's (~50000 px)
+    frame = tmp_path / "frame.png"
+    cv2.imwrite(str(frame), img)
+    assert main([str(frame)]) == 0
+    assert "the shin left fabric is merged with a pink thing of the room: pink learnt from the thigh right alone" \
+        in capsys.readouterr().out
 
 
 def test_a_clip_of_the_actor_walking_through_the_command_line(tmp_path, capsys):

@@ -24,7 +24,11 @@ the torso's, where each limb joins the torso and which fabric hangs from which
    Names go by hue order (green, blue, pink, red, yellow around the circle),
    so a crimson red and a cerise pink are told apart by which is nearer the
    yellow, whatever the shop shades. A colour nothing fits better than MISSING
-   is not found.
+   is not found. A fabric may be left out (still MISSING) where a bigger blob
+   of its colour reaches where it would be: a pink shin in front of a pink
+   sofa is one blob with it, so pink is learnt from the thigh alone (the merged
+   blob is no sample, and the sofa stays room for the fit), and the command
+   line says so.
 3. Several frames must agree on each colour's hue; the fabrics' pixels of the
    frames that found all of them then give each colour the H, S and V box
    that best separates it (F1) from everything else in those frames, the
@@ -67,6 +71,8 @@ IMAGE_EXTENSIONS = {".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".webp", "
 ANALYSE_SIDE = 400  # blobs are found on the frame shrunk to this (longest side): 4x quicker at VGA; the filters
 # are fitted on the full frame
 PART = 1.0  # penalty for taking a part of a blob rather than the whole: only where the whole does not fit
+HIDDEN = -1  # in a group: this member's fabric is merged with a thing of its colour, left out
+HIDE_HUE = 20.0  # how far from a fabric's hue the blob that hides its twin may be
 MISSING = 2.5  # penalty per fabric not found: a candidate must fit the body better than this to be taken
 LOOSE = 1.8  # a colour's fabrics cost more than this (the right ones rarely do): the command line warns
 
@@ -212,6 +218,7 @@ class Frame:
     score: float = math.inf
     small: tuple[int, int] | None = None  # the size the blobs were found at, when smaller than the frame
     pens: dict[str, float] = field(default_factory=dict)  # colour -> what its find cost (0: a perfect fit)
+    hidden: list[str] = field(default_factory=list)  # members left out: merged with a thing of their colour
 
     def pixels(self, i: int) -> np.ndarray:
         """Blob i's flat pixel indices in the full frame."""
@@ -570,6 +577,40 @@ def _place_pen(blob: Blob, piece: Piece, frame: TorsoFrame) -> float:
     return p
 
 
+Hider = tuple[int, float, np.ndarray]  # a blob that may hide a fabric: its number, its hue, points of it (x, y)
+
+
+def _hiders(blobs: list[Blob], layout: Layout, frame: TorsoFrame, width: int) -> dict[str, list[Hider]]:
+    """Per member, the blobs that may hide its fabric: whole blobs of its colour, too big to be it (a fabric in
+    front of a sofa of its colour is one blob with it), that reach where its fabric begins (a thigh's, at the
+    hip) or, for a limb's further fabric, where its limb reaches."""
+    out: dict[str, list[Hider]] = {}
+    scale = frame.scale
+    for c, pieces in layout.pieces.items():
+        big = [i for i, b in enumerate(blobs) if b.split == 0 and _hue_prior(c, b.hue) < 4]
+        for p in pieces:
+            joint = np.array(frame.joint(p))
+            reach = scale * (p.start if p.on_root else p.radius) + frame.slack
+            out[p.member] = []
+            for i in big:
+                b = blobs[i]
+                x0, y0, x1, y1 = b.box
+                if b.area < 2 * p.area * scale * scale or math.hypot(max(x0 - joint[0], 0, joint[0] - x1),
+                                                                     max(y0 - joint[1], 0, joint[1] - y1)) > reach:
+                    continue
+                ys, xs = np.divmod(b.index[::4], width)
+                pts = np.stack([xs, ys], 1).astype(np.float64)
+                if np.hypot(*(pts - joint).T).min() <= reach:
+                    out[p.member].append((i, b.hue, pts))
+    return out
+
+
+def _hiding(hiders: list[Hider], group: Sequence[int], hue: float) -> list[np.ndarray]:
+    """The points of those of `hiders` that may hide a left-out fabric of a group of this hue: not one of the
+    group, of about its hue (the merged blob's hue lies between the fabric's and the thing's)."""
+    return [pts for i, h, pts in hiders if i not in group and abs(wrap(h - hue)) <= HIDE_HUE]
+
+
 def _gap_pen(gap: float, piece: Piece, scale: float) -> float:
     allow = 1.5 * piece.gap * scale + 6
     return 3 * max(0.0, (gap - allow) / (20 * scale + 4)) ** 2
@@ -585,8 +626,9 @@ def _root_pen(blob: Blob, root: Piece) -> float:
 class Found:
     score: float
     root: int
-    groups: dict[str, tuple[int, ...]]  # colour -> blobs, in the order of layout.pieces[colour]
+    groups: dict[str, tuple[int, ...]]  # colour -> blobs, in the order of layout.pieces[colour] (HIDDEN: none)
     pens: dict[str, float] = field(default_factory=dict)  # colour -> what its group cost (torso: the torso)
+    hidden: list[str] = field(default_factory=list)  # members whose fabric is merged with a thing of its colour
 
 
 def _gap_matrix(blobs: list[Blob], use: list[int], cap: float) -> np.ndarray:
@@ -639,8 +681,11 @@ class _Pairs:
 
 
 def search(blobs: list[Blob], layout: Layout, shape: tuple[int, int], moving_clip: bool = False,
-           torsos: int = 5, per_colour: int = 10, pool: int = 20) -> Found | None:
-    """The best body made of these blobs: a torso and, per colour, its fabrics (or none: MISSING each)."""
+           torsos: int = 5, per_colour: int = 10, pool: int = 20, partial: bool = False) -> Found | None:
+    """The best body made of these blobs: a torso and, per colour, its fabrics (or none: MISSING each).
+
+    `partial`: a colour may also be found from some of its fabrics, each one left out (still MISSING) only
+    where a bigger blob of its colour reaches where it would be (a shin in front of a sofa of its colour)."""
     height, width = shape
     frame_px = height * width
     root = layout.root
@@ -692,8 +737,9 @@ def search(blobs: list[Blob], layout: Layout, shape: tuple[int, int], moving_cli
         for frame in sorted(torso_frames(torso, root), key=lambda f: f.pen):
             if best is not None and t_pen + frame.pen >= best.score:
                 continue
+            hiders = _hiders(blobs, layout, frame, shape[1]) if partial else None
             found = _search_frame(blobs, layout, pairs, ti, near, at, gaps, attached, frame, t_pen + frame.pen,
-                                  static, names, name_order, best, per_colour, pool)
+                                  static, names, name_order, best, per_colour, pool, hiders)
             if found is not None:
                 best = found
     return best
@@ -702,8 +748,10 @@ def search(blobs: list[Blob], layout: Layout, shape: tuple[int, int], moving_cli
 def _search_frame(blobs: list[Blob], layout: Layout, pairs: _Pairs, ti: int, near: list[int], at: dict[int, int],
                   gaps: np.ndarray, attached: np.ndarray, frame: TorsoFrame, t_pen: float,
                   static: dict[tuple[int, str], float], names: list[str], name_order: list[str],
-                  best: Found | None, per_colour: int, pool: int) -> Found | None:
-    """The best groups for one torso held one way; None unless better than `best`."""
+                  best: Found | None, per_colour: int, pool: int,
+                  hiders: dict[str, list[Hider]] | None = None) -> Found | None:
+    """The best groups for one torso held one way; None unless better than `best`. With `hiders` (member ->
+    the blobs that may hide its fabric) a group may leave out the members that have one."""
     torso = blobs[ti]
     scale = frame.scale
     options: dict[str, list[tuple[float, tuple[int, ...], float]]] = {}
@@ -720,20 +768,30 @@ def _search_frame(blobs: list[Blob], layout: Layout, pairs: _Pairs, ti: int, nea
                 single[i] = min(static[i, p.member] + _place_pen(blobs[i], p, frame) + _gap_pen(_attach(p, i), p, scale)
                                 for p in pieces)
         chosen = sorted(single, key=single.__getitem__)[:pool]
+        hide = hiders or {}
+        hideable = [k for k, p in enumerate(pieces) if hide.get(p.member)]
         opts = []
-        for combo in itertools.combinations(chosen, len(pieces)):
-            if any(pairs.conflict[a, b] or pairs.alike[a, b] > 1.0 for a, b in itertools.combinations(combo, 2)):
-                continue
-            bs = [blobs[i] for i in combo]
-            like = max((pairs.alike[a, b] for a, b in itertools.combinations(combo, 2)), default=0.0)
-            hue = _group_hue(bs)
-            base = _hue_prior(c, hue) + 2 * like ** 2
-            for perm in itertools.permutations(range(len(pieces))):
-                pen = base + sum(static[combo[k], pieces[perm[k]].member] + _place_pen(bs[k], pieces[perm[k]], frame)
-                                 + _gap_pen(_attach(pieces[perm[k]], combo[k]), pieces[perm[k]], scale)
-                                 for k in range(len(bs)))
-                if pen < MISSING * len(pieces):
-                    opts.append((pen, tuple(combo[k] for k in perm), hue))
+        for n in range(len(pieces), max(1, len(pieces) - len(hideable)) - 1, -1):
+            for combo in itertools.combinations(chosen, n):
+                if any(pairs.conflict[a, b] or pairs.alike[a, b] > 1.0 for a, b in itertools.combinations(combo, 2)):
+                    continue
+                bs = [blobs[i] for i in combo]
+                like = max((pairs.alike[a, b] for a, b in itertools.combinations(combo, 2)), default=0.0)
+                hue = _group_hue(bs)
+                base = _hue_prior(c, hue) + 2 * like ** 2 + MISSING * (len(pieces) - n)
+                for slots in itertools.permutations(range(len(pieces)), n):
+                    # each left-out fabric is hidden by a blob that is not one of the group
+                    if not all(k in hideable and _hiding(hide[pieces[k].member], combo, hue)
+                               for k in range(len(pieces)) if k not in slots):
+                        continue
+                    pen = base + sum(static[combo[k], pieces[s].member] + _place_pen(bs[k], pieces[s], frame)
+                                     + _gap_pen(_attach(pieces[s], combo[k]), pieces[s], scale)
+                                     for k, s in enumerate(slots))
+                    if pen < MISSING * len(pieces):
+                        ids = [HIDDEN] * len(pieces)
+                        for k, s in enumerate(slots):
+                            ids[s] = combo[k]
+                        opts.append((pen, tuple(ids), hue))
         opts.sort(key=lambda o: o[0])
         kept, seen = [], set()  # the best few groups, one per set of blobs
         for o in opts:
@@ -769,21 +827,30 @@ def _search_frame(blobs: list[Blob], layout: Layout, pairs: _Pairs, ti: int, nea
         if k == len(names):
             state["bound"] = pen
             state["found"] = Found(pen, ti, {c: o[1] for c, o in groups.items()},
-                                   {root_colour: t_pen, **{g: pens[g] for g in groups}})
+                                   {root_colour: t_pen, **{g: pens[g] for g in groups}},
+                                   [p.member for g, o in groups.items() for p, i in zip(layout.pieces[g], o[1],
+                                                                                        strict=True) if i == HIDDEN])
             return
         c = names[k]
         for o in options[c]:
-            if any(pairs.conflict[a, b] for g in groups.values() for a in g[1] for b in o[1]):
+            mine = [b for b in o[1] if b != HIDDEN]
+            if any(pairs.conflict[a, b] for g in groups.values() for a in g[1] if a != HIDDEN for b in mine):
                 continue
-            if any(not pairs.distinct[g[1][0], o[1][0]] for g in groups.values()):
+            if any(not pairs.distinct[next(a for a in g[1] if a != HIDDEN), mine[0]] for g in groups.values()):
                 continue
             off = (o[2] - torso.hue) % 360
             if any((order_pos[d] < order_pos[c]) != (((g[2] - torso.hue) % 360) < off) for d, g in groups.items()):
                 continue
             groups[c] = o
+            if not all(_hidden_link_ok(p, fp, groups, slot, blobs, hide, frame)
+                       for p, fp in links[c] if p.colour in groups and fp.colour in groups):
+                del groups[c]
+                continue
             added = [(p.colour, _link_pen(p, groups[p.colour][1][slot[p.member]], fp,
                                           groups[fp.colour][1][slot[fp.member]], blobs, gaps, at, attached, frame))
-                     for p, fp in links[c] if p.colour in groups and fp.colour in groups] + [(c, o[0])]
+                     for p, fp in links[c] if p.colour in groups and fp.colour in groups
+                     and HIDDEN not in (groups[p.colour][1][slot[p.member]], groups[fp.colour][1][slot[fp.member]])]
+            added.append((c, o[0]))
             for col, e in added:
                 pens[col] = pens.get(col, 0.0) + e
             dfs(k + 1, pen + sum(e for _, e in added), groups)
@@ -793,9 +860,24 @@ def _search_frame(blobs: list[Blob], layout: Layout, pairs: _Pairs, ti: int, nea
         dfs(k + 1, pen + MISSING * len(layout.pieces[c]), groups)
 
     root_colour = layout.root.colour
+    hide = hiders or {}
     pens: dict[str, float] = {}
     dfs(0, t_pen, {})
     return state["found"]  # type: ignore[return-value]
+
+
+def _hidden_link_ok(p: Piece, fp: Piece, groups: dict[str, tuple[float, tuple[int, ...], float]],
+                    slot: dict[str, int], blobs: list[Blob], hiders: dict[str, list[Hider]],
+                    frame: TorsoFrame) -> bool:
+    """A left-out shin is hidden where its thigh's fabric ends: the blob said to hide it reaches the knee."""
+    group, hue = groups[p.colour][1], groups[p.colour][2]
+    fi = groups[fp.colour][1][slot[fp.member]]
+    if group[slot[p.member]] != HIDDEN or fi == HIDDEN or not fp.on_root:
+        return True
+    joint = frame.joint(fp)
+    far = np.array(max(blobs[fi].ends, key=lambda e: math.dist(e, joint)))
+    allow = 1.5 * p.gap * frame.scale + frame.slack
+    return any(np.hypot(*(pts - far).T).min() <= allow for pts in _hiding(hiders[p.member], group, hue))
 
 
 def _rotate(order: list[str], first: str) -> list[str]:
@@ -926,26 +1008,35 @@ def find_fabrics(frames: np.ndarray | Sequence[np.ndarray], body: BodyModel | st
         still = _still_mask(small[i], background) if background is not None else None
         blobs = candidates(hsv, clusters, min_px, still, seed)
         fr = Frame(*seed_hsv(frames[i]), blobs, small=None if factor == 1.0 else shape)
-        found = search(blobs, layout, shape, background is not None)
-        if found is not None:
-            fr.found = {layout.root.colour: [found.root], **{c: list(g) for c, g in found.groups.items()}}
-            fr.score = found.score
-            fr.pens = found.pens
+        _take(fr, search(blobs, layout, shape, background is not None, partial=True), layout)
         analysed.append(fr)
     colours = layout.colours
     _agree(analysed, colours)
-    counts = {c: sum(1 for f in analysed if c in f.found) for c in colours}
-    need = max(1, math.ceil(0.25 * len(analysed)))
-    missing = [c for c in colours if counts[c] < need]
+    missing = _missing(analysed, colours)
     if missing:
         # no body? fabrics laid out one per colour (the seed's real frame)
         laid = [swatches(f.blobs, colours, shape) for f in analysed]
         if all(x is not None for x in laid):
             for f, x in zip(analysed, laid, strict=True):
                 f.found = {c: [i] for c, i in x.items()}  # type: ignore[union-attr]
+                f.hidden = []
         else:
             raise CalibrationError(_missing_line(missing, layout))
     return analysed, colours
+
+
+def _take(fr: Frame, found: Found | None, layout: Layout) -> None:
+    """Record a body search's find in its frame."""
+    if found is not None:
+        fr.found = {layout.root.colour: [found.root],
+                    **{c: [i for i in g if i != HIDDEN] for c, g in found.groups.items()}}
+        fr.score, fr.pens, fr.hidden = found.score, found.pens, found.hidden
+
+
+def _missing(analysed: list[Frame], colours: list[str]) -> list[str]:
+    """The colours found in fewer than a quarter of the frames."""
+    need = max(1, math.ceil(0.25 * len(analysed)))
+    return [c for c in colours if sum(1 for f in analysed if c in f.found) < need]
 
 
 def _agree(analysed: list[Frame], colours: list[str]) -> None:
@@ -1157,11 +1248,22 @@ def main(argv: list[str] | None = None) -> int:
     for f in table.filters:
         print(f"  {f.colour:<8} H {f.h[0]:>3}-{f.h[1]:<3} S {f.s[0]:>3}-{f.s[1]:<3} V {f.v[0]:>3}-{f.v[1]:<3} "
               f"{counts[f.colour]:>7} px in the first frame")
-    loose = [c for c in colours if np.median([f.pens[c] for f in analysed if c in f.pens] or [0.0]) > LOOSE]
+    frame = ns.inputs[0] if ns.inputs[0].suffix.lower() in IMAGE_EXTENSIONS else "FRAME"
+    check = f"python -m nodes.segment {frame} --filters {ns.out or 'TABLE'} --out check.png"
+    # left out in at least half the frames that found its colour (one frame of a clip may misjudge)
+    hidden = sorted(m for m in {m for f in analysed for m in f.hidden}
+                    if 2 * sum(m in f.hidden for f in analysed) >= sum(body.members[m].colour in f.found
+                                                                        for f in analysed))
+    for m in hidden:  # its colour came from its twin alone: the filter may take the thing too
+        c = body.members[m].colour
+        twins = [n.replace("_", " ") for n, o in body.members.items() if o.colour == c and n not in hidden]
+        print(f"warning: the {m.replace('_', ' ')} fabric is merged with a {c} thing of the room: {c} learnt "
+              f"from the {' and '.join(twins)} alone; check it with {check}")
+    hidden_colours = {body.members[m].colour for m in hidden}
+    loose = [c for c in colours if c not in hidden_colours
+             and np.median([f.pens[c] for f in analysed if c in f.pens] or [0.0]) > LOOSE]
     if loose:  # a fabric of this colour may be missing and a thing of the room taken for it
-        frame = ns.inputs[0] if ns.inputs[0].suffix.lower() in IMAGE_EXTENSIONS else "FRAME"
-        print(f"warning: the {' and '.join(loose)} fabrics fit the body loosely: check them with python -m "
-              f"nodes.segment {frame} --filters {ns.out or 'TABLE'} --out check.png")
+        print(f"warning: the {' and '.join(loose)} fabrics fit the body loosely: check them with {check}")
     if ns.out:
         text = yaml.safe_dump(table.model_dump(mode="json"), sort_keys=False)
         try:
