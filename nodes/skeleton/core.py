@@ -55,6 +55,8 @@ TORSO_CANDIDATES = 3  # (each way: by the motion so far, and by size) torso-colo
 RETRY_COST = 2.5  # a body costing more is tried with each side of its torso blob as the torso's direction
 REDETECT_JUMP = 0.75  # hips further than this (torso lengths) from the last frame's: a body found anew
 REDETECT_COST = 2.5  # for a body found anew (its limbs then pay no continuity with the motion so far)
+CHALLENGE_MARGIN = 0.5  # by which a body found elsewhere must fit better than the tracked one, before its price
+CHALLENGE_FRAMES = 3  # frames running it must, in one place, for the track to be taken as lost and move there
 PARTIAL_COST = 0.5  # for keeping the torso as predicted because its candidate blob is small
 TORSO_TURN_COST = 1.0  # for turning the torso 90 degrees or more within a frame
 
@@ -146,6 +148,7 @@ class Hypothesis:
     candidate: int | None = None  # the torso candidate tried (also when kept as predicted)
     trusted: bool = False  # the candidate taken as the whole torso at its own scale
     bigger: bool = False  # the candidate is far bigger than the torso so far
+    fresh: bool = False  # a body found away from the tracked one (judged without the motion so far)
 
 
 def _to_segment(p: tuple[float, float], a: tuple[float, float], b: tuple[float, float]) -> float:
@@ -176,6 +179,7 @@ class SkeletonSolver:
     last_joints: dict[str, tuple[tuple[float, float], tuple[float, float]]] = field(default_factory=dict)
     actor_static: float = 0.0  # how static the actor's own blobs have been lately (a still actor: near 1)
     _fresh: bool = False  # solving a body found away from the tracked one: no continuity with its motion
+    _challenge: tuple[int, tuple[float, float] | None] = (0, None)  # frames a body elsewhere fitted better, where
     _sides: dict[int, list[tuple[float, float, float]]] = field(default_factory=dict)  # (angle, its direction)
     _costs: dict[tuple, list[tuple[float, float]]] = field(default_factory=dict)  # (cost, angle) per direction
 
@@ -349,6 +353,7 @@ class SkeletonSolver:
                     if abs(wrap(side - h.raw[self.body.root])) > 1:
                         other = self._hypothesis(h.torso, boxes, by_colour, side, h.trusted)
                         best = other if other.cost < best.cost else best
+        best = self._challenged(best, tried)
         if best.torso is not None:
             box = boxes[best.torso]
             if best.trusted:
@@ -362,6 +367,27 @@ class SkeletonSolver:
             self.actor_static = 0.5 * self.actor_static + 0.5 * sum(seen) / len(seen)
         return self._finish(best.raw, self._sureness(best, boxes), best.assigned, best.joints, best.hips, best.scale,
                             dt)
+
+    def _challenged(self, best: Hypothesis, tried: list[Hypothesis]) -> Hypothesis:
+        """The tracked body, unless a body found elsewhere has fitted better (but for the price of being found
+        anew) for CHALLENGE_FRAMES frames running, in one place: then the track was lost, and that is the
+        actor. One frame's better fit elsewhere is a coincidence; several in a row are not."""
+        if best.fresh:
+            self._challenge = (0, None)
+            return best
+        fresh = [h for h in tried if h.fresh]
+        challenger = min(fresh, key=lambda h: h.cost) if fresh else None
+        if challenger is None or challenger.cost - REDETECT_COST >= best.cost - CHALLENGE_MARGIN:
+            self._challenge = (0, None)
+            return best
+        count, where = self._challenge
+        torso_len = self.body.members[self.body.root].length * challenger.scale
+        count = count + 1 if where is not None and math.dist(where, challenger.hips) < 0.5 * torso_len else 1
+        if count >= CHALLENGE_FRAMES:
+            self._challenge = (0, None)
+            return challenger
+        self._challenge = (count, challenger.hips)
+        return best
 
     def _sureness(self, h: Hypothesis, boxes: list[MarkerBox]) -> dict[str, float]:
         """The confidence of each limb sighting of the chosen body (the torso's is 1)."""
@@ -478,9 +504,9 @@ class SkeletonSolver:
                 if idx is not None:
                     raw[name] = angle
                     assigned[name] = idx
-        self._fresh = False
+        fresh, self._fresh = self._fresh, False
         return Hypothesis(cost, torso_idx if use_box is not None else None, partial, raw, assigned, joints, hips,
-                          scale, abs_now, torso_idx, trust, bigger)
+                          scale, abs_now, torso_idx, trust, bigger, fresh)
 
     def _joint_of(self, name: str, abs_now: dict[str, float | None],
                   joints: dict[str, tuple[tuple[float, float], tuple[float, float]]], scale: float
