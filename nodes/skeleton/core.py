@@ -58,7 +58,12 @@ REDETECT_COST = 2.5  # for a body found anew (its limbs then pay no continuity w
 CHALLENGE_MARGIN = 0.5  # by which a body found elsewhere must fit better than the tracked one, before its price
 CHALLENGE_FRAMES = 3  # frames running it must, in one place, for the track to be taken as lost and move there
 PARTIAL_COST = 0.5  # for keeping the torso as predicted because its candidate blob is small
+PARTIAL_ALONG, PARTIAL_TURN = 1.4, 40  # a small torso blob this elongated, this near the forecast, gives its angle
+SEEN_ELONGATED = 1.5  # a fabric this much longer than wide shows where its member ends...
+SEEN_ALONG = 20  # ...when it lies within this many degrees of the member's direction
+SEEN_SHORTEST, SEEN_LONGEST = 0.4, 1.3  # of the model's length: the range a member is taken to have from its fabric
 TORSO_TURN_COST = 1.0  # for turning the torso 90 degrees or more within a frame
+TURN_ROUND_COST = 0.5  # for the actor turning its back (or front) to the camera
 
 
 def side_angles(box: MarkerBox) -> list[float]:
@@ -149,12 +154,32 @@ class Hypothesis:
     trusted: bool = False  # the candidate taken as the whole torso at its own scale
     bigger: bool = False  # the candidate is far bigger than the torso so far
     fresh: bool = False  # a body found away from the tracked one (judged without the motion so far)
+    side: float | None = None  # the torso direction it was asked to take (None: the side nearest the last)
+    facing: float = 1.0  # 1: facing the camera (its left side on the right of the picture), -1: its back
 
 
 def _to_segment(p: tuple[float, float], a: tuple[float, float], b: tuple[float, float]) -> float:
     ax, ay = b[0] - a[0], b[1] - a[1]
     t = max(0.0, min(1.0, ((p[0] - a[0]) * ax + (p[1] - a[1]) * ay) / max(ax * ax + ay * ay, 1e-9)))
     return math.hypot(p[0] - a[0] - t * ax, p[1] - a[1] - t * ay)
+
+
+def _seen_end(box: MarkerBox, angle: float, joint: tuple[float, float], length: float
+              ) -> tuple[float, float] | None:
+    """Where a member's free end is, by its fabric: the fabric covers MARKER_SPAN of the member, so its far
+    end lies beyond the fabric's. Where the member is turned towards the camera, or the joint it hangs from
+    was placed a little off, this puts the next joint where it is, not a model length along. None (the
+    model's length will do) for a square stub, a blob merged with something, a fabric across the member."""
+    if box.length < SEEN_ELONGATED * box.width:
+        return None
+    ax = abs_angle(*box.axis)
+    if min(abs(wrap(angle - ax)), abs(wrap(angle - ax - 180))) > SEEN_ALONG:
+        return None
+    dx, dy = direction(angle)
+    half = 0.5 * box.length / (MARKER_SPAN[1] - MARKER_SPAN[0])
+    end = (box.centroid[0] + dx * half, box.centroid[1] + dy * half)
+    reach = (end[0] - joint[0]) * dx + (end[1] - joint[1]) * dy
+    return end if SEEN_SHORTEST * length <= reach <= SEEN_LONGEST * length else None
 
 
 def _ragged_cost(box: MarkerBox) -> float:
@@ -180,6 +205,8 @@ class SkeletonSolver:
     actor_static: float = 0.0  # how static the actor's own blobs have been lately (a still actor: near 1)
     _fresh: bool = False  # solving a body found away from the tracked one: no continuity with its motion
     _challenge: tuple[int, tuple[float, float] | None] = (0, None)  # frames a body elsewhere fitted better, where
+    facing: float = 1.0  # the actor's front (1) or back (-1) to the camera: which side its left limbs hang from
+    _facing: float = 1.0  # the facing of the hypothesis being solved
     _sides: dict[int, list[tuple[float, float, float]]] = field(default_factory=dict)  # (angle, its direction)
     _costs: dict[tuple, list[tuple[float, float]]] = field(default_factory=dict)  # (cost, angle) per direction
 
@@ -343,8 +370,9 @@ class SkeletonSolver:
                     tried.append(self._hypothesis(h.candidate, boxes, by_colour, trust=True))
             tried.sort(key=lambda h: h.cost)
         best = tried[0]
-        if best.torso is not None and (best.cost > RETRY_COST or self.states[self.body.root].angle is None):
-            # a poor fit: perhaps the torso's direction is wrong (a square blob, arms in front at the start);
+        squarish = best.torso is not None and boxes[best.torso].length < ELONGATED * boxes[best.torso].width
+        if best.torso is not None and (best.cost > RETRY_COST or squarish or self.states[self.body.root].angle is None):
+            # a poor fit, or a square blob (bent towards the camera): perhaps the torso's direction is wrong;
             # each side of the best torso blobs is tried with the limbs, so a wrong start does not lock in
             for h in tried[:2]:
                 if h.torso is None:
@@ -353,7 +381,11 @@ class SkeletonSolver:
                     if abs(wrap(side - h.raw[self.body.root])) > 1:
                         other = self._hypothesis(h.torso, boxes, by_colour, side, h.trusted)
                         best = other if other.cost < best.cost else best
+        if best.cost > RETRY_COST and best.torso is not None:  # a poor fit: perhaps the actor turned round
+            turned = self._hypothesis(best.candidate, boxes, by_colour, best.side, best.trusted, -best.facing)
+            best = turned if turned.cost + TURN_ROUND_COST < best.cost else best
         best = self._challenged(best, tried)
+        self.facing = best.facing
         if best.torso is not None:
             box = boxes[best.torso]
             if best.trusted:
@@ -439,10 +471,12 @@ class SkeletonSolver:
         return out
 
     def _hypothesis(self, torso_idx: int | None, boxes: list[MarkerBox], by_colour: dict[str, list[int]],
-                    side: float | None = None, trust: bool = False) -> Hypothesis:
+                    side: float | None = None, trust: bool = False, facing: float | None = None) -> Hypothesis:
         """The whole body solved around one torso candidate (or none), its direction the side nearest the
         previous one or `side`, with its cost; no state changes. `trust`: the candidate is taken as the
-        whole torso at its own scale, whatever the torso looked like so far (which may have been wrong)."""
+        whole torso at its own scale, whatever the torso looked like so far (which may have been wrong).
+        `facing`: front or back to the camera (the last frame's unless given)."""
+        self._facing = self.facing if facing is None else facing
         body = self.body
         root = body.root
         torso_box = boxes[torso_idx] if torso_idx is not None else None
@@ -476,11 +510,22 @@ class SkeletonSolver:
             assigned[root] = torso_idx
         joints: dict[str, tuple[tuple[float, float], tuple[float, float]]] = {}
         torso_angle = raw.get(root) if raw.get(root) is not None else self._predict(root, None)
+        if partial and torso_box is not None and torso_angle is not None and side is None \
+                and torso_box.length >= PARTIAL_ALONG * torso_box.width:
+            # bent towards the camera, or half hidden: the blob is small, but its long axis still says
+            # which way the torso leans (near the forecast: a hidden half may cut it at any angle)
+            seen = self._root_angle(torso_box, torso_angle)
+            if abs(wrap(seen - torso_angle)) < PARTIAL_TURN:
+                torso_angle = raw[root] = seen
         torso_len = body.members[root].length * scale
         half_hidden = torso_box is not None and area_ref and torso_box.area < 0.92 * area_ref
+        torso_end = None
         if torso_box is not None and torso_angle is not None and not (half_hidden and self.last_hips):
             dx, dy = direction(torso_angle)
             mid = 0.5 * (MARKER_SPAN[0] + MARKER_SPAN[1]) * torso_len
+            if use_box is not None and (seen := _seen_end(use_box, torso_angle, use_box.centroid, mid)):
+                mid = math.dist(use_box.centroid, seen)  # bent towards the camera: shorter on screen
+                torso_end = seen
             hips = (torso_box.centroid[0] - dx * mid, torso_box.centroid[1] - dy * mid)
         elif self.states[root].angle is not None and self.last_hips:
             hips = self.last_hips
@@ -495,7 +540,7 @@ class SkeletonSolver:
             cost += REDETECT_COST if self._fresh else (jump / 0.5) ** 2
         if torso_angle is not None:
             dx, dy = direction(torso_angle)
-            joints[root] = (hips, (hips[0] + dx * torso_len, hips[1] + dy * torso_len))
+            joints[root] = (hips, torso_end or (hips[0] + dx * torso_len, hips[1] + dy * torso_len))
         abs_now: dict[str, float | None] = {root: torso_angle}
         for chain, layout in zip(self.chains, self.layouts, strict=True):
             picked, chain_cost = self._solve_chain(chain, layout, boxes, by_colour, abs_now, joints, scale)
@@ -505,8 +550,10 @@ class SkeletonSolver:
                     raw[name] = angle
                     assigned[name] = idx
         fresh, self._fresh = self._fresh, False
-        return Hypothesis(cost, torso_idx if use_box is not None else None, partial, raw, assigned, joints, hips,
-                          scale, abs_now, torso_idx, trust, bigger, fresh)
+        h = Hypothesis(cost, torso_idx if use_box is not None else None, partial, raw, assigned, joints, hips,
+                       scale, abs_now, torso_idx, trust, bigger, fresh, side, self._facing)
+        self._facing = self.facing
+        return h
 
     def _joint_of(self, name: str, abs_now: dict[str, float | None],
                   joints: dict[str, tuple[tuple[float, float], tuple[float, float]]], scale: float
@@ -514,14 +561,15 @@ class SkeletonSolver:
         m = self.body.members[name]
         if m.father is None or m.father not in joints:
             return None
-        fj, _ = joints[m.father]
+        fj, fe = joints[m.father]
         fa = abs_now.get(m.father)
         if fa is None:
             return None
         dx, dy = direction(fa)
-        t = m.fixation * scale
-        px, py = -dy, dx
-        return (fj[0] + dx * t + px * m.offset * scale, fj[1] + dy * t + py * m.offset * scale)
+        # along the father as it is seen, joint to end (a forearm hangs where its upper arm's fabric ends)
+        k = m.fixation / max(self.body.members[m.father].length, 1e-9)
+        off = m.offset * scale * self._facing
+        return (fj[0] + (fe[0] - fj[0]) * k - dy * off, fj[1] + (fe[1] - fj[1]) * k + dx * off)
 
     def _solve_chain(self, chain: list[str], layout: tuple[dict[str, int], list[list[int]], list[list[int]]],
                      boxes: list[MarkerBox], by_colour: dict[str, list[int]],
@@ -559,7 +607,8 @@ class SkeletonSolver:
             if joint is not None and angle is not None:
                 length = members[name].length * scale
                 dx, dy = direction(angle)
-                ends = (joint, (joint[0] + dx * length, joint[1] + dy * length))
+                end = _seen_end(boxes[idx], angle, joint, length) if idx is not None else None
+                ends = (joint, end or (joint[0] + dx * length, joint[1] + dy * length))
             memo[key] = (cost, angle, ends, idx is not None and joint is not None)
             return memo[key]
 
