@@ -96,3 +96,25 @@ def test_corpus_clips_through_webcam_compression(clip):
 # (coverage at least, % of confident answers off by over 45 degrees at most): measured 0.85 / 3.6 % and
 # 0.80 / 0.9 %; the mean itself swings by several degrees with one flipped member-frame, so it is not guarded
 GUARDS = {"jump_garage": (0.75, 8.0), "walk_cat": (0.7, 4.0)}
+
+
+# (mean deg at most, % of confident answers off by over 45 degrees at most) on a plain background, so that
+# only the solver is judged: measured 9.2 / 1.8, 12.4 / 2.5 and 12.9 / 2.0 when the fabric-end joints, the
+# actor's facing and the lean of a small torso blob came in (19-42 deg / 7-12 % before)
+MOCAP_GUARDS = {"mocap:dance_a": (12.0, 3.0), "mocap:kick": (16.0, 4.0), "mocap:spin@30": (16.0, 3.5)}
+
+
+@pytest.mark.parametrize("motion", list(MOCAP_GUARDS))
+def test_real_motion_capture_turned_bent_and_folded(motion):
+    """Real motion capture (a dance that turns its back to the camera, a kick bent double, a spin), seen by
+    the fake camera on a plain background: regression guards at the accuracy measured, not the targets."""
+    src = SyntheticSource(BODY, motion, 30, 640, 480, PRESETS["plain"], 0)
+    find, room, solver, acc = make_finder(BODY, TABLE.colours), RoomModel(), SkeletonSolver(BODY), AccuracyTracker(BODY)
+    i = 0
+    while (f := src.read()) is not None and i < 150:
+        sol = solver.solve(find(LUT(f.image), room.update(f.image)), int(i * 1e9 / 30))
+        acc.update(f.truth.abs_deg, sol.abs_deg, None, sol.conf, f.truth.visible)
+        i += 1
+    r = acc.report()
+    assert i >= 45 and r["mean_deg"] is not None and r["mean_deg"] <= MOCAP_GUARDS[motion][0], r
+    assert r["confident_gross_pct"] is not None and r["confident_gross_pct"] <= MOCAP_GUARDS[motion][1], r

@@ -209,6 +209,7 @@ class SkeletonSolver:
     _facing: float = 1.0  # the facing of the hypothesis being solved
     _sides: dict[int, list[tuple[float, float, float]]] = field(default_factory=dict)  # (angle, its direction)
     _costs: dict[tuple, list[tuple[float, float]]] = field(default_factory=dict)  # (cost, angle) per direction
+    _terms: dict[tuple, tuple] = field(default_factory=dict)  # each (member, box, scale)'s joint-free cost terms
 
     def __post_init__(self) -> None:
         for n in self.body.members:
@@ -307,24 +308,27 @@ class SkeletonSolver:
         got = self._costs.get(key)
         if got is not None:
             return got
-        m = self.body.members[name]
-        prev = self.states[name]
-        length = m.length * scale
+        length = self.body.members[name].length * scale
         vx, vy = box.centroid[0] - joint[0], box.centroid[1] - joint[1]
         expected = 0.5 * length
-        ratio = box.length / max(1.0, box.width)
-        sides = self._sides.get(id(box)) or self._sides.setdefault(id(box), [(a, *direction(a)) for a in side_angles(box)])
-        short_cost = SHORT_SIDE_COST * min(1.0, max(0.0, (ratio - 1.0) / 0.5))
-        candidates = [(*sides[0], 0.0), (*sides[1], 0.0), (*sides[2], short_cost), (*sides[3], short_cost)]
-        predicted = self._predict(name, father_now) if prev.missing < 5 and not self._fresh else None
-        area_ratio = box.area / max(1.0, self._fabric_area(name, scale))
-        stub = area_ratio < 0.6  # most of the marker hidden: its sides still follow the member, its centroid
-        if ratio < 1.1 and not stub and math.hypot(vx, vy) > 1e-6:  # sits too near the joint to aim by
+        terms_key = (name, id(box), scale)
+        terms = self._terms.get(terms_key)
+        if terms is None:  # what does not depend on the joint: the same for every hypothesis of the frame
+            ratio = box.length / max(1.0, box.width)
+            sides = self._sides.get(id(box)) or self._sides.setdefault(id(box), [(a, *direction(a)) for a in side_angles(box)])
+            short_cost = SHORT_SIDE_COST * min(1.0, max(0.0, (ratio - 1.0) / 0.5))
+            area_ratio = box.area / max(1.0, self._fabric_area(name, scale))
+            stub = area_ratio < 0.6  # most of the marker hidden: its sides still follow the member, its centroid
+            shared = STATIC_COST * max(0.0, box.static - self.actor_static) + _ragged_cost(box)
+            shared += 0.6 if area_ratio > 2.5 or area_ratio < 0.08 else 0.0
+            terms = self._terms[terms_key] = (
+                [(*sides[0], 0.0), (*sides[1], 0.0), (*sides[2], short_cost), (*sides[3], short_cost)],
+                ratio < 1.1 and not stub, 1.5 if stub else 0.5, shared)  # a stub: lean on the motion so far
+        candidates, aim, continuity, shared = terms
+        if aim and math.hypot(vx, vy) > 1e-6:  # a square blob sits too near the joint to aim by
             toward = abs_angle(vx, vy)
-            candidates.append((toward, *direction(toward), 0.0))
-        continuity = 1.5 if stub else 0.5  # a stub says little about the direction: lean on the motion so far
-        shared = STATIC_COST * max(0.0, box.static - self.actor_static) + _ragged_cost(box)
-        shared += 0.6 if area_ratio > 2.5 or area_ratio < 0.08 else 0.0
+            candidates = [*candidates, (toward, *direction(toward), 0.0)]
+        predicted = self._predict(name, father_now) if self.states[name].missing < 5 and not self._fresh else None
         out = []
         for angle, dx, dy, cost in candidates:
             along = vx * dx + vy * dy
@@ -353,6 +357,7 @@ class SkeletonSolver:
         self.last_stamp = stamp_ns
         self._sides = {}  # each box's side angles and their directions, worked out once per frame
         self._costs = {}  # each (member, box, joint, ...)'s direction costs, the same across hypotheses
+        self._terms = {}
         by_colour = self._shortlist(boxes)
         torso_colour = self.body.members[self.body.root].colour
         candidates: list[int | None] = []
