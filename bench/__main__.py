@@ -6,6 +6,8 @@ computed from those same numbers. `make bench` runs them all.
 
 from __future__ import annotations
 
+import importlib
+import inspect
 import json
 import multiprocessing as mp
 import os
@@ -15,21 +17,17 @@ import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import cv2
 import numpy as np
 
+from bench import print_table as _table
+
 ROOT = Path(__file__).resolve().parent.parent
 SEED = ROOT.parent / "shared" / "seed"
 
-
-def _table(title: str, header: list[str], rows: list[list[object]]) -> None:
-    print(f"\n## {title}")
-    widths = [max(len(str(x)) for x in col) for col in zip(header, *rows, strict=False)]
-    print("  ".join(h.ljust(w) for h, w in zip(header, widths, strict=True)))
-    for r in rows:
-        print("  ".join(str(x).ljust(w) for x, w in zip(r, widths, strict=True)))
 
 
 def _cpu() -> float:
@@ -397,25 +395,31 @@ def bench_accuracy_presets() -> None:
            ["member", "plain mean", "plain p95", "missing", "studio mean", "studio p95", "missing"], mrows)
 
 
-def bench_cameras() -> None:
-    from bench import cameras
-
-    cameras.main()
+def _module(name: str) -> Callable[[], None]:
+    """A benchmark that lives in a module of its own (bench/NAME.py, `main()`), run as a section."""
+    def run() -> None:
+        main = importlib.import_module(f"bench.{name}").main
+        main([]) if inspect.signature(main).parameters else main()  # its defaults, not this command line
+    return run
 
 
 SECTIONS = {"transport": bench_transport, "vision": bench_vision, "render": bench_render,
-            "pipeline": bench_pipeline, "accuracy": bench_accuracy, "cameras": bench_cameras}
+            "pipeline": bench_pipeline, "accuracy": bench_accuracy,
+            **{name: _module(name) for name in ("cameras", "pose3d", "foxglove")}}
+# long ones, run by name only: `make bench ARGS="chaos longrun"`
+EXTRA = {name: _module(name) for name in ("chaos", "longrun")}
 
 
 def main(argv: list[str]) -> int:
     names = argv or list(SECTIONS)
-    unknown = [n for n in names if n not in SECTIONS]
+    every = {**SECTIONS, **EXTRA}
+    unknown = [n for n in names if n not in every]
     if unknown:
-        print(f"error: unknown benchmark {unknown[0]!r} (choose from {', '.join(SECTIONS)})", file=sys.stderr)
+        print(f"error: unknown benchmark {unknown[0]!r} (choose from {', '.join(every)})", file=sys.stderr)
         return 2
     print(f"# EasyMocap benchmarks ({time.strftime('%Y-%m-%d %H:%M')}, {mp.cpu_count()} cores)")
     for n in names:
-        SECTIONS[n]()
+        every[n]()
     return 0
 
 

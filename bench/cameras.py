@@ -9,6 +9,7 @@ import time
 
 import numpy as np
 
+from bench import print_table as _table
 from cameras.board import detect
 from cameras.calibrate import calibrate_rig
 from cameras.camera import rotation_error_deg
@@ -16,13 +17,6 @@ from cameras.fake import RIG_BOARD, board_poses, board_views, make_rig
 
 SEEDS = (0, 1, 2)
 
-
-def _table(title: str, header: list[str], rows: list[list[object]]) -> None:
-    print(f"\n## {title}")
-    widths = [max(len(str(x)) for x in col) for col in zip(header, *rows, strict=True)]
-    print("  ".join(h.ljust(w) for h, w in zip(header, widths, strict=True)))
-    for r in rows:
-        print("  ".join(str(x).ljust(w) for x, w in zip(r, widths, strict=True)))
 
 
 def bench_calibration(seeds: tuple[int, ...] = SEEDS, cameras: int = 2) -> list[list[object]]:

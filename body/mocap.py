@@ -28,11 +28,15 @@ import json
 import math
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from body.bvh import Bvh, member_plan, read_bvh
 from body.model import BodyModel
+
+if TYPE_CHECKING:
+    import cameras.camera
 
 MEMBERS = ("torso", "head", "upper_arm_left", "forearm_left", "upper_arm_right", "forearm_right",
            "thigh_left", "shin_left", "thigh_right", "shin_right")
@@ -326,13 +330,56 @@ def frame_camera(clip: Mocap, yaw: float = 0.0, width: int = 640, height: int = 
     return Camera(R, centre, f, width, height)
 
 
+# -- a calibrated camera of a rig ---------------------------------------------------
+def in_rig_world(clip: Mocap, yaw: float = 0.0) -> Mocap:
+    """The clip placed in a rig's world (DESIGN.md: metres, Y up, camera 0 on +Z): facing camera 0 at first,
+    turned `yaw` degrees to its own left (about +Y: yaw = the rig's spread faces camera 1), the middle of
+    its hips' path over the origin (where the fake rig's board lay), its floor at Y = 0 (DeepMimic's)."""
+    h = clip.heading(0)
+    turn = math.atan2(h[0], h[2])  # the heading's angle about +Y from +Z
+    a = math.radians(yaw) - turn
+    c, s = math.cos(a), math.sin(a)
+    R = np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])  # about +Y by a: +Z -> (sin a, 0, cos a)
+    hips = clip.members["torso"][:, 0] @ R.T
+    shift = np.array([(hips[:, 0].min() + hips[:, 0].max()) / 2, 0.0, (hips[:, 2].min() + hips[:, 2].max()) / 2])
+    return Mocap(clip.name, clip.fps, {m: v @ R.T - shift for m, v in clip.members.items()})
+
+
+@dataclass(frozen=True)
+class RigView:
+    """A calibrated camera (`cameras.Camera`: OpenCV's model, lens distortion included) behind the pinhole
+    `Camera`'s interface, so `project` draws a clip as that camera of a rig films it."""
+
+    camera: cameras.camera.Camera
+
+    @property
+    def f(self) -> float:
+        return float(self.camera.K[0, 0])
+
+    @property
+    def width(self) -> int:
+        return self.camera.width
+
+    @property
+    def height(self) -> int:
+        return self.camera.height
+
+    def to_camera(self, x: np.ndarray) -> np.ndarray:
+        return self.camera.to_camera(x)
+
+    def project(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        c = self.camera.to_camera(x)
+        z = np.maximum(c[..., 2], 0.05)  # never behind the lens, as Camera.project
+        return self.camera.distort(c[..., :2] / z[..., None]), z
+
+
 # -- projection ---------------------------------------------------------------------
 @dataclass
 class Projection:
     """A clip seen by a camera: arrays (frames, members) in the order of `members`."""
 
     members: tuple[str, ...]
-    camera: Camera
+    camera: Camera | RigView
     joint: np.ndarray  # (F, M, 2) pixels
     end: np.ndarray  # (F, M, 2)
     abs_deg: np.ndarray  # (F, M) DESIGN.md convention
@@ -370,7 +417,7 @@ def _inside_share(a: np.ndarray, b: np.ndarray, width: float, height: float) -> 
     return (t1 - t0).clip(0.0, 1.0)
 
 
-def project(clip: Mocap, camera: Camera) -> Projection:
+def project(clip: Mocap, camera: Camera | RigView) -> Projection:
     """Every member of every frame through the camera."""
     names = tuple(m for m in MEMBERS if m in clip.members)
     seg = np.stack([clip.members[m] for m in names], 1)  # (F, M, 2, 3)
@@ -400,7 +447,7 @@ def project(clip: Mocap, camera: Camera) -> Projection:
                       fore * inside, px_per_m, span, degenerate)
 
 
-def _shoulder_span(clip: Mocap, camera: Camera, uv: np.ndarray, names: tuple[str, ...]) -> np.ndarray:
+def _shoulder_span(clip: Mocap, camera: Camera | RigView, uv: np.ndarray, names: tuple[str, ...]) -> np.ndarray:
     """Apparent shoulder span across the torso's image direction / the span facing the camera."""
     if not {"upper_arm_left", "upper_arm_right", "torso"} <= set(names):
         return np.ones(len(uv))

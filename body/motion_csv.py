@@ -1,12 +1,15 @@
 """motion.csv (DESIGN.md): one row per frame, `frame, time_s, root_x, root_y`, then
 `abs_<m>, rel_<m>, conf_<m>` for each member; abs/rel empty when never seen.
-Written incrementally and flushed to disk every `flush_every` rows.
+motion3d.csv: one row per frame set, `frame, time_s, root_x, root_y, root_z` (metres),
+then `dx_<m>, dy_<m>, dz_<m>, conf_<m>` (the unit direction, world frame; empty when
+never seen). Both written incrementally and flushed to disk every `flush_every` rows.
 """
 
 from __future__ import annotations
 
 import csv
 import os
+from collections.abc import Sequence
 from pathlib import Path
 from typing import IO
 
@@ -24,20 +27,24 @@ def _num(v: float | None) -> str:
     return "" if v is None else f"{v:.4f}"
 
 
-class MotionCsvWriter:
-    def __init__(self, path: Path, body: BodyModel, flush_every: int = 30) -> None:
-        self.body = body
+def header3d(body: BodyModel) -> list[str]:
+    cols = ["frame", "time_s", "root_x", "root_y", "root_z"]
+    for m in body.members:
+        cols += [f"dx_{m}", f"dy_{m}", f"dz_{m}", f"conf_{m}"]
+    return cols
+
+
+class _Rows:
+    """A CSV file written row by row, durable every `flush_every` rows (a killed run leaves whole rows)."""
+
+    def __init__(self, path: Path, columns: list[str], flush_every: int) -> None:
         self.fh: IO[str] = open(path, "w", newline="")
         self.writer = csv.writer(self.fh)
-        self.writer.writerow(header(body))
+        self.writer.writerow(columns)
         self.flush_every = flush_every
         self.rows = 0
 
-    def write(self, frame: int, time_s: float, root: tuple[float, float],
-              abs_deg: dict[str, float | None], rel_deg: dict[str, float | None], conf: dict[str, float]) -> None:
-        row = [str(frame), f"{time_s:.6f}", f"{root[0]:.3f}", f"{root[1]:.3f}"]
-        for m in self.body.members:
-            row += [_num(abs_deg.get(m)), _num(rel_deg.get(m)), f"{conf.get(m, 0.0):.3f}"]
+    def _row(self, row: list[str]) -> None:
         self.writer.writerow(row)
         self.rows += 1
         if self.rows % self.flush_every == 0:
@@ -50,6 +57,34 @@ class MotionCsvWriter:
     def close(self) -> None:
         self.flush()
         self.fh.close()
+
+
+class MotionCsvWriter(_Rows):
+    def __init__(self, path: Path, body: BodyModel, flush_every: int = 30) -> None:
+        self.body = body
+        super().__init__(path, header(body), flush_every)
+
+    def write(self, frame: int, time_s: float, root: tuple[float, float],
+              abs_deg: dict[str, float | None], rel_deg: dict[str, float | None], conf: dict[str, float]) -> None:
+        row = [str(frame), f"{time_s:.6f}", f"{root[0]:.3f}", f"{root[1]:.3f}"]
+        for m in self.body.members:
+            row += [_num(abs_deg.get(m)), _num(rel_deg.get(m)), f"{conf.get(m, 0.0):.3f}"]
+        self._row(row)
+
+
+class Motion3dCsvWriter(_Rows):
+    def __init__(self, path: Path, body: BodyModel, flush_every: int = 30) -> None:
+        self.body = body
+        super().__init__(path, header3d(body), flush_every)
+
+    def write(self, frame: int, time_s: float, root: Sequence[float] | None,
+              direction: dict[str, Sequence[float] | None], conf: dict[str, float]) -> None:
+        row = [str(frame), f"{time_s:.6f}", *([f"{v:.4f}" for v in root] if root is not None else ["", "", ""])]
+        for m in self.body.members:
+            d = direction.get(m)
+            row += [f"{v:.5f}" for v in d] if d is not None else ["", "", ""]
+            row.append(f"{conf.get(m, 0.0):.3f}")
+        self._row(row)
 
 
 def read_motion_csv(path: Path) -> list[dict[str, str]]:

@@ -9,8 +9,6 @@ call; the inverse (undistortion) is iterative and left to OpenCV.
 
 from __future__ import annotations
 
-import os
-import tempfile
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -20,7 +18,7 @@ import numpy as np
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
-from graph.yamlfile import load_model
+from graph.yamlfile import load_model, write_atomic
 
 # undistortion converges to well below a thousandth of a pixel on a webcam's lens
 _UNDISTORT = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 50, 1e-12)
@@ -231,11 +229,4 @@ def save_cameras(path: str | Path, cameras: Sequence[Camera], rms_px: dict[str, 
     path = Path(path)
     text = "".join(f"# {line}\n" for line in header.splitlines()) + dump_cameras(cameras, rms_px)
     CamerasFile.model_validate(yaml.safe_load(text))  # never write what load_cameras would refuse
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w") as fh:
-            fh.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    write_atomic(path, text)

@@ -29,7 +29,7 @@ import cv2
 import numpy as np
 
 from cameras.board import BoardSpec, board_image
-from cameras.camera import Camera, look_at, save_cameras
+from cameras.camera import Camera, RigError, load_cameras, look_at, save_cameras
 
 # the fake rig's board: python -m cameras.calibrate board --size A1 --squares 5x4 --square-mm 140 (a VGA webcam
 # 3.5 m from the board on the floor sees an A3 board's squares 5 px tall, too small to read its markers)
@@ -62,6 +62,24 @@ def make_rig(n: int = 2, spread_deg: float = 70.0, distance: float = 3.0, height
         K, dist = webcam_intrinsics(i, width, height_px)
         cameras.append(Camera(f"cam{i}", width, height_px, K, dist, R, -R @ centre))
     return cameras
+
+
+FAKE_RIG = "fake"  # what `cameras:=` names the fake rig by, wherever a camera file is asked for
+FAKE_RIG_SIZE = 5  # cam0 ... cam4, 70 degrees apart: any of them may be asked for by name
+
+
+def load_rig(source: str | Path, names: Sequence[str] | None = None) -> dict[str, Camera]:
+    """The cameras of `cameras.yaml` at `source`, or of the fake rig (`fake`); with `names`, exactly those, in
+    that order (RigError, one line, for a camera the rig does not have)."""
+    if str(source) == FAKE_RIG:
+        rig = {c.name: c for c in make_rig(FAKE_RIG_SIZE)}
+        missing = [n for n in names or () if n not in rig]
+        if missing:
+            raise RigError(f"the fake rig has no camera {', '.join(map(repr, missing))} (it has "
+                           f"{', '.join(rig)}); name the views cam0, cam1, ...")
+    else:
+        rig = load_cameras(source, names)
+    return {n: rig[n] for n in names} if names is not None else rig
 
 
 # -- board poses ----------------------------------------------------------------------------------------------

@@ -13,8 +13,15 @@ A node declares its ports as class attributes and gets one loop:
 A source node has no inputs and implements `step()` (produce one sample,
 return False at the end of the stream). The runtime owns everything else:
 sockets, the readiness barrier, SIGINT/SIGTERM, end-of-stream propagation,
-and `/stats`. `self.now` is the stamp of the input being handled: node logic
-never reads the wall clock.
+`/stats`, and the heartbeat the launcher's watchdog reads (launch/watchdog.py).
+`self.now` is the stamp of the input being handled: node logic never reads
+the wall clock.
+
+The heartbeat is a thread with its own socket, so it says what the main
+thread is doing even while that thread is stuck (in a handler, a driver's
+read, a back-pressured send): a node that stops beating is frozen or gone, one
+that beats but does not progress is stuck, and one whose publisher waits is
+held up by whoever reads it.
 """
 
 from __future__ import annotations
@@ -24,6 +31,7 @@ import json
 import resource
 import signal
 import sys
+import threading
 import time
 from collections import deque
 from dataclasses import dataclass
@@ -42,6 +50,7 @@ DRAIN_TIMEOUT_S = 3.0
 READY_TIMEOUT_S = 30.0
 LATENCY_WINDOW = 5000  # latency percentiles over the last N messages
 EXIT_WAIT_S = 10.0  # how long outputs wait for subscribers to drain at the end
+HEARTBEAT_S = 0.5  # the watchdog names a node silent for a few of these (launch/watchdog.py)
 
 
 class NodeError(Exception):
@@ -87,6 +96,8 @@ class Node:
         self._first_wall = 0.0
         self._last_wall = 0.0
         self._extra_stats: dict[str, float | int | str] = {}
+        self._doing: tuple[str, int, float] | None = None  # (input or "step", seq, monotonic start): for the beat
+        self._beat_stop = threading.Event()
 
     # -- overridable hooks ---------------------------------------------------------
     @classmethod
@@ -141,8 +152,11 @@ class Node:
         self._pubs: dict[str, Publisher] = {}
         self._subs: dict[str, Subscriber] = {}
         self._handlers: dict[str, Any] = {}
+        self._gone: set[str] = set()
         for name, spec in self.config.get("outputs", {}).items():
             self._pubs[name] = Publisher(spec["topic"], spec["endpoints"], self._ctx, lambda: self._stopping)
+            if spec["topic"] != STATS_TOPIC:  # /stats readers come and go (they never hold a node)
+                self._pubs[name].expected = spec.get("subscribers", {}).get("reliable", 0)
         inputs, _ = self.ports(self.params)
         for name, spec in self.config.get("inputs", {}).items():
             port = inputs.get(name)
@@ -196,11 +210,18 @@ class Node:
                 self._peer_gone(cmd[5:])
 
     def _peer_gone(self, node: str) -> None:
-        """A publisher finished or died for good: its streams have ended, EOS seen or not."""
+        """A peer finished or died for good: its streams have ended, EOS seen or not, and a lossless output
+        no longer waits for it to listen again."""
+        if node in self._gone:
+            return
+        self._gone.add(node)
         for name, spec in self.config.get("inputs", {}).items():
             for endpoint in spec.get("publishers", {}).get(node, []):
                 if name in self._subs:
                     self._subs[name].end_stream(endpoint)
+        for name, spec in self.config.get("outputs", {}).items():
+            if spec.get("readers", {}).get(node) == "reliable" and name in self._pubs:
+                self._pubs[name].expected -= 1
 
     def _handle(self, name: str, handler: Any, msg: Message, origin_ns: int, live: bool) -> None:
         self.topic = self._subs[name].topic
@@ -210,9 +231,11 @@ class Node:
         self._published_at = None
         if origin_ns:
             self._arrivals.append((time.time_ns() - origin_ns) / 1e6)
+        self._doing = (name, msg.header.seq, time.monotonic())
         cpu0 = time.thread_time()
         handler(msg)
         self._cpu_s += time.thread_time() - cpu0
+        self._doing = None
         if origin_ns:  # to this node's first output (what the next node waits for), or to the end of handling
             self._latencies.append(((self._published_at or time.time_ns()) - origin_ns) / 1e6)
         self._count_handled()
@@ -235,7 +258,7 @@ class Node:
             node=self.name,
             final=final,
             inputs={
-                k: InputStats(received=s.received, dropped=s.dropped, rejected=s.rejected)
+                k: InputStats(received=s.received, dropped=s.dropped, rejected=s.rejected, lost=s.lost)
                 for k, s in self._subs.items()
             },
             published={k: p.sent for k, p in self._pubs.items()},
@@ -277,13 +300,54 @@ class Node:
         usage = resource.getrusage(resource.RUSAGE_SELF)
         self._cpu_at_start = usage.ru_utime + usage.ru_stime  # start-up (imports, LUTs) is not per-message cost
 
+    # -- heartbeat -----------------------------------------------------------------
+    def _beat(self) -> dict[str, Any]:
+        """What the main thread is doing now, and the counters that show whether it progresses (read from the
+        heartbeat thread: plain attribute reads, no socket of the main thread)."""
+        now = time.monotonic()
+        doing = self._doing
+        return {
+            "node": self.name, "event": "beat", "handled": self._handled,
+            "doing": None if doing is None else {"what": doing[0], "seq": doing[1], "for_s": round(now - doing[2], 3)},
+            "blocked": {p.topic: round(now - p.blocked_since, 3) for p in list(self._pubs.values())
+                        if p.blocked_since and p.topic != STATS_TOPIC},
+            "inputs": {k: {"topic": s.topic, "seq": s.last_seq, "received": s.received, "lost": s.lost,
+                           "ended": s.ended} for k, s in list(self._subs.items())},
+            "published": {p.topic: p.last_seq for p in list(self._pubs.values()) if p.topic != STATS_TOPIC},
+        }
+
+    def _heartbeat(self) -> None:
+        sock = self._ctx.socket(zmq.PUSH)
+        sock.setsockopt(zmq.LINGER, 0)
+        sock.setsockopt(zmq.SNDHWM, 4)  # a launcher that does not read (stopped itself) gets no backlog
+        sock.connect(self.config["report"])
+        try:
+            while not self._beat_stop.wait(HEARTBEAT_S):
+                try:
+                    sock.send_json(self._beat(), zmq.NOBLOCK)
+                except zmq.Again:
+                    pass
+        finally:
+            sock.close()
+
+    def _report_gaps(self) -> None:
+        """Frames missing from a lossless input, told to the launcher at once: the count must outlive us."""
+        for name, sub in self._subs.items():
+            while sub.gaps:
+                first, last = sub.gaps.pop(0)
+                self._report_event("lost", input=name, topic=sub.topic, first=first, last=last)
+
     def run(self) -> int:
         self._install_signals()
         self._open()
+        beat: threading.Thread | None = None
         try:
             self.setup()
             gc.freeze()  # what setup built lives as long as the node: collections stop walking it (-7 % CPU)
             self._wait_ready()
+            if "report" in self.config:
+                beat = threading.Thread(target=self._heartbeat, name="heartbeat", daemon=True)
+                beat.start()
             if self._subs:
                 self._loop_inputs()
             else:
@@ -297,10 +361,14 @@ class Node:
             self._end_outputs([p for p in self._pubs.values() if p.topic != STATS_TOPIC])
             final = self._publish_stats(final=True)
             self._end_outputs([p for p in self._pubs.values() if p.topic == STATS_TOPIC])
+            self._report_gaps()
             self._report_event("final", stats=final.model_dump(mode="json"))
             for s in self._subs.values():
                 if s.rejected:
                     self.log(f"{s.name}: rejected {s.rejected} malformed message(s); last: {s.last_error}")
+            self._beat_stop.set()
+            if beat is not None:
+                beat.join()  # its socket closes before the context ends
             self._close()
         return 0
 
@@ -327,8 +395,10 @@ class Node:
     def _loop_source(self) -> None:
         next_stats = time.monotonic() + STATS_PERIOD_S
         while not self._stopping:
+            self._doing = ("step", self._handled, time.monotonic())
             if not self.step():
                 break
+            self._doing = None
             self._count_handled()
             self._poll_control()
             if time.monotonic() > next_stats:
@@ -357,6 +427,8 @@ class Node:
                     continue
                 name, sub, handler = by_socket[sock]
                 for env in sub.receive(sock):
+                    if sub.gaps:
+                        self._report_gaps()
                     if env.message is not None:
                         self._handle(name, handler, env.message, env.origin_ns, env.live)
             for sub in self._subs.values():

@@ -105,6 +105,7 @@ class Ring:
         self._credit_hold = os.open(self.credit_path, os.O_WRONLY | os.O_NONBLOCK)  # no reader open: no EOF
         self._next_dead_check = 0.0
         self._registered = 0
+        self._joined_at = 0  # see can_write
         self._passed = 0  # the oldest generation every registered reader had copied out at the last look
 
     def _grow(self, need: int) -> None:
@@ -124,7 +125,11 @@ class Ring:
 
     def can_write(self, readers: int) -> bool:
         """Whether the next sample's slot is free: `readers` lossless readers have registered and every
-        registered cursor has passed the sample that slot holds now."""
+        registered cursor has passed the sample that slot holds now.
+
+        A reader that joins mid-stream (a respawned node) registers on the first descriptor it gets, so
+        the writer cannot wait for its registration before writing that sample: until it registers, the
+        samples written before it was counted (`_joined_at`) are ones it will never be sent, and may go."""
         oldest = self.written + 1 - SLOTS  # the generation the next write overwrites
         if oldest <= 0 or (oldest <= self._passed and self._registered >= readers):
             return True  # a slot never used; or cursors only move forward: what they had all passed, they still have
@@ -132,7 +137,9 @@ class Ring:
         active = cursors[:, 0] != 0
         self._registered = int(active.sum())
         self._passed = int(cursors[active, 1].min()) if self._registered else 1 << 62
-        if oldest <= self._passed and self._registered >= readers:
+        if self._registered >= readers:
+            self._joined_at = 0
+        if oldest <= self._passed and (self._registered >= readers or oldest < self._joined_at):
             return True
         now = time.monotonic()
         if now >= self._next_dead_check:
@@ -141,6 +148,11 @@ class Ring:
                 if not _alive(int(cursors[i, 0])):
                     self._cursors[i, 0] = 0  # a reader killed before it could leave
         return False
+
+    def reader_joined(self) -> None:
+        """A lossless reader subscribed now: the next sample is the first it can be sent (see can_write)."""
+        if not self._joined_at and self.written:
+            self._joined_at = self.written + 1
 
     def wait_for_credit(self, readers: int, timeout_s: float) -> bool:
         """`can_write`, sleeping up to `timeout_s` for a reader to move its cursor if not yet."""

@@ -22,7 +22,13 @@ A subscriber has one socket per publisher, so end-of-stream markers from
 different publishers can never overwrite each other.
 
 XPUB_VERBOSE lets a publisher count its subscribers: `wait_for_subscribers`
-is the readiness barrier that replaces start-up sleeps.
+is the readiness barrier that replaces start-up sleeps. The same count keeps
+a lossless stream lossless across a subscriber's restart: while fewer
+reliable subscribers listen than the graph has (`expected`, less those the
+launcher says are gone for good), a publish waits, as for a full queue, so a
+respawning stage loses only what it held when it died. What a stage lost
+shows downstream as a gap in the capture's sequence numbers of a lossless
+stream: the subscriber counts it (`lost`, `gaps`), never silently.
 """
 
 from __future__ import annotations
@@ -58,6 +64,9 @@ class Publisher:
     subscribers: dict[str, int] = field(default_factory=dict)
     sent: int = 0
     waited_s: float = 0.0
+    last_seq: int = -1  # of the last sample published (the heartbeat's measure of what readers have yet to take)
+    expected: int = 0  # reliable subscribers a lossless stream waits for (a respawning one included)
+    blocked_since: float = 0.0  # monotonic start of the back-pressure wait now under way (0: not waiting)
     ring: shm.Ring | None = None
     _next_poll: float = 0.0
 
@@ -85,6 +94,8 @@ class Publisher:
                 note = sock.recv(zmq.NOBLOCK)
                 if note[:1] == b"\x01":
                     self.subscribers[mode] += 1
+                    if mode == "reliable" and self.ring is not None:
+                        self.ring.reader_joined()
                 elif note[:1] == b"\x00":
                     self.subscribers[mode] = max(0, self.subscribers[mode] - 1)
 
@@ -114,7 +125,10 @@ class Publisher:
                 sock.poll(10, zmq.POLLIN)
 
     def publish(self, msg: Message, origin_ns: int = 0, live: bool = False) -> None:
+        if not live and self.subscribers.get("reliable", 0) < self.expected and not self.should_stop():
+            self._wait_until(self._all_listening, eos=False)  # a lossless reader is restarting: wait for it
         frames = encode(self.topic, msg, origin_ns, live)
+        self.last_seq = msg.header.seq
         ring = self.ring
         big = ring.big_buffers(frames) if ring is not None else []
         if ring is not None and big:
@@ -131,6 +145,14 @@ class Publisher:
             self._send(encode_eos(self.topic), eos=True)
         except Stopped:
             pass
+
+    def _all_listening(self) -> bool:
+        self.poll_subscriptions()
+        if self.subscribers.get("reliable", 0) >= self.expected:
+            return True
+        for sock in self.sockets.values():
+            sock.poll(int(CREDIT_WAIT_S * 1000), zmq.POLLIN)
+        return False
 
     def _poll_now_and_then(self) -> None:
         now = time.monotonic()
@@ -158,12 +180,16 @@ class Publisher:
         if done():
             return
         started = time.perf_counter()
-        while True:
-            if self.should_stop() and (eos or time.perf_counter() - started > 2.0):
-                raise Stopped from None
-            self._poll_now_and_then()  # subscribers that left no longer hold us back
-            if done():
-                break
+        self.blocked_since = time.monotonic()  # read by the node's heartbeat: waiting on downstream, not stalled
+        try:
+            while True:
+                if self.should_stop() and (eos or time.perf_counter() - started > 2.0):
+                    raise Stopped from None
+                self._poll_now_and_then()  # subscribers that left no longer hold us back
+                if done():
+                    break
+        finally:
+            self.blocked_since = 0.0
         self.waited_s += time.perf_counter() - started
 
     def close(self) -> None:
@@ -200,6 +226,8 @@ class Subscriber:
     received: int = 0
     dropped: int = 0
     rejected: int = 0
+    lost: int = 0  # lossless only: samples missing from the sequence (lost upstream, e.g. a stage restarted)
+    gaps: list[tuple[int, int]] = field(default_factory=list)  # their (first, last) seqs, for the owner to report
     last_error: str = ""
 
     def __post_init__(self) -> None:
@@ -216,6 +244,11 @@ class Subscriber:
         self._endpoint_of = {id(sock): ep for sock, ep in zip(self.sockets, self.endpoints, strict=True)}
         self._last_seq: dict[int, int] = {}
         self._shm = shm.Reader(lossless=self.delivery == "reliable")
+
+    @property
+    def last_seq(self) -> int:
+        """The newest sequence number received (-1: none yet)."""
+        return max(self._last_seq.values(), default=-1)
 
     @property
     def socket(self) -> zmq.Socket:
@@ -270,13 +303,17 @@ class Subscriber:
         if env is None:
             return []
         self.received += 1
+        key = id(sock)
+        seq = env.message.header.seq
+        last = self._last_seq.get(key, -1)
         if self.delivery == "latest":
-            key = id(sock)
-            seq = env.message.header.seq
-            last = self._last_seq.get(key, -1)
             if seq > last + 1:
                 self.dropped += seq - last - 1  # stale ones drained unhandled (or lost before we joined)
-            self._last_seq[key] = seq
+        elif seq > last + 1 and key in self._last_seq and not env.live:
+            # a gap in a lossless stream (a live one skips frames by design): lost upstream, say so
+            self.lost += seq - last - 1
+            self.gaps.append((last + 1, seq - 1))
+        self._last_seq[key] = seq
         return [env]
 
     def close(self) -> None:

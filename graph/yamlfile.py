@@ -6,6 +6,8 @@ way of being found and one form of error: `FILE:LINE: key: what is wrong`.
 
 from __future__ import annotations
 
+import os
+import tempfile
 from pathlib import Path
 from typing import TypeVar
 
@@ -41,3 +43,15 @@ def load_model(path: Path, model: type[M], error: type[Exception]) -> M:
         err = exc.errors()[0]
         where = ".".join(str(p) for p in err["loc"])
         raise error(f"{path}: {where + ': ' if where else ''}{err['msg'].removeprefix('Value error, ')}") from None
+
+
+def write_atomic(path: Path, text: str) -> None:
+    """Whole or not at all: a temporary file beside it, then one rename."""
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent or ".")
+    try:
+        with os.fdopen(fd, "w") as fh:
+            fh.write(text)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise

@@ -80,6 +80,16 @@ def accuracy_line(acc: dict[str, Any]) -> str:
     return "error against the source's truth " + describe(acc)
 
 
+def watchdog_line(wd: dict[str, Any]) -> str:
+    """Under the table, when anything stalled, restarted or was lost: what, in one line."""
+    parts = [f"{name} stalled {n['stalls']}x ({n['stalled_s']:.1f} s)" for name, n in wd["nodes"].items() if n["stalls"]]
+    parts += [f"{name} restarted {len(why)}x" for name, why in wd["restarts"].items()]
+    lost = wd["lost"]
+    if lost["frames"]:
+        parts.append(f"{lost['frames']} frame(s) lost: " + "; ".join(f"{n} {r}" for r, n in lost["by_reason"].items()))
+    return "watchdog: " + ", ".join(parts) if parts else ""
+
+
 def build_summary(stats: dict[str, dict[str, Any]], wall_s: float, code: int) -> dict[str, Any]:
     out: dict[str, Any] = {"exit_code": code, "wall_s": round(wall_s, 3),
                            "nodes": {name: node_summary(s) for name, s in stats.items()}}
@@ -182,8 +192,13 @@ def _run(desc: LaunchDescription, graph: Plan, run_dir: Path, log_dir: Path, qui
         sup.close()
     stats = {n: c.final_stats for n, c in sup.children.items() if c.final_stats}
     summary = build_summary(stats, time.monotonic() - started, code)
+    summary["watchdog"] = sup.watchdog.summary(time.monotonic())
+    sup.watchdog.write(log_dir / "watchdog.json", time.monotonic())
     if stats:
         print(summary_table(summary["nodes"]), flush=True)
+    line = watchdog_line(summary["watchdog"])
+    if line:
+        print(line, flush=True)
     if "accuracy" in summary:
         print(accuracy_line(summary["accuracy"]), flush=True)
     if desc.summary:

@@ -16,8 +16,11 @@ launch:
   - arg: {name: frames, default: 0, type: int, min: 0, description: "stop after N frames (0 = whole source; the fake camera: 300)"}
   - arg: {name: render, default: true, type: bool, description: write render.mp4 and overlay.mp4}
   - arg: {name: record, default: false, type: bool, description: "record every topic to session.mcap"}
+  - arg: {name: respawn, default: false, type: bool, description: "restart segment and components when they die or stall past stall_timeout (chaos runs: bench/chaos.py)"}
+  - arg: {name: stall_timeout, default: 0, type: float, min: 0, description: "seconds a stalled segment or components may hang before the watchdog acts (0 = only named)"}
   - arg: {name: evaluate, default: true, type: bool, description: "compare the pose with the source's truth (the fake camera, a log of it) in summary.json"}
   - arg: {name: preview, default: "off", description: "port for the live browser preview on 127.0.0.1, or off"}
+  - arg: {name: foxglove, default: "off", description: "port for the live Foxglove bridge (Foxglove app: open connection ws://127.0.0.1:PORT; layout launch/foxglove_layout.json), or off"}
   - arg: {name: motion, default: wave, description: "fake camera motion: wave, arms_up_down, jumping_jack, walk, cross_arms, squat, turn, a .bvh file, or real 3-D motion capture mocap:NAME[@YAW] (DeepMimic clips: walk, run, jump, dance_a, kick, getup_faceup, ...; FILE.bvh@YAW)"}
   - arg: {name: preset, default: plain, description: "fake camera realism: plain, mild, studio (grey clutter, a hidden forearm), hard (a user's room: a photo behind, marker-coloured things, shop fabrics, room light, webcam; calibrate the filters)"}
   - arg: {name: filters, default: seed, description: "colour table: seed, seed-demo, or a YAML file (python -m nodes.segment.calibrate)"}
@@ -36,6 +39,9 @@ launch:
       scheduling: $(if $(var realtime) normal batch)
       module: nodes.segment
       required: true
+      respawn: $(var respawn)
+      max_respawns: 20
+      stall_timeout: $(var stall_timeout)
       delivery: $(if $(var realtime) latest reliable)
       params: {filters: $(var filters)}
   - node:
@@ -43,6 +49,9 @@ launch:
       scheduling: $(if $(var realtime) normal batch)
       module: nodes.components
       required: true
+      respawn: $(var respawn)
+      max_respawns: 20
+      stall_timeout: $(var stall_timeout)
       delivery: $(if $(var realtime) latest reliable)
       params: {body: $(var body), spare: 6}
   - node:
@@ -75,3 +84,10 @@ launch:
       if: $(var record)
       nice: 5
       params: {path: $(var out)/session.mcap}
+  - node:
+      name: foxglove
+      module: nodes.foxglove
+      unless: $(eq $(var foxglove) off)
+      nice: 10  # a viewer: off the pose latency path, and `latest` so it never holds the graph up
+      delivery: latest
+      params: {port: $(var foxglove)}

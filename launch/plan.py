@@ -16,7 +16,7 @@ from pydantic import ValidationError
 
 from graph.node import STATS_TOPIC, Node, Port
 from graph.run import node_class
-from launch.spec import LaunchDescription, LaunchError, ResolvedNode
+from launch.spec import LaunchDescription, LaunchError, NodeSpec, ResolvedNode
 from messages import NodeStats
 
 STATS_PORT = Port(STATS_TOPIC, NodeStats)
@@ -120,12 +120,12 @@ def plan(desc: LaunchDescription, run_dir: Path) -> Plan:
         for name in spec.qos:
             if name not in inputs and not cls.subscribes_all:
                 raise LaunchError(f"{rn.where}: node {spec.name!r}: qos names unknown input {name!r}")
-        for name in inputs:
-            if not hasattr(cls, f"on_{name}"):
+        for name in inputs:  # a node whose inputs depend on its params may take them all in on_message
+            if not hasattr(cls, f"on_{name}") and cls.on_message is Node.on_message:
                 raise LaunchError(f"{rn.where}: node {spec.name!r}: input {name!r} has no handler on_{name}()")
         pn = PlannedNode(spec.name, spec.module, cls, params.model_dump(mode="json"), source=rn)
         for name, port in outputs.items():
-            topic = spec.remap.get(port.topic, port.topic)
+            topic = _topic(spec, port.topic)
             publishers.setdefault(topic, []).append((pn, name, port))
         declared[spec.name] = (inputs, outputs)
         planned.append(pn)
@@ -147,7 +147,7 @@ def plan(desc: LaunchDescription, run_dir: Path) -> Plan:
                 for t, pubs in publishers.items() if {p[0].name for p in pubs} - {pn.name}
             }
         for name, port in inputs.items():
-            topic = port.topic if pn.cls.subscribes_all else spec.remap.get(port.topic, port.topic)
+            topic = port.topic if pn.cls.subscribes_all else _topic(spec, port.topic)
             pubs = publishers.get(topic, [])
             if not pubs:
                 if getattr(port, "optional", False):
@@ -168,7 +168,7 @@ def plan(desc: LaunchDescription, run_dir: Path) -> Plan:
                                "publishers": {}, "endpoints": []}
             topics[topic]["subscribers"].append((pn.name, delivery))
         for name, port in outputs.items():
-            topic = spec.remap.get(port.topic, port.topic)
+            topic = _topic(spec, port.topic)
             endpoints = {}
             for mode in ("reliable", "latest"):
                 endpoint_id += 1
@@ -195,7 +195,17 @@ def plan(desc: LaunchDescription, run_dir: Path) -> Plan:
                 inp["endpoints"].append(endpoint)
                 inp["publishers"].setdefault(pub_name, []).append(endpoint)
                 out["subscribers"][inp["delivery"]] += 1
+                out.setdefault("readers", {})[pn.name] = inp["delivery"]  # who a lossless output waits for
     return Plan(planned, topics)
+
+
+def _topic(spec: NodeSpec, topic: str) -> str:
+    """A port's topic in the graph: remapped, then under the node's namespace (all but /stats, which every
+    node shares), as ROS 2's PushRosNamespace puts an included file's topics under /NS/."""
+    topic = spec.remap.get(topic, topic)
+    if spec.namespace and topic != STATS_TOPIC:
+        topic = f"/{spec.namespace}{topic}"
+    return topic
 
 
 def _port_name(topic: str) -> str:

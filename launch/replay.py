@@ -18,7 +18,7 @@ from collections import defaultdict
 from pathlib import Path
 
 from launch.spec import LaunchDescription, LaunchError, NodeSpec, ResolvedNode, parse
-from nodes.record.mcap_io import LogError, read_log
+from nodes.record.mcap_io import LogError, LogMessage, read_records
 
 
 def info(path: Path) -> int:
@@ -26,11 +26,16 @@ def info(path: Path) -> int:
     types: dict[str, str] = {}
     first: dict[str, int] = {}
     last: dict[str, int] = {}
+    views: set[str] = set()
     problem = None
     try:
-        for m in read_log(path):
+        for m in read_records(path):
             counts[m.topic] += 1
-            types[m.topic] = m.type_name
+            if isinstance(m, LogMessage):
+                types[m.topic] = m.type_name
+            else:
+                types[m.topic] = m.schema_name
+                views.add(m.topic)
             first.setdefault(m.topic, m.log_time)
             last[m.topic] = m.log_time
     except LogError as exc:
@@ -43,11 +48,15 @@ def info(path: Path) -> int:
     print(f"duration:  {(end - start) / 1e9:.3f} s")
     print(f"start:     {start / 1e9:.3f} s   end: {end / 1e9:.3f} s  (source time)")
     print(f"messages:  {sum(counts.values())}")
-    print(f"{'topic':<18} {'count':>7} {'rate /s':>8}  type")
-    for t in sorted(counts):
-        span = (last[t] - first[t]) / 1e9
-        rate = (counts[t] - 1) / span if span > 0 else 0.0
-        print(f"{t:<18} {counts[t]:>7} {rate:>8.2f}  {types[t]}")
+    for title, topics in (("topic", sorted(set(counts) - views)), ("Foxglove view", sorted(views))):
+        if not topics:
+            continue
+        width = max(18, *map(len, topics))
+        print(f"{title:<{width}} {'count':>7} {'rate /s':>8}  type")
+        for t in topics:
+            span = (last[t] - first[t]) / 1e9
+            rate = (counts[t] - 1) / span if span > 0 else 0.0
+            print(f"{t:<{width}} {counts[t]:>7} {rate:>8.2f}  {types[t]}")
     if problem:
         print(f"warning: {problem}", file=sys.stderr)
         return 2

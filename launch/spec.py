@@ -14,10 +14,13 @@ Format (modelled on ROS 2's YAML launch files):
           delivery: reliable           # default for inputs; per input: qos: {frame: latest}
           required: true
           respawn: false
+          stall_timeout: 10            # s without progress (the watchdog): respawn -> killed and restarted,
+                                       # required -> the graph stops with status 1
           nice: 0                      # 1-19: yields the CPU to the nodes on the latency path
           scheduling: normal           # or batch: for lossless runs, where every core is busy
           if: $(var capture)           # or unless:
       - include: {file: other.yaml, args: {x: "1"}}
+      - include: {file: camera.yaml, namespace: cam1}   # its nodes cam1_NAME, its topics /cam1/...
       - group: {if: $(var record), launch: [...]}
 
 Substitutions `$(var NAME)`, `$(env NAME [DEFAULT])`, `$(if COND THEN ELSE)`,
@@ -41,6 +44,7 @@ import yaml
 from pydantic import BaseModel, ConfigDict, Field, TypeAdapter, ValidationError
 
 LAUNCH_DIR = Path(__file__).resolve().parent
+NAMESPACE = r"^([A-Za-z_][A-Za-z0-9_]*(/[A-Za-z_][A-Za-z0-9_]*)*)?$"
 SUBST = re.compile(r"\$\(([^()$]*)\)")
 STARTED = time.strftime("%Y%m%d-%H%M%S")
 
@@ -137,15 +141,24 @@ class NodeSpec(Conditional):
     respawn_delay: float = Field(1.0, ge=0)
     max_respawns: int = Field(3, ge=0)
     required: bool = False
+    # seconds stalled (launch/watchdog.py) before the launcher acts: a respawn node is killed and restarted, a
+    # required one stops the graph (status 1), any other is killed and the graph goes on without it; 0 or
+    # absent: stalls are only named
+    stall_timeout: float | None = Field(None, ge=0)
     nice: int = Field(0, ge=0, le=19)  # CPU priority below the default: for nodes off the latency path
     # Linux policy; batch: a woken process does not preempt a running one, so when every core is busy (a
     # lossless run) each handler finishes its sample before the next process gets the core
     scheduling: Literal["normal", "batch"] = "normal"
+    # its topics (after remap; all but /stats) go under /NAMESPACE/ (an include's namespace sets it)
+    namespace: str = Field("", pattern=NAMESPACE)
 
 
 class IncludeSpec(Conditional):
     file: str
     args: dict[str, Any] = Field(default_factory=dict)
+    # the included nodes are named NAMESPACE_NAME and their topics put under /NAMESPACE/: one file included
+    # once per camera gives each camera its own chain (nested includes: /outer/inner/)
+    namespace: str = Field("", pattern=NAMESPACE)
 
 
 class GroupSpec(Conditional):
@@ -385,6 +398,10 @@ def _parse_list(items: list[Any], at: tuple, path: Path, lines: dict[tuple, int]
                     raise LaunchError(f"{where}: include: no such file {inc.file}")
                 sub = LaunchDescription(file=target)
                 _parse_file(target, {k: v for k, v in inc.args.items()}, sub, top=False)
+                if inc.namespace:
+                    for n in sub.nodes:
+                        n.spec.name = f"{inc.namespace.replace('/', '_')}_{n.spec.name}"
+                        n.spec.namespace = "/".join(p for p in (inc.namespace, n.spec.namespace) if p)
                 for n in sub.nodes:
                     if any(m.spec.name == n.spec.name for m in desc.nodes):
                         raise LaunchError(f"{n.where}: node name {n.spec.name!r} is used twice")

@@ -5,7 +5,10 @@ kernel if the launcher dies), wait until all report ready and listen on the
 control topic, broadcast `start`, then watch: restart a node with `respawn`,
 shut everything down when a `required` node dies, and finish when every node
 has exited after end of stream. Shutdown is `stop` + SIGINT, then SIGTERM
-after `sigterm_timeout`, then SIGKILL after `sigkill_timeout`.
+after `sigterm_timeout`, then SIGKILL after `sigkill_timeout`. The watchdog
+(launch/watchdog.py) names stalled nodes as they stall; past a node's
+`stall_timeout` the supervisor acts on it as on a death: kill and respawn,
+or stop the graph for a required node.
 """
 
 from __future__ import annotations
@@ -25,6 +28,7 @@ from typing import IO, Any
 import zmq
 
 from launch.plan import Plan, PlannedNode
+from launch.watchdog import Watchdog
 
 READY_TIMEOUT_S = 60.0
 
@@ -60,6 +64,7 @@ class Child:
     restart_at: float = 0.0
     final_stats: dict[str, Any] | None = None
     reader: threading.Thread | None = None
+    kill_reason: str = ""  # why the supervisor killed it (the watchdog), for the frames it lost
 
     @property
     def spec(self) -> Any:
@@ -78,8 +83,10 @@ class Supervisor:
     _print_lock: threading.Lock = field(default_factory=threading.Lock)
     _errors_said: set[str] = field(default_factory=set)  # one line per problem, however many nodes hit it
     _signalled: int = 0
+    _state_at: float = 0.0
 
     def __post_init__(self) -> None:
+        self.watchdog = Watchdog(self.plan)
         self.ctx = zmq.Context.instance()
         self.control = self.ctx.socket(zmq.XPUB)
         self.control.setsockopt(zmq.XPUB_VERBOSE, 1)
@@ -153,12 +160,18 @@ class Supervisor:
             child = self.children.get(rep.get("node"))
             if child is None:
                 continue
-            if rep["event"] == "ready":
-                child.ready = True
+            if rep["event"] == "beat":
+                self.watchdog.on_beat(rep, time.monotonic())
+            elif rep["event"] == "lost":
+                self.watchdog.on_lost(rep)
+            elif rep["event"] == "ready":
                 if self.started:  # a respawned node: tell it the graph runs and who has finished
+                    if not child.ready:
+                        self.watchdog.watch(child.node.name, time.monotonic())
                     self.control.send_string("start")
                     for gone in self.gone:
                         self.control.send_string(f"gone {gone}")
+                child.ready = True
             elif rep["event"] == "final":
                 child.final_stats = rep["stats"]
 
@@ -207,6 +220,10 @@ class Supervisor:
             return code
         self.control.send_string("start")
         self.started = True
+        now = time.monotonic()
+        self.watchdog.started = now
+        for name in self.children:
+            self.watchdog.watch(name, now)
         self.say(f"graph started: {len(self.children)} nodes")
         return self._watch()
 
@@ -238,6 +255,9 @@ class Supervisor:
                 self.shutdown(f"interrupted (signal {self._signalled})")
                 return 130 if self._signalled == signal.SIGINT else 143
             now = time.monotonic()
+            code = self._check_stalls(now)
+            if code is not None:
+                return code
             for child in self.children.values():
                 if child.restart_at and now >= child.restart_at:
                     child.restart_at = 0.0
@@ -251,6 +271,7 @@ class Supervisor:
                 if code is None:
                     continue
                 child.exit_code = code
+                self.watchdog.unwatch(child.node.name, now)
                 if code == 0:
                     self._mark_gone(child.node.name)
                     continue
@@ -260,6 +281,8 @@ class Supervisor:
                     return 2
                 if child.spec.respawn and child.respawns < child.spec.max_respawns:
                     self.say(f"node {name!r} exited with status {code}; respawn in {child.spec.respawn_delay:g} s")
+                    self.watchdog.restarted(name, child.kill_reason or f"exit status {code}")
+                    child.kill_reason = ""
                     child.restart_at = now + child.spec.respawn_delay
                     child.exit_code = None
                     continue
@@ -278,6 +301,39 @@ class Supervisor:
                 c.reader.join(timeout=2)
         self._drain_reports(100)
         return failure
+
+    def _check_stalls(self, now: float) -> int | None:
+        """Name stalls as they start and end; act on those past their node's stall_timeout (an exit code
+        when that stops the graph)."""
+        found, ended = self.watchdog.check(now)
+        for stall in found:
+            self.say(stall.line)
+        for stall in ended:
+            self.say(f"watchdog: {stall.node} resumed after {stall.ended - stall.started:.1f} s")
+        if now - self._state_at >= 1.0 or found or ended:
+            self._state_at = now
+            self.watchdog.write(self.log_dir / "watchdog.json", now)
+        for child in self.children.values():
+            timeout = child.spec.stall_timeout
+            stall = self.watchdog.over(child.node.name, timeout, now) if timeout else None
+            if stall is None or child.proc is None or child.proc.poll() is not None:
+                continue
+            name, took = child.node.name, f"stalled {now - stall.started:.1f} s (stall_timeout {timeout:g} s)"
+            if child.spec.respawn and child.respawns < child.spec.max_respawns:
+                stall.action = "killed and restarted"
+                self.say(f"watchdog: {name} {took}: killed, to be restarted")
+            elif child.spec.required:
+                stall.action = "stopped the graph"
+                self.say(f"error: required node {name!r} {took}: stopping the graph")
+                child.proc.kill()  # a stopped or stuck process would not answer the stop request
+                self.shutdown(f"required node {name!r} stalled")
+                return 1
+            else:
+                stall.action = "killed"
+                self.say(f"watchdog: {name} {took}: killed")
+            child.kill_reason = f"killed after it {took}"
+            child.proc.kill()
+        return None
 
     def _mark_gone(self, name: str) -> None:
         self.gone.append(name)

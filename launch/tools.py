@@ -134,14 +134,34 @@ def _stats_once(graph: dict[str, Any], window: float) -> dict[str, Any]:
     return latest
 
 
+def _health(graph_path: Path) -> dict[str, Any]:
+    """The launcher's watchdog state (watchdog.json beside graph.json), {} before its first write."""
+    try:
+        return json.loads((graph_path.parent / "watchdog.json").read_text())
+    except (OSError, ValueError):
+        return {}
+
+
 def cmd_stats(graph: dict[str, Any], ns: argparse.Namespace) -> int:
     while True:
         latest = _stats_once(graph, 1.2)
-        print(f"{'node':<12} {'handled':>8} {'rate/s':>8} {'lat p50':>8} {'lat p99':>8} {'cpu ms':>7} {'dropped':>8}")
-        for name in sorted(latest):
-            s = latest[name]
+        health = _health(ns.graph).get("nodes", {})
+        print(f"{'node':<12} {'handled':>8} {'rate/s':>8} {'lat p50':>8} {'lat p99':>8} {'cpu ms':>7} {'dropped':>8}"
+              f" {'lost':>5}  state")
+        for name in sorted(set(latest) | set(health)):
+            h = health.get(name, {})
+            state = h.get("state", "?") + (f" {h['stalled_s']:.1f} s" if "stalled_s" in h else "")
+            state += f", {h['restarts']} restart(s)" if h.get("restarts") else ""
+            s = latest.get(name)
+            if s is None:  # a stalled or stopped node publishes no stats: the watchdog still names it
+                print(f"{name:<12} {'-':>8} {'-':>8} {'-':>8} {'-':>8} {'-':>7} {'-':>8} {'-':>5}  {state}")
+                continue
             print(f"{name:<12} {s.handled:>8} {s.rate_hz:>8.1f} {s.latency_ms_p50 or 0:>8.2f} {s.latency_ms_p99 or 0:>8.2f}"
-                  f" {s.cpu_ms_per_msg or 0:>7.2f} {sum(i.dropped for i in s.inputs.values()):>8}", flush=True)
+                  f" {s.cpu_ms_per_msg or 0:>7.2f} {sum(i.dropped for i in s.inputs.values()):>8}"
+                  f" {sum(i.lost for i in s.inputs.values()):>5}  {state}", flush=True)
+        for name in sorted(health):
+            if "line" in health[name]:
+                print(health[name]["line"], flush=True)
         if ns.once or not latest:
             return 0 if latest else 1
 

@@ -5,7 +5,9 @@ from messages.schemas import (
     MESSAGE_TYPES,
     SCHEMA_VERSION,
     BodyPose,
+    BodyPose3d,
     GroundTruth,
+    GroundTruth3d,
     Header,
     Image,
     InputStats,
@@ -13,12 +15,14 @@ from messages.schemas import (
     MarkerBox,
     MarkerSet,
     MemberPose,
+    MemberPose3d,
     Message,
     NodeStats,
 )
 
 __all__ = [
-    "MESSAGE_TYPES", "SCHEMA_VERSION", "BodyPose", "CodecError", "Envelope", "GroundTruth",
-    "Header", "Image", "InputStats", "LabelImage", "MarkerBox", "MarkerSet", "MemberPose",
+    "MESSAGE_TYPES", "SCHEMA_VERSION", "BodyPose", "BodyPose3d", "CodecError", "Envelope", "GroundTruth",
+    "GroundTruth3d",
+    "Header", "Image", "InputStats", "LabelImage", "MarkerBox", "MarkerSet", "MemberPose", "MemberPose3d",
     "Message", "NodeStats", "decode", "encode", "encode_eos",
 ]

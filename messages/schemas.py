@@ -140,6 +140,9 @@ class MemberPose(BaseModel):
     conf: float = Field(ge=0.0, le=1.0)
     joint: tuple[float, float] | None = None
     end: tuple[float, float] | None = None
+    fabric: tuple[tuple[float, float], tuple[float, float]] | None = Field(None, description=(
+        "the member's fabric as seen this frame: its box's axis, from the joint's side to the free end's, pixels "
+        "(None = not seen); what a 3-D solver triangulates, unlike joint/end, which the chain places"))
 
 
 class BodyPose(Message):
@@ -157,11 +160,38 @@ class GroundTruth(BodyPose):
         "share of each member's true length seen on screen (foreshortening, frame edges); absent = 1"))
 
 
+Vec3 = tuple[float, float, float]
+
+
+class MemberPose3d(BaseModel):
+    model_config = STRICT
+    name: str
+    direction: Vec3 | None = Field(description="unit vector from the joint to the free end, world frame "
+                                   "(DESIGN.md); None = never seen")
+    conf: float = Field(ge=0.0, le=1.0)
+    joint: Vec3 | None = None
+    end: Vec3 | None = None
+    views: int = Field(0, ge=0, description="views whose sightings of it agree this frame")
+
+
+class BodyPose3d(Message):
+    """Solved 3-D skeleton (`/body/pose3d`): header = the first camera's frame of the set."""
+
+    root: Vec3 | None = Field(description="hips position, metres, world frame")
+    members: list[MemberPose3d]
+    stamps_ns: dict[str, int] = Field(default_factory=dict, description="each camera's source stamp in the set")
+
+
+class GroundTruth3d(BodyPose3d):
+    """The 3-D pose the fake rig drew (`/camera/truth3d`), same seq as its frame."""
+
+
 class InputStats(BaseModel):
     model_config = STRICT
     received: int = 0
     dropped: int = 0
     rejected: int = 0
+    lost: int = 0  # lossless inputs: missing from the sequence (lost upstream: a stage restarted)
 
 
 class NodeStats(Message):
@@ -183,5 +213,5 @@ class NodeStats(Message):
 
 MESSAGE_TYPES: dict[str, type[Message]] = {
     cls.__name__: cls
-    for cls in (Image, LabelImage, MarkerSet, BodyPose, GroundTruth, NodeStats)
+    for cls in (Image, LabelImage, MarkerSet, BodyPose, GroundTruth, BodyPose3d, GroundTruth3d, NodeStats)
 }

@@ -6,6 +6,8 @@ import os
 import subprocess
 import sys
 import textwrap
+import threading
+import time
 from pathlib import Path
 
 import pytest
@@ -24,6 +26,47 @@ def launch(*args: str, timeout: float = 60, cwd: Path = ROOT, mark: str = "") ->
     env = dict(os.environ, PYTHONPATH=str(ROOT), EMC_TEST_MARK=mark)
     return subprocess.run([sys.executable, "-m", "launch", *args], cwd=cwd, env=env, capture_output=True,
                           text=True, timeout=timeout)
+
+
+def start_launch(*args: str, mark: str = "") -> subprocess.Popen:
+    """The launcher as a background process (text output, stderr in stdout), for tests that act on a running
+    graph; read its lines with read_lines()."""
+    env = dict(os.environ, PYTHONPATH=str(ROOT), EMC_TEST_MARK=mark)
+    return subprocess.Popen([sys.executable, "-m", "launch", *args], cwd=ROOT, env=env,
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+
+
+def read_lines(proc: subprocess.Popen) -> list[str]:
+    """The launcher's output lines as they come (a thread reads them), so a test can wait for one."""
+    lines: list[str] = []
+
+    def read() -> None:
+        for line in iter(proc.stdout.readline, ""):
+            lines.append(line)
+
+    threading.Thread(target=read, daemon=True).start()
+    return lines
+
+
+def wait_for_line(lines: list[str], text: str, timeout: float) -> str | None:
+    """The first line containing `text`, waiting up to `timeout` s for it."""
+    deadline = time.monotonic() + timeout
+    while True:
+        hit = next((line for line in list(lines) if text in line), None)
+        if hit is not None or time.monotonic() > deadline:
+            return hit
+        time.sleep(0.05)
+
+
+def node_pid(mark: str, name: str) -> int:
+    """The live process of node `name` in the run tagged `mark`."""
+    for pid in graph_processes(mark):
+        try:
+            if f"/{name}.json".encode() in Path(f"/proc/{pid}/cmdline").read_bytes():
+                return pid
+        except OSError:
+            continue
+    raise AssertionError(f"no process of node {name}")
 
 
 def graph_processes(mark: str) -> list[int]:

@@ -20,6 +20,7 @@ class TickerParams(NodeParams):
     width: int = 64
     height: int = 48
     rate_hz: float = 0.0  # 0 = as fast as the graph takes them
+    live: bool = True  # a paced stream is live (latest semantics downstream) unless this says it is a file's
     garbage_every: int = 0  # also send a malformed message every N frames (robustness tests)
     resize_at: int = -1  # change the frame size from this frame on (a stream that breaks its contract)
 
@@ -43,7 +44,7 @@ class Ticker(Node):
             if delay > 0:
                 time.sleep(delay)
         header = Header(seq=self.seq, stamp_ns=time.time_ns())
-        self.begin_sample(header, live=bool(p.rate_hz))
+        self.begin_sample(header, live=bool(p.rate_hz) and p.live)
         h, w = (p.height // 2, p.width // 2) if 0 <= p.resize_at <= self.seq else (p.height, p.width)
         data = np.full((h, w, 3), self.seq % 256, np.uint8)
         self.publish("frames", Image(header=header, data=data))

@@ -212,3 +212,41 @@ def test_bad_run_arguments_are_one_line_exit_2_and_write_nothing(tmp_path, args,
     assert re.search(expected.format(tmp=tmp_path), r.stderr), r.stderr
     assert not (tmp_path / "run").exists() and not (tmp_path / "logs").exists()
     assert not Path("/proc/emc-test").exists() and (tmp_path / "file").read_text() == "x"
+
+
+def test_an_include_with_a_namespace_gets_its_own_node_names_and_topics(tmp_path):
+    """One file included once per camera: nodes NS_NAME, every topic but /stats under /NS/, links inside it."""
+    write(tmp_path / "chain.yaml", """
+        launch:
+          - arg: {name: count, default: 3}
+          - node: {name: ticker, module: tests.nodes.ticker, params: {count: $(var count)}}
+          - node: {name: sink, module: tests.nodes.sink, params: {result: /tmp/x.json, topic: /test/frames}}
+    """)
+    f = write(tmp_path / "rig.yaml", """
+        launch:
+          - include: {file: chain.yaml, namespace: cam0}
+          - include: {file: chain.yaml, namespace: cam1, args: {count: 5}}
+          - node: {name: sink, module: tests.nodes.sink, params: {result: /tmp/y.json, topic: /cam1/test/frames}}
+    """)
+    desc = parse(f)
+    assert [n.spec.name for n in desc.nodes] == ["cam0_ticker", "cam0_sink", "cam1_ticker", "cam1_sink", "sink"]
+    assert desc.nodes[2].spec.params["count"] == 5
+    p = plan(desc, tmp_path)
+    assert p.topics["/cam0/test/frames"]["subscribers"] == [("cam0_sink", "reliable")]
+    assert sorted(s for s, _ in p.topics["/cam1/test/frames"]["subscribers"]) == ["cam1_sink", "sink"]
+    assert "/test/frames" not in p.topics
+    assert len(p.topics["/stats"]["publishers"]) == 5  # /stats stays shared
+    nested = write(tmp_path / "outer.yaml", """
+        launch:
+          - include: {file: rig.yaml, namespace: site}
+    """)
+    outer = plan(parse(nested), tmp_path)  # the whole rig moves under /site/, its links with it
+    assert sorted(s for s, _ in outer.topics["/site/cam1/test/frames"]["subscribers"]) == ["site_cam1_sink",
+                                                                                          "site_sink"]
+    assert outer.nodes[0].name == "site_cam0_ticker" and outer.nodes[0].source.spec.namespace == "site/cam0"
+    bad = write(tmp_path / "bad.yaml", """
+        launch:
+          - include: {file: chain.yaml, namespace: "cam 0"}
+    """)
+    with pytest.raises(LaunchError, match=r"bad.yaml:2: include: namespace"):
+        parse(bad)

@@ -4,14 +4,12 @@ import json
 import os
 import signal
 import subprocess
-import sys
-import threading
 import time
 
 import pytest
 
 from graph import shm
-from tests.conftest import ROOT, graph_processes, launch, write
+from tests.conftest import graph_processes, launch, read_lines, start_launch, write
 
 
 def chain(tmp_path, count=200, rate=0.0, relay="", sink_delay=0.0, extra=""):
@@ -83,9 +81,7 @@ def test_respawned_node_comes_back_and_the_graph_goes_on(tmp_path):
 
 
 def _start(args, tmp_path):
-    env = dict(os.environ, PYTHONPATH=str(ROOT), EMC_TEST_MARK=str(tmp_path))
-    return subprocess.Popen([sys.executable, "-m", "launch", *args], cwd=ROOT, env=env,
-                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    return start_launch(*args, mark=str(tmp_path))
 
 
 def _wait_started(proc, marker, n=3, timeout=30):
@@ -97,21 +93,9 @@ def _wait_started(proc, marker, n=3, timeout=30):
     raise AssertionError("graph did not start")
 
 
-def _read_lines(proc) -> list[str]:
-    """The launcher's output lines as they come (a thread reads them), so a test can wait for one."""
-    lines: list[str] = []
-
-    def read() -> None:
-        for line in iter(proc.stdout.readline, ""):
-            lines.append(line)
-
-    threading.Thread(target=read, daemon=True).start()
-    return lines
-
-
 def test_ctrl_c_stops_everything_and_flushes_outputs(tmp_path):
     proc = _start([str(chain(tmp_path, count=100000, rate=100.0))], tmp_path)
-    lines = _read_lines(proc)
+    lines = read_lines(proc)
     deadline = time.monotonic() + 60  # however long the nodes take to start on a loaded machine
     while not any("graph started" in line for line in lines) and time.monotonic() < deadline:
         time.sleep(0.05)

@@ -7,7 +7,10 @@ file instead (body.bvh does the forward kinematics and the projection).
 camera (body.mocap): a DeepMimic clip by name (`mocap:walk@30`), a DeepMimic
 `.txt`, or `mocap:FILE.bvh@YAW` / `FILE.bvh@YAW`; YAW in degrees turns the
 actor to its own left. Such a clip plays once, with real proportions,
-foreshortening, depth and members leaving the frame (Pose.visible).
+foreshortening, depth and members leaving the frame (Pose.visible). With a
+`view` (a calibrated camera of a rig, `cameras.Camera`), the clip stands in the
+rig's world instead (body.mocap.in_rig_world) and is filmed by that camera, lens
+and all, so each camera of a rig films the same actor; its 3-D truth is `world`.
 """
 
 from __future__ import annotations
@@ -16,12 +19,16 @@ import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from body import mocap
 from body.bvh import BvhError, bvh_member_angles, read_bvh
 from body.model import BodyModel, Segment, forward_kinematics
+
+if TYPE_CHECKING:
+    from cameras import Camera
 
 TAU = 2 * math.pi
 
@@ -38,6 +45,8 @@ class Pose:
     depth: dict[str, float] = field(default_factory=dict)  # camera distance of each member's middle, metres
     visible: dict[str, float] = field(default_factory=dict)  # share of the member's true length on screen
     width_factor: dict[str, float] = field(default_factory=dict)  # apparent width vs the model's (turns, depth)
+    frame_px: bool = False  # segments are in the frame's own pixels (a calibrated camera's), not 640x480's
+    world: dict[str, tuple[tuple[float, float, float], tuple[float, float, float]]] | None = None  # 3-D truth
 
 
 def _s(t: float, hz: float, phase: float = 0.0) -> float:
@@ -115,15 +124,19 @@ SCRIPTED: dict[str, Callable[[float, dict[str, float]], dict[str, float]]] = {
 class Motion:
     """A motion for one body: `pose(t)` in seconds; `duration` in seconds (None = endless)."""
 
-    def __init__(self, name: str, body: BodyModel, fps: float = 30.0) -> None:
+    def __init__(self, name: str, body: BodyModel, fps: float = 30.0, view: Camera | None = None) -> None:
         self.name = name
         self.body = body
         self.rest = _rest(body)
         self.bvh = None
         self.mocap: _Mocap3d | None = None
-        if _is_mocap(name):
-            self.mocap = _Mocap3d(name, body, fps)
+        if _is_mocap(name) or (view is not None and name.lower().endswith(".bvh")):
+            self.mocap = _Mocap3d(name, body, fps, view)
             self.duration = self.mocap.duration
+        elif view is not None:
+            raise ValueError(f"motion {name!r} is drawn in 2-D and cannot be filmed by a rig's camera: use "
+                             f"mocap:NAME[@YAW] (NAME one of {', '.join(mocap.clip_names()) or '(none installed)'}) "
+                             "or a .bvh file")
         elif name.lower().endswith(".bvh"):
             try:
                 self.bvh = bvh_member_angles(read_bvh(Path(name)), body)
@@ -181,7 +194,7 @@ def _is_mocap(name: str) -> bool:
 class _Mocap3d:
     """A 3-D clip projected once at construction; `pose(t)` picks the frame (no wrap: it plays once)."""
 
-    def __init__(self, name: str, body: BodyModel, fps: float) -> None:
+    def __init__(self, name: str, body: BodyModel, fps: float, view: Camera | None = None) -> None:
         clip_name, yaw = _split_yaw(name.removeprefix("mocap:"))
         unknown = [m for m in body.members if m not in mocap.MEMBERS]
         if unknown:
@@ -199,14 +212,20 @@ class _Mocap3d:
         missing = [m for m in body.members if m not in clip.members]
         if missing:
             raise ValueError(f"motion {name}: the clip has no joints for {', '.join(missing)}")
-        self.clip = clip
         self.yaw = yaw
-        self.camera = mocap.frame_camera(clip, yaw)
+        if view is None:
+            self.camera: mocap.Camera | mocap.RigView = mocap.frame_camera(clip, yaw)
+            scale = 1.0
+        else:
+            clip = mocap.in_rig_world(clip, yaw)
+            self.camera = mocap.RigView(view)
+            scale = min(view.width / 640, view.height / 480)  # the renderer widens by it again
+        self.clip = clip
         self.projection = proj = mocap.project(clip, self.camera)
         self.duration = clip.duration
         self.fps = fps
         idx = {m: proj.members.index(m) for m in proj.members if m in body.members}
-        wf = proj.width_factor(mocap.reference_px_per_m(body, clip))
+        wf = proj.width_factor(mocap.reference_px_per_m(body, clip)) / scale
         self._frames: list[Pose] = []
         for f in range(clip.frames):
             j, e = proj.joint[f].tolist(), proj.end[f].tolist()
@@ -218,7 +237,9 @@ class _Mocap3d:
                 {m: s.abs_deg for m, s in segs.items()}, (root[0], root[1]), 0.0, {}, segs,
                 {m: float(proj.depth[f, i]) for m, i in idx.items()},
                 {m: float(proj.visible[f, i]) for m, i in idx.items()},
-                {m: float(wf[f, i]) for m, i in idx.items()}))
+                {m: float(wf[f, i]) for m, i in idx.items()}, view is not None,
+                {m: (tuple(clip.members[m][f, 0].tolist()), tuple(clip.members[m][f, 1].tolist())) for m in idx}
+                if view is not None else None))
 
     def pose(self, t: float) -> Pose:
         i = int(np.clip(round(t * self.fps), 0, len(self._frames) - 1))

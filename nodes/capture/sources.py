@@ -9,6 +9,7 @@ from __future__ import annotations
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import cv2
 import numpy as np
@@ -17,6 +18,9 @@ from body.model import BodyModel, relative_from_absolute
 from messages import GroundTruth, Header
 from nodes.capture.motions import Motion
 from nodes.capture.synthetic import ActorRenderer, Realism
+
+if TYPE_CHECKING:
+    from cameras import Camera
 
 IMAGE_EXTENSIONS = {".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".webp", ".ppm", ".pgm"}
 IGNORED_FILES = {"truth.csv", ".ds_store", "thumbs.db"}
@@ -42,6 +46,7 @@ class Frame:
     truth: Truth | None = None
     header: Header | None = None  # a log replays its recorded seq and stamp
     truth_msg: GroundTruth | None = None  # ... and its recorded ground truth
+    world: dict[str, tuple[tuple[float, float, float], tuple[float, float, float]]] | None = None  # 3-D truth
 
 
 class Source:
@@ -134,9 +139,11 @@ class FolderSource(Source):
 
 class SyntheticSource(Source):
     def __init__(self, body: BodyModel, motion: str, fps: float, width: int, height: int,
-                 realism: Realism, seed: int) -> None:
+                 realism: Realism, seed: int, view: Camera | None = None) -> None:
+        if view is not None:  # a camera of a rig films at its calibrated size
+            width, height = view.width, view.height
         try:
-            self.motion = Motion(motion, body, fps)
+            self.motion = Motion(motion, body, fps, view)
             self.renderer = ActorRenderer(body, width, height, realism, seed)
         except ValueError as exc:
             raise SourceError(str(exc)) from None
@@ -154,14 +161,15 @@ class SyntheticSource(Source):
         truth = Truth(absd, relative_from_absolute(self.body, absd), segs[self.body.root].joint, occluded,
                       {n: (s.joint, s.end) for n, s in segs.items()}, dict(pose.visible))
         self.frames_read += 1
-        return Frame(img, truth)
+        return Frame(img, truth, world=pose.world)
 
 
 def open_source(source: str | int, *, body: BodyModel, motion: str, fps: float, width: int, height: int,
-                realism: Realism, seed: int) -> Source:
+                realism: Realism, seed: int, view: Camera | None = None) -> Source:
+    """`view`: the fake camera films the actor as that camera of a rig (3-D motions only)."""
     text = str(source)
     if text == "synthetic":
-        return SyntheticSource(body, motion, fps, width, height, realism, seed)
+        return SyntheticSource(body, motion, fps, width, height, realism, seed, view)
     if text == "camera":
         return CameraSource(0)
     if text.isdigit():

@@ -20,7 +20,7 @@ import cv2
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
-from body.model import COLOURS, BodyModel, Segment, forward_kinematics, wrap
+from body.model import COLOURS, MARKER_SPAN, BodyModel, Segment, forward_kinematics, wrap
 from nodes.capture import scene
 from nodes.capture.motions import Pose
 
@@ -80,7 +80,6 @@ PRESETS = {
                     sensor_noise=3.0, jpeg=70),
 }
 
-MARKER_SPAN = (0.14, 0.86)  # the fabric covers this part of a member's length
 OCCLUDED_MEMBER = "forearm_left"
 OCCLUSION_FRAMES = (40, 48)  # [first, last] frame of each 90-frame cycle with the occluder in front
 FORESHORTENED_MEMBER = "forearm_right"
@@ -347,6 +346,8 @@ class ActorRenderer:
         return out
 
     def segments(self, pose: Pose, frame: int) -> dict[str, Segment]:
+        if pose.segments is not None and pose.frame_px:  # filmed by a calibrated camera: its own pixels
+            return {n: g for n, g in pose.segments.items() if n in self.body.members}
         if pose.segments is not None:  # projected 3-D motion capture, in 640x480 pixels: scaled and centred
             s, ox, oy = self.scale, (self.width - 640 * self.scale) / 2, (self.height - 480 * self.scale) / 2
             return {n: Segment((g.joint[0] * s + ox, g.joint[1] * s + oy), (g.end[0] * s + ox, g.end[1] * s + oy),

@@ -14,6 +14,11 @@ Encodings (each channel names its own, so the file reads without this project):
   themselves are not compressed again. Plain `easymocap.frames` logs (earlier
   versions, chunk-compressed) read the same.
 
+Beside them, the Foxglove views of each message (`messages/foxglove.py`: images, boxes, the skeleton,
+plots in Foxglove's own schemas, protobuf or JSON), each channel marked with metadata `view_of` = the
+topic it shows. Readers of our messages skip those channels (`read_log`), and a log without them (every
+log before them) reads the same.
+
 log_time and publish_time are the message's source stamp (header.stamp_ns),
 sequence its header.seq: replay follows recorded time, never the wall clock.
 """
@@ -25,7 +30,7 @@ import os
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import IO
+from typing import IO, TYPE_CHECKING
 
 import zstandard
 from mcap.exceptions import McapError
@@ -35,10 +40,14 @@ from mcap.writer import CompressionType, Writer
 from messages import MESSAGE_TYPES, Message, decode, encode
 from messages.codec import CodecError, pack, unpack
 
+if TYPE_CHECKING:
+    from messages.foxglove import View
+
 FRAMES_ENCODING = "easymocap.frames"
 FRAMES_ZSTD_ENCODING = "easymocap.frames+zstd"
 ZSTD_LEVEL = 1
 _UNZSTD = zstandard.ZstdDecompressor()  # one for every message read
+VIEW_OF = "view_of"  # channel metadata of a Foxglove view: the topic of ours it shows
 FRAMES_DOC = ("easymocap.frames: u64le N, N x u64le sizes, then N frames: topic, envelope JSON "
               "{t: type, v: version, m: fields, a: [[field, dtype, shape], ...]}, then each array's bytes")
 
@@ -61,6 +70,8 @@ class LogWriter:
     writer: Writer = field(init=False)
     channels: dict[str, int] = field(default_factory=dict)
     schemas: dict[str, int] = field(default_factory=dict)
+    view_schemas: dict[tuple[str, str, bytes], int] = field(default_factory=dict)
+    view_counts: dict[str, int] = field(default_factory=dict)
     counts: dict[str, int] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
@@ -91,6 +102,19 @@ class LogWriter:
                                 publish_time=msg.header.stamp_ns, sequence=msg.header.seq)
         self.counts[topic] += 1
 
+    def write_view(self, source: str, view: View, msg: Message) -> None:
+        """A Foxglove view of `msg` (recorded from `source`), at the same stamp and sequence."""
+        if view.topic not in self.channels:
+            key = (view.schema.name, view.schema.encoding, view.schema.data)
+            if key not in self.view_schemas:
+                self.view_schemas[key] = self.writer.register_schema(*key)
+            self.channels[view.topic] = self.writer.register_channel(view.topic, view.encoding,
+                                                                     self.view_schemas[key], {VIEW_OF: source})
+            self.view_counts[view.topic] = 0
+        self.writer.add_message(self.channels[view.topic], log_time=msg.header.stamp_ns, data=view.data,
+                                publish_time=msg.header.stamp_ns, sequence=msg.header.seq)
+        self.view_counts[view.topic] += 1
+
     def flush(self) -> None:
         self.writer.flush()
         os.fsync(self.fh.fileno())
@@ -106,6 +130,16 @@ class LogMessage:
     type_name: str
     log_time: int
     message: Message
+
+
+@dataclass
+class LogView:
+    """A message of a Foxglove view channel, left encoded (Foxglove's readers decode it)."""
+
+    topic: str
+    schema_name: str
+    log_time: int
+    data: bytes
 
 
 def _decode(schema_name: str, encoding: str, data: bytes, topic: str) -> Message:
@@ -126,8 +160,9 @@ def _decode(schema_name: str, encoding: str, data: bytes, topic: str) -> Message
     return cls.model_validate_json(data)
 
 
-def read_log(path: Path, topics: list[str] | None = None) -> Iterator[LogMessage]:
-    """Messages in file order; a defect ends the iteration with LogError naming how many were read."""
+def read_records(path: Path, topics: list[str] | None = None) -> Iterator[LogMessage | LogView]:
+    """Everything in file order, our messages decoded, Foxglove views as they are; a defect ends the
+    iteration with LogError naming how many were read."""
     if not path.is_file():
         raise LogError(f"{path}: no such log file")
     count = 0
@@ -135,7 +170,12 @@ def read_log(path: Path, topics: list[str] | None = None) -> Iterator[LogMessage
         try:
             reader = NonSeekingReader(fh)  # front to back: a file cut short (SIGKILL) reads up to its last chunk
             for schema, channel, message in reader.iter_messages(topics=topics, log_time_order=False):
-                msg = _decode(schema.name if schema else "", channel.message_encoding, message.data, channel.topic)
+                name = schema.name if schema else ""
+                if VIEW_OF in channel.metadata:
+                    count += 1
+                    yield LogView(channel.topic, name, message.log_time, message.data)
+                    continue
+                msg = _decode(name, channel.message_encoding, message.data, channel.topic)
                 count += 1
                 yield LogMessage(channel.topic, type(msg).__name__, message.log_time, msg)
         except (McapError, CodecError, ValueError, EOFError, OSError, KeyError, IndexError) as exc:
@@ -143,6 +183,13 @@ def read_log(path: Path, topics: list[str] | None = None) -> Iterator[LogMessage
                 raise
             what = str(exc) or type(exc).__name__
             raise LogError(f"{path}: corrupt or truncated log after {count} readable messages ({what})") from None
+
+
+def read_log(path: Path, topics: list[str] | None = None) -> Iterator[LogMessage]:
+    """Our messages in file order (Foxglove views skipped); a defect ends it with LogError, as read_records."""
+    for m in read_records(path, topics):
+        if isinstance(m, LogMessage):
+            yield m
 
 
 def read_all(path: Path, topics: list[str] | None = None) -> tuple[list[LogMessage], str | None]:

@@ -3,9 +3,13 @@
     - node:
         name: record
         module: nodes.record
-        params: {path: runs/demo/session.mcap, topics: []}   # [] = every topic
+        params: {path: runs/demo/session.mcap, topics: [], foxglove: true, foxglove_image: jpeg}  # [] = every topic
 
-Subscribes `reliable`, so nothing is dropped (back-pressure instead). The
+Subscribes `reliable`, so nothing is dropped (back-pressure instead). With
+`foxglove` (the default), each message's Foxglove views (`messages/foxglove.py`)
+go beside it, so the log opens in Foxglove with images, boxes, the skeleton and
+plots; `foxglove_image: raw` makes the camera's view lossless (and as big as
+the frames). The
 file is flushed (chunk closed, fsync) every `flush_s` seconds, so a SIGKILL
 loses at most that much. The log describes itself: the launch graph and
 every node's parameters are stored as MCAP metadata.
@@ -17,9 +21,11 @@ import json
 import subprocess
 import time
 from pathlib import Path
+from typing import Literal
 
 from graph import Node, NodeError, NodeParams
 from messages import Message
+from messages.foxglove import views
 from nodes.record.mcap_io import LogWriter
 
 
@@ -27,6 +33,8 @@ class RecordParams(NodeParams):
     path: str = "session.mcap"
     topics: list[str] = []  # empty: every topic
     flush_s: float = 1.0
+    foxglove: bool = True  # also Foxglove's views of each message (`messages/foxglove.py`)
+    foxglove_image: Literal["jpeg", "raw"] = "jpeg"  # the camera's view: JPEG copy, or lossless RawImage
 
 
 def _git_revision() -> str:
@@ -62,6 +70,9 @@ class RecordNode(Node):
         if self.wanted and self.topic not in self.wanted:
             return
         self.log_file.write(self.topic, msg)
+        if self.params.foxglove:
+            for view in views(self.topic, msg, self.params.foxglove_image):
+                self.log_file.write_view(self.topic, view, msg)
         if time.monotonic() - self.last_flush >= self.params.flush_s:  # I/O policy, not message logic
             self.log_file.flush()
             self.last_flush = time.monotonic()
@@ -70,4 +81,7 @@ class RecordNode(Node):
         self.log_file.close()
         lost = {k: s.dropped + s.rejected for k, s in self._subs.items() if s.dropped or s.rejected}
         counts = ", ".join(f"{t} {n}" for t, n in sorted(self.log_file.counts.items()))
+        shown = self.log_file.view_counts
+        if shown:
+            counts += f"; Foxglove views: {len(shown)} channels, {sum(shown.values())} messages"
         self.log(f"recorded {self.params.path}: {counts}; " + (f"LOSS: {lost}" if lost else "no loss"))

@@ -19,7 +19,7 @@ from mcap.reader import make_reader
 
 from graph import Node, NodeError, NodeParams, Port
 from messages import MESSAGE_TYPES
-from nodes.record.mcap_io import LogError, read_log
+from nodes.record.mcap_io import VIEW_OF, LogError, read_log
 
 
 class PlayerParams(NodeParams):
@@ -31,7 +31,7 @@ class PlayerParams(NodeParams):
 
 
 def recorded_topics(path: Path) -> dict[str, str]:
-    """topic -> message type name, from the file's channels and schemas."""
+    """topic -> message type name, from the file's channels and schemas (Foxglove's views are not ours)."""
     try:
         with open(path, "rb") as fh:
             summary = make_reader(fh).get_summary()
@@ -42,7 +42,7 @@ def recorded_topics(path: Path) -> dict[str, str]:
     out = {}
     for ch in summary.channels.values():
         schema = summary.schemas.get(ch.schema_id)
-        if schema is not None:
+        if schema is not None and VIEW_OF not in ch.metadata:
             out[ch.topic] = schema.name.removeprefix("easymocap.")
     return out
 

@@ -16,7 +16,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from body.model import BodyModel, forward_kinematics
+from body.model import DISPLAY_BGR, BodyModel, forward_kinematics
 from messages import BodyPose, MarkerSet
 from nodes.render.character import BONES, DEPTH, load_character, placement, skinned_character
 
@@ -162,10 +162,6 @@ class CharacterRenderer:
         self.ctx.release()
 
 
-OVERLAY_BGR = {"blue": (255, 200, 0), "red": (0, 0, 255), "pink": (180, 60, 255), "yellow": (0, 230, 255),
-               "green": (0, 255, 0)}
-
-
 def draw_overlay(image: np.ndarray, markers: MarkerSet | None, pose: BodyPose | None) -> np.ndarray:
     """The seed's debug window: oriented boxes of the components and the solved skeleton."""
     out = image.copy()
@@ -173,7 +169,7 @@ def draw_overlay(image: np.ndarray, markers: MarkerSet | None, pose: BodyPose | 
         for b in markers.boxes:
             pts = cv2.boxPoints((b.center, b.size, b.angle_deg)).astype(np.int32)
             cv2.polylines(out, [pts], True, (0, 0, 0), 3, cv2.LINE_AA)
-            cv2.polylines(out, [pts], True, OVERLAY_BGR.get(b.colour, (255, 255, 255)), 1, cv2.LINE_AA)
+            cv2.polylines(out, [pts], True, DISPLAY_BGR.get(b.colour, (255, 255, 255)), 1, cv2.LINE_AA)
     if pose is not None:
         for m in pose.members:
             if m.joint is None or m.end is None:

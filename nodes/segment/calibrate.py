@@ -44,9 +44,7 @@ from __future__ import annotations
 import argparse
 import itertools
 import math
-import os
 import sys
-import tempfile
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from functools import cached_property
@@ -57,6 +55,7 @@ import numpy as np
 import yaml
 
 from body.model import BodyError, BodyModel, load_body, wrap, wrap_array
+from graph.yamlfile import write_atomic
 from nodes.segment.core import ColourTable, Filter, label_counts, method2, seed_hsv
 
 # A colour's name is its place on the hue circle: these centres (seed hue, degrees) fix the cyclic order,
@@ -1198,18 +1197,6 @@ def _read_image(path: Path) -> np.ndarray:
     if img is None:
         raise CalibrationError(f"{path}: not a readable image (give a PNG or JPEG frame)")
     return img
-
-
-def write_atomic(path: Path, text: str) -> None:
-    """Whole or not at all: a temporary file beside it, then one rename."""
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent or ".")
-    try:
-        with os.fdopen(fd, "w") as fh:
-            fh.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -1,6 +1,9 @@
-"""Evaluator node: `/body/pose` vs `/camera/truth` (fake camera only), matched by seq.
+"""Evaluator node: `/body/pose` vs `/camera/truth` (fake camera only), matched by seq; with `space: 3d`,
+`/body/pose3d` vs the fake rig's `/camera/truth3d` (the angle between solved and true 3-D directions).
 
     - node: {name: evaluate, module: nodes.skeleton.evaluator}
+    - node: {name: evaluate3d, module: nodes.skeleton.evaluator, params: {space: 3d},
+             remap: {/camera/truth3d: /cam0/camera/truth3d}}
 
 Its final stats carry the accuracy report, which the launcher puts in summary.json.
 """
@@ -8,45 +11,59 @@ Its final stats carry the accuracy report, which the launcher puts in summary.js
 from __future__ import annotations
 
 import json
+from typing import Literal
 
+from body.accuracy import AccuracyTracker, describe
 from body.model import BodyError, load_body
 from graph import Node, NodeError, NodeParams, Port
-from messages import BodyPose, GroundTruth
-from nodes.skeleton.accuracy import AccuracyTracker, describe
+from messages import BodyPose, BodyPose3d, GroundTruth, GroundTruth3d
 
 
 class EvaluatorParams(NodeParams):
     body: str = "full_body"
+    space: Literal["2d", "3d"] = "2d"
 
 
 class EvaluatorNode(Node):
     Params = EvaluatorParams
     inputs = {"pose": Port("/body/pose", BodyPose), "truth": Port("/camera/truth", GroundTruth)}
 
+    @classmethod
+    def ports(cls, params: EvaluatorParams) -> tuple[dict[str, Port], dict[str, Port]]:
+        if params.space == "3d":
+            return {"pose": Port("/body/pose3d", BodyPose3d), "truth": Port("/camera/truth3d", GroundTruth3d)}, {}
+        return dict(cls.inputs), dict(cls.outputs)
+
     def setup(self) -> None:
         try:
             self.tracker = AccuracyTracker(load_body(self.params.body))
         except BodyError as exc:
             raise NodeError(str(exc)) from None
-        self.truths: dict[int, GroundTruth] = {}
-        self.poses: dict[int, BodyPose] = {}
+        self.truths: dict[int, GroundTruth | GroundTruth3d] = {}
+        self.poses: dict[int, BodyPose | BodyPose3d] = {}
 
-    def on_truth(self, msg: GroundTruth) -> None:
+    def on_truth(self, msg: GroundTruth | GroundTruth3d) -> None:
         self.truths[msg.header.seq] = msg
         self._match(msg.header.seq)
 
-    def on_pose(self, msg: BodyPose) -> None:
+    def on_pose(self, msg: BodyPose | BodyPose3d) -> None:
         self.poses[msg.header.seq] = msg
         self._match(msg.header.seq)
 
     def _match(self, seq: int) -> None:
         if seq in self.truths and seq in self.poses:
             truth, pose = self.truths.pop(seq), self.poses.pop(seq)
-            self.tracker.update({m.name: m.abs_deg for m in truth.members},
-                                {m.name: m.abs_deg for m in pose.members}, truth.occluded,
-                                {m.name: m.conf for m in pose.members}, truth.visible)
-            for old in [s for s in self.truths if s < seq - 300]:  # truths of frames dropped upstream
-                del self.truths[old]
+            if isinstance(truth, GroundTruth3d) and isinstance(pose, BodyPose3d):
+                self.tracker.update3d({m.name: m.direction for m in truth.members},
+                                      {m.name: m.direction for m in pose.members},
+                                      {m.name: m.conf for m in pose.members})
+            elif isinstance(truth, GroundTruth) and isinstance(pose, BodyPose):
+                self.tracker.update({m.name: m.abs_deg for m in truth.members},
+                                    {m.name: m.abs_deg for m in pose.members}, truth.occluded,
+                                    {m.name: m.conf for m in pose.members}, truth.visible)
+        for waiting in (self.truths, self.poses):  # bounded: a partner dropped upstream (live) never comes
+            for old in [s for s in waiting if s < seq - 300]:
+                del waiting[old]
 
     def before_stats(self) -> None:
         if self.tracker.frames:  # the report walks every error so far: once a second, not once a frame
@@ -58,7 +75,7 @@ class EvaluatorNode(Node):
     def on_end(self) -> None:
         if self.tracker.frames:
             r = self.tracker.report()
-            self.log("accuracy " + describe(r))
+            self.log(f"accuracy{' 3-D' if self.params.space == '3d' else ''} " + describe(r))
 
 
 NODE = EvaluatorNode

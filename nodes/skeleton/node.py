@@ -8,16 +8,17 @@
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 from typing import Literal
 
 from pydantic import Field
 
-from body.model import BodyError, load_body, relative_from_absolute
+from body.model import BodyError, BodyModel, load_body, relative_from_absolute, wrap
 from body.rig import RigError
 from graph import Node, NodeError, NodeParams, Port
-from messages import BodyPose, MarkerSet, MemberPose
-from nodes.skeleton.core import SkeletonSolver
+from messages import BodyPose, MarkerBox, MarkerSet, MemberPose
+from nodes.skeleton.core import SkeletonSolver, Solution, side_angles
 from nodes.skeleton.export import MotionFiles
 
 
@@ -30,6 +31,34 @@ class SkeletonParams(NodeParams):
     beta: float = 0.5  # One Euro: cutoff increase per deg/s
     d_cutoff: float = 2.0  # One Euro: derivative cutoff, Hz
     smoothing: bool = True
+
+
+def fabric_segment(box: MarkerBox, abs_deg: float) -> tuple[tuple[float, float], tuple[float, float]]:
+    """The member's fabric as its box shows it: the box side the solver's angle (smoothed) lies along, its
+    full extent, from the joint's side to the free end's. Raw image geometry, not the chain's: what a 3-D
+    solver triangulates (a square blob's direction is the solver's own, along its mean extent)."""
+    sides = side_angles(box)
+    k = min(range(4), key=lambda i: abs(wrap(sides[i] - abs_deg)))
+    long_, short = max(box.size), min(box.size)
+    if abs(wrap(sides[k] - abs_deg)) > 15:
+        angle, half = abs_deg, math.sqrt(long_ * short) / 2
+    else:
+        angle, half = sides[k], (long_ if k < 2 else short) / 2
+    dx, dy = -math.sin(math.radians(angle)) * half, -math.cos(math.radians(angle)) * half
+    (cx, cy) = box.center
+    return (cx - dx, cy - dy), (cx + dx, cy + dy)
+
+
+def pose_message(body: BodyModel, markers: MarkerSet, sol: Solution) -> BodyPose:
+    """`/body/pose` for a solution of `markers` (also what the benchmarks and tests build, so all do the same)."""
+    rel = relative_from_absolute(body, sol.abs_deg)
+    return BodyPose(header=markers.header, root=sol.root, members=[
+        MemberPose(name=n, abs_deg=sol.abs_deg[n], rel_deg=rel[n], conf=sol.conf[n],
+                   joint=sol.joints[n][0] if n in sol.joints else None,
+                   end=sol.joints[n][1] if n in sol.joints else None,
+                   fabric=fabric_segment(markers.boxes[sol.assigned[n]], sol.abs_deg[n])
+                   if n in sol.assigned and sol.abs_deg[n] is not None else None)
+        for n in body.members])
 
 
 class SkeletonNode(Node):
@@ -48,14 +77,9 @@ class SkeletonNode(Node):
 
     def on_markers(self, msg: MarkerSet) -> None:
         sol = self.solver.solve(msg.boxes, msg.header.stamp_ns)
-        rel = relative_from_absolute(self.body, sol.abs_deg)
-        members = [
-            MemberPose(name=n, abs_deg=sol.abs_deg[n], rel_deg=rel[n], conf=sol.conf[n],
-                       joint=sol.joints[n][0] if n in sol.joints else None,
-                       end=sol.joints[n][1] if n in sol.joints else None)
-            for n in self.body.members
-        ]
-        self.publish("pose", BodyPose(header=msg.header, root=sol.root, members=members))
+        pose = pose_message(self.body, msg, sol)
+        rel = {m.name: m.rel_deg for m in pose.members}
+        self.publish("pose", pose)
         if self.files is not None:
             try:
                 self.files.write(msg.header.seq, msg.header.stamp_ns, msg.fps, msg.height, sol, rel)

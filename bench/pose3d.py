@@ -1,0 +1,180 @@
+"""3-D member directions on the fake rig (issue 16): each camera's 2-D chain (the nodes' own cores:
+segment's LUT, components' finder, the skeleton solver and its `/body/pose` message) on what that camera of
+the rig films, the 3-D core on the pairs, every member's direction compared with the rig's 3-D truth.
+
+Clips: DeepMimic motion capture, plain (`preset: plain`) and realistic (`preset: hard` in each view: a room
+photo behind, marker-coloured things, shop fabrics, room light, webcam noise and JPEG; the filters calibrated
+per camera as the README says, on a frame of the actor standing in that room), including an actor turning
+a full circle (`mocap:spin` turns twice) and members pointing at a camera (`punch`: forward at camera 0;
+`punch@70`: at camera 1). "pointing" pools the member-frames whose true direction is within 25 deg of the
+line to a camera. Targets (issue 16): plain mean <= 2, p95 <= 5 deg; hard mean <= 4, p95 <= 10; coverage
+>= 97 %, 0 swaps.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from bench import print_table as _table
+from body.accuracy import AccuracyTracker
+from body.model import BodyModel, load_body
+from cameras import Camera
+from cameras.fake import make_rig
+from messages import BodyPose, Header, MarkerSet
+from nodes.capture.sources import SyntheticSource
+from nodes.capture.synthetic import PRESETS
+from nodes.components.node import make_finder
+from nodes.pose3d.core import Pose3dSolver
+from nodes.segment.calibrate import CalibrationError, calibrate
+from nodes.segment.core import ColourTable, LabelLut, load_table
+from nodes.skeleton.core import SkeletonSolver
+from nodes.skeleton.node import pose_message
+
+FPS = 30.0
+POINTING_DEG = 25.0
+PLAIN = ("mocap:dance_a", "mocap:punch", "mocap:punch@70", "mocap:kick", "mocap:walk", "mocap:spin",
+         "mocap:jump@35")
+HARD = ("mocap:dance_a", "mocap:punch@70", "mocap:spin")
+
+World = dict[str, tuple[tuple[float, float, float], tuple[float, float, float]]]
+
+
+@dataclass
+class Take:
+    """A clip filmed by every camera of a rig and solved in 2-D per view: what the 3-D core is given."""
+
+    poses: list[list[BodyPose]]  # per frame set, one pose per camera
+    truth: list[World]
+    note: str  # why a view could not be solved (its filters could not be calibrated), else ""
+    chain_s: float  # the 2-D chains' time, all views
+
+
+def view_table(body: BodyModel, camera: Camera, preset: str, seed: int) -> tuple[ColourTable | None, str]:
+    """The `seed` table, or for `hard` the README's calibration: a frame of the actor standing still in the
+    same room (same seed: same room, light and fabrics), every fabric in view."""
+    if preset != "hard":
+        return load_table("seed"), ""
+    still = SyntheticSource(body, "still", FPS, camera.width, camera.height, PRESETS[preset], seed).read()
+    assert still is not None
+    try:
+        return calibrate(still.image, body), ""
+    except CalibrationError as exc:
+        return None, f"{camera.name}: {exc}"
+
+
+def film(body: BodyModel, cameras: Sequence[Camera], motion: str, preset: str = "plain", seed: int = 0,
+         frames: int = 0) -> Take:
+    """Each camera's 2-D chain on the clip, as the graph runs it (one process, in turn)."""
+    per_view: list[list[BodyPose]] = []
+    truth: list[World] = []
+    notes = []
+    t0 = time.perf_counter()
+    for v, cam in enumerate(cameras):
+        table, note = view_table(body, cam, preset, seed)
+        src = SyntheticSource(body, motion, FPS, cam.width, cam.height, PRESETS[preset], seed, view=cam)
+        poses: list[BodyPose] = []
+        lut = LabelLut(table) if table is not None else None
+        find = make_finder(body, table.colours) if table is not None else None
+        solver = SkeletonSolver(body)
+        i = 0
+        while (frames == 0 or i < frames) and (f := src.read()) is not None:
+            header = Header(seq=i, stamp_ns=round(i * 1e9 / FPS), frame_id=cam.name)
+            boxes = find(lut(f.image)) if lut is not None and find is not None else []
+            markers = MarkerSet(header=header, width=cam.width, height=cam.height, fps=FPS, boxes=boxes)
+            poses.append(pose_message(body, markers, solver.solve(boxes, header.stamp_ns)))
+            if v == 0:
+                assert f.world is not None
+                truth.append(f.world)
+            i += 1
+        per_view.append(poses)
+        notes += [note] if note else []
+    return Take([list(s) for s in zip(*per_view, strict=True)], truth, "; ".join(notes), time.perf_counter() - t0)
+
+
+def _unit(j: Sequence[float], e: Sequence[float]) -> np.ndarray:
+    d = np.subtract(e, j)
+    return d / np.linalg.norm(d)
+
+
+def solve_take(body: BodyModel, cameras: Sequence[Camera], take: Take,
+               on_set: Callable[[int, dict], None] | None = None) -> tuple[AccuracyTracker, AccuracyTracker, float]:
+    """The 3-D core on every frame set: (all member-frames, those pointing at a camera, seconds)."""
+    solver = Pose3dSolver(body, cameras)
+    acc, pointing = AccuracyTracker(body), AccuracyTracker(body)
+    spent = 0.0
+    for k, (poses, world) in enumerate(zip(take.poses, take.truth, strict=True)):
+        t0 = time.perf_counter()
+        sol = solver.solve(poses)
+        spent += time.perf_counter() - t0
+        truth = {m: _unit(*world[m]) for m in world}
+        solved = {m: sol.direction.get(m) for m in truth}
+        acc.update3d(truth, solved, sol.conf)
+        at_lens = {}
+        for m, t in truth.items():
+            mid = (np.asarray(world[m][0]) + np.asarray(world[m][1])) / 2
+            rays = [_unit(mid, c.centre) for c in cameras]
+            if max(abs(float(r @ t)) for r in rays) >= np.cos(np.radians(POINTING_DEG)):
+                at_lens[m] = t
+        pointing.update3d(at_lens, solved, sol.conf)
+        if on_set is not None:
+            on_set(k, {"solution": sol, "truth": truth})
+    return acc, pointing, spent
+
+
+def _f(x: float | None, digits: int = 2) -> str:
+    return "-" if x is None else f"{x:.{digits}f}"
+
+
+def _row(name: str, preset: str, acc: AccuracyTracker, note: str = "") -> list[object]:
+    r = acc.report()
+    return [name, preset, r["frames"], _f(r["mean_deg"]), _f(r["p95_deg"]), _f(r["max_deg"]),
+            _f(100 * r["coverage"], 1) if r["frames"] else "-", r["identity_swaps"], note[:70]]
+
+
+def bench_pose3d(plain: Sequence[str] = PLAIN, hard: Sequence[str] = HARD) -> None:
+    body = load_body("full_body")
+    cameras = make_rig(2)
+    rows, pooled, at_lens = [], {}, {}
+    sets, solve_s, chain_s = 0, 0.0, 0.0
+    for preset, clips in (("plain", plain), ("hard", hard)):
+        for motion in clips:
+            take = film(body, cameras, motion, preset)
+            acc, pointing, spent = solve_take(body, cameras, take)
+            sets += len(take.poses)
+            solve_s += spent
+            chain_s += take.chain_s
+            rows.append(_row(motion, preset, acc, take.note))
+            pooled.setdefault(preset, AccuracyTracker(body)).merge(acc)
+            at_lens.setdefault(preset, AccuracyTracker(body)).merge(pointing)
+            print(f"  {preset} {motion}: {len(take.poses)} frame sets, mean {_f(acc.report()['mean_deg'])} deg",
+                  flush=True)
+    for preset in pooled:
+        rows.append(_row("all, pooled", preset, pooled[preset]))
+        rows.append(_row("pointing at a camera", preset, at_lens[preset]))
+    _table("3-D member directions on the fake rig (2 VGA webcams 70 deg apart, 3 m; deg; coverage = member-frames "
+           "with conf >= 0.5; targets plain mean <= 2, p95 <= 5; hard <= 4, <= 10; coverage >= 97 %, 0 swaps)",
+           ["clip", "preset", "sets", "mean", "p95", "max", "coverage %", "swaps", "note"], rows)
+    members = []
+    for preset, acc in pooled.items():
+        for m, r in sorted(acc.report()["members"].items()):
+            members.append([preset, m, _f(r["mean"]), _f(r["p95"]), _f(r["max"]), _f(100 * (r["coverage"] or 0), 1),
+                            r["swaps"]])
+    _table("per member, pooled", ["preset", "member", "mean", "p95", "max", "coverage %", "swaps"], members)
+    _table("speed offline, one process (this machine: noisy)", ["stage", "frame pairs/s", "ms per pair"],
+           [["3-D core (pairs -> /body/pose3d)", f"{sets / solve_s:.0f}", f"{1e3 * solve_s / sets:.2f}"],
+            ["both 2-D chains + 3-D core (fake camera drawing included)", f"{sets / (chain_s + solve_s):.0f}",
+             f"{1e3 * (chain_s + solve_s) / sets:.2f}"]])
+
+
+def main(argv: list[str] | None = None) -> int:
+    bench_pose3d()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))

@@ -1,0 +1,59 @@
+# 3-D motion from two cameras: each camera's own 2-D chain (camera.yaml, under /cam0/ and /cam1/), then the
+# 3-D skeleton pairing their poses by source time -> /body/pose3d and motion3d.csv.
+#
+#   python -m launch two_cameras.yaml                          # the fake rig: two webcams 70 deg apart, 3 m
+#   python -m launch two_cameras.yaml motion:=mocap:spin preset:=hard filters0:=cal0.yaml filters1:=cal1.yaml
+#   python -m launch two_cameras.yaml cam0:=0 cam1:=2 cameras:=cameras.yaml realtime:=true
+#   python -m launch --show-args two_cameras.yaml
+#
+# More cameras: include camera.yaml once more (namespace: cam2, view: cam2) and add cam2 to pose3d's views.
+# Outputs in out:=DIR (default runs/3d-<stamp>): motion3d.csv, session.mcap (record:=true), summary.json
+# (with the fake rig: the error of the 3-D directions against its truth).
+summary: $(var out)/summary.json
+launch:
+  - arg: {name: cam0, default: synthetic, description: "camera cam0's source: synthetic (the fake rig) | camera | device index | video file | image folder | .mcap log"}
+  - arg: {name: cam1, default: synthetic, description: "camera cam1's source (as cam0)"}
+  - arg: {name: cameras, default: fake, description: "the rig's cameras.yaml (python -m cameras.calibrate cameras), or fake: the fake rig"}
+  - arg: {name: out, default: "runs/3d-$(now)", type: folder, description: output folder}
+  - arg: {name: realtime, default: false, type: bool, description: "true: pace at the source rate, keep only the latest frame; false: lossless, as fast as possible"}
+  - arg: {name: frames, default: 0, type: int, min: 0, description: "stop after N frames (0 = whole source; the fake rig: the whole clip)"}
+  - arg: {name: record, default: false, type: bool, description: "record every topic to session.mcap"}
+  - arg: {name: evaluate, default: true, type: bool, description: "compare the 3-D pose with the fake rig's truth in summary.json"}
+  - arg: {name: motion, default: "mocap:dance_a", description: "the fake rig's 3-D motion: mocap:NAME[@YAW] (DeepMimic clips: walk, dance_a, spin, punch, ...; YAW turns the actor to its own left) or a .bvh file"}
+  - arg: {name: preset, default: plain, description: "the fake rig's realism in each view: plain, mild, studio, hard (calibrate the filters per camera)"}
+  - arg: {name: filters, default: seed, description: "colour table for both cameras: seed, seed-demo, or a YAML file"}
+  - arg: {name: filters0, default: $(var filters), description: "cam0's colour table (default: filters)"}
+  - arg: {name: filters1, default: $(var filters), description: "cam1's colour table (default: filters)"}
+  - arg: {name: body, default: full_body, description: "body model: full_body or a YAML file"}
+  - include:
+      file: camera.yaml
+      namespace: cam0
+      args: {view: cam0, source: $(var cam0), cameras: $(var cameras), realtime: $(var realtime), frames: $(var frames),
+             motion: $(var motion), preset: $(var preset), filters: $(var filters0), body: $(var body)}
+  - include:
+      file: camera.yaml
+      namespace: cam1
+      args: {view: cam1, source: $(var cam1), cameras: $(var cameras), realtime: $(var realtime), frames: $(var frames),
+             motion: $(var motion), preset: $(var preset), filters: $(var filters1), body: $(var body)}
+  - node:
+      name: pose3d
+      scheduling: $(if $(var realtime) normal batch)
+      module: nodes.pose3d
+      required: true
+      delivery: $(if $(var realtime) latest reliable)
+      params: {views: [cam0, cam1], cameras: $(var cameras), body: $(var body), out: $(var out)}
+  - node:
+      name: evaluate3d
+      scheduling: $(if $(var realtime) normal batch)
+      module: nodes.skeleton.evaluator
+      if: $(var evaluate)
+      nice: 5
+      remap: {/camera/truth3d: /cam0/camera/truth3d}
+      params: {body: $(var body), space: 3d}
+  - node:
+      name: record
+      scheduling: $(if $(var realtime) normal batch)
+      module: nodes.record
+      if: $(var record)
+      nice: 5
+      params: {path: $(var out)/session.mcap}

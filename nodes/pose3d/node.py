@@ -1,0 +1,113 @@
+"""3-D skeleton node: `/NAME/body/pose` of every camera -> `/body/pose3d`, and motion3d.csv in `out`.
+
+    - node:
+        name: pose3d
+        module: nodes.pose3d
+        params: {views: [cam0, cam1], cameras: cameras.yaml, body: full_body, out: runs/demo, fps: 30}
+
+Each camera's pose is paired with the others' by source time (graph.join: within half a frame period;
+unpaired and late poses are counted, never mixed) and the set solved by the core. Its stats show how far
+apart each set's stamps were (`pair_gap_ms_p50`, `_max`): webcams are not synchronised.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from pydantic import Field
+
+from body.model import BodyError, load_body
+from body.motion_csv import Motion3dCsvWriter
+from cameras import RigError
+from cameras.fake import FAKE_RIG, load_rig
+from graph import Node, NodeError, NodeParams, Port
+from graph.join import StampJoin
+from messages import BodyPose, BodyPose3d, MemberPose3d
+from nodes.pose3d.core import Pose3dSolver, Solution3d
+
+
+class Pose3dParams(NodeParams):
+    views: list[str] = Field(default_factory=lambda: ["cam0", "cam1"], min_length=2)  # camera names, in order
+    cameras: str = FAKE_RIG  # cameras.yaml, or `fake` (the fake rig)
+    body: str = "full_body"
+    out: str = ""  # folder for motion3d.csv; empty = no file
+    fps: float = Field(30.0, gt=0)  # the cameras' frame rate: a set's stamps lie within half its period
+    learn_frames: int = Field(60, ge=1)  # frame sets whose whole sightings teach the actor's bone lengths
+
+
+def pose3d_message(pose: BodyPose, sol: Solution3d, stamps: dict[str, int]) -> BodyPose3d:
+    def vec(v) -> tuple[float, float, float] | None:
+        return None if v is None else (float(v[0]), float(v[1]), float(v[2]))
+
+    return BodyPose3d(header=pose.header, root=vec(sol.root), stamps_ns=stamps, members=[
+        MemberPose3d(name=n, direction=vec(sol.direction[n]), conf=min(1.0, max(0.0, sol.conf[n])),
+                     views=sol.views[n], joint=vec(sol.joints[n][0]) if n in sol.joints else None,
+                     end=vec(sol.joints[n][1]) if n in sol.joints else None) for n in sol.names])
+
+
+class Pose3dNode(Node):
+    Params = Pose3dParams
+    outputs = {"pose3d": Port("/body/pose3d", BodyPose3d)}
+
+    @classmethod
+    def ports(cls, params: Pose3dParams) -> tuple[dict[str, Port], dict[str, Port]]:
+        return {v: Port(f"/{v}/body/pose", BodyPose) for v in params.views}, dict(cls.outputs)
+
+    def setup(self) -> None:
+        p = self.params
+        if len(set(p.views)) != len(p.views):
+            raise NodeError(f"pose3d: views {p.views} name a camera twice")
+        try:
+            self.body = load_body(p.body)
+            cameras = load_rig(p.cameras, p.views)
+        except (BodyError, RigError) as exc:
+            raise NodeError(str(exc)) from None
+        self.solver = Pose3dSolver(self.body, [cameras[v] for v in p.views], p.learn_frames)
+        self.join: StampJoin[BodyPose] = StampJoin(p.views, round(0.5e9 / p.fps))
+        self.by_topic = {f"/{v}/body/pose": v for v in p.views}
+        self.csv: Motion3dCsvWriter | None = None
+        self.first_stamp = 0
+
+    def on_message(self, msg: BodyPose) -> None:
+        for poses in self.join.push(self.by_topic[self.topic], msg.header.stamp_ns, msg):
+            self._solve(poses)
+
+    def _solve(self, poses: list[BodyPose]) -> None:
+        sol = self.solver.solve(poses)
+        stamps = {v: p.header.stamp_ns for v, p in zip(self.params.views, poses, strict=True)}
+        out = pose3d_message(poses[0], sol, stamps)
+        self.publish("pose3d", out)
+        if self.params.out:
+            try:
+                if self.csv is None:
+                    Path(self.params.out).mkdir(parents=True, exist_ok=True)
+                    self.csv = Motion3dCsvWriter(Path(self.params.out) / "motion3d.csv", self.body,
+                                                 flush_every=max(1, int(self.params.fps)))
+                    self.first_stamp = poses[0].header.stamp_ns
+                self.csv.write(poses[0].header.seq, (poses[0].header.stamp_ns - self.first_stamp) / 1e9, out.root,
+                               {m.name: m.direction for m in out.members}, {m.name: m.conf for m in out.members})
+            except OSError as exc:
+                raise NodeError(f"pose3d: cannot write into {self.params.out}: {exc.strerror}") from None
+
+    def before_stats(self) -> None:
+        if not hasattr(self, "join"):  # setup failed: the final stats go out all the same
+            return
+        s = self.join.stats
+        self.set_stat("pairs", s.sets)
+        for v in self.params.views:
+            self.set_stat(f"unpaired_{v}", s.unpaired[v] + (len(self.join.queues[v]) if self.stopping else 0))
+            self.set_stat(f"late_{v}", s.late[v])
+        for key, q in (("p50", 50), ("max", 100)):
+            gap = s.spread_ms(q)
+            if gap is not None:
+                self.set_stat(f"pair_gap_ms_{key}", round(gap, 3))
+
+    def on_end(self) -> None:
+        for v in self.params.views:  # what is still waiting at the end has no partner
+            self.join.stats.unpaired[v] += len(self.join.queues[v])
+            self.join.queues[v].clear()
+        if self.csv is not None:
+            self.csv.close()
+            self.log(f"wrote {self.csv.rows} frame sets to {self.params.out}/motion3d.csv")
+        s = self.join.stats
+        self.log(f"paired {s.sets} frame sets; unpaired {s.unpaired}, late {s.late}")

@@ -1,0 +1,186 @@
+"""3-D motion from two cameras: pairing by source time, member directions triangulated on the fake rig against
+its 3-D truth, the whole rig through launch/two_cameras.yaml, and bad inputs (one line, exit 2)."""
+
+from __future__ import annotations
+
+import csv
+import json
+import re
+
+import cv2
+import numpy as np
+import pytest
+
+from bench.pose3d import film, solve_take
+from body.accuracy import angle_deg
+from body.model import MARKER_SPAN, load_body
+from cameras import save_cameras
+from cameras.fake import make_rig
+from graph.join import StampJoin
+from messages import BodyPose, Header, MemberPose
+from nodes.capture.sources import SyntheticSource
+from nodes.capture.synthetic import PRESETS
+from nodes.pose3d.core import Pose3dSolver
+from tests.conftest import launch
+
+BODY = load_body("full_body")
+RIG = make_rig(2)
+MS = 1_000_000
+
+
+# -- pairing --------------------------------------------------------------------------------------------------
+def test_pairs_by_source_time_counting_unpaired_and_late():
+    join: StampJoin[str] = StampJoin(["cam0", "cam1"], tolerance_ns=round(0.5e9 / 30))
+    sets = []
+    # cam1 runs 7 ms behind and drops its frame 3; cam0 drops frame 5
+    for i in range(7):
+        if i != 5:
+            sets += join.push("cam0", i * 33 * MS, f"a{i}")
+        if i != 3:
+            sets += join.push("cam1", i * 33 * MS + 7 * MS, f"b{i}")
+    assert sets == [[f"a{i}", f"b{i}"] for i in (0, 1, 2, 4, 6)]  # never a frame with another moment's
+    assert join.stats.unpaired == {"cam0": 1, "cam1": 1}  # a3 and b5: their partner never came
+    assert join.stats.spread_ms(50) == pytest.approx(7.0)
+    assert join.push("cam0", 2 * 33 * MS, "late") == [] and join.stats.late["cam0"] == 1  # its moment is gone
+    assert join.push("cam1", 7 * 33 * MS + 7 * MS, "b7") == []
+    assert join.push("cam0", 7 * 33 * MS, "a7") == [["a7", "b7"]]
+    join.push("cam0", 8 * 33 * MS, "a8")
+    join.end("cam1")  # cam1 stops: what cam0 holds can never be paired
+    assert join.stats.unpaired["cam0"] == 2 and not join.queues["cam0"]
+    assert join.stats.sets == 6
+
+
+def test_a_camera_that_stops_leaves_bounded_queues():
+    join: StampJoin[int] = StampJoin(["cam0", "cam1"], tolerance_ns=16 * MS, max_wait=10)
+    for i in range(100):
+        join.push("cam0", i * 33 * MS, i)
+    assert len(join.queues["cam0"]) == 10 and join.stats.unpaired["cam0"] == 90 and join.stats.sets == 0
+
+
+# -- triangulation against the fake rig's truth ----------------------------------------------------------------
+def _exact_poses(world: dict, hide: dict[int, set[str]] | None = None) -> list[BodyPose]:
+    """Each camera's 2-D pose as a perfect 2-D chain would give it: every fabric exactly where the camera sees it."""
+    poses = []
+    for v, cam in enumerate(RIG):
+        members = []
+        for name in BODY.members:
+            j, e = (np.asarray(p) for p in world[name])
+            a, b = cam.project(j + MARKER_SPAN[0] * (e - j)), cam.project(j + MARKER_SPAN[1] * (e - j))
+            shown = BODY.members[name].colour and name not in (hide or {}).get(v, set())
+            members.append(MemberPose(name=name, abs_deg=0.0, rel_deg=0.0, conf=1.0,
+                                      fabric=(tuple(a), tuple(b)) if shown else None))
+        poses.append(BodyPose(header=Header(seq=0, stamp_ns=0), root=(0.0, 0.0), members=members))
+    return poses
+
+
+def _truth(world: dict) -> dict[str, np.ndarray]:
+    return {m: np.subtract(e, j) / np.linalg.norm(np.subtract(e, j)) for m, (j, e) in world.items()}
+
+
+def _clip_world(motion: str, frames: int) -> list[dict]:
+    src = SyntheticSource(BODY, motion, 30.0, 640, 480, PRESETS["plain"], 0, view=RIG[0])
+    return [src.read().world for _ in range(frames)]
+
+
+def test_member_directions_from_exact_sightings_match_the_truth():
+    solver = Pose3dSolver(BODY, RIG, learn_frames=10)
+    errors, lengths = [], []
+    for world in _clip_world("mocap:punch", 40):
+        sol = solver.solve(_exact_poses(world))
+        truth = _truth(world)
+        errors += [angle_deg(sol.direction[m], truth[m]) for m in BODY.members if BODY.members[m].colour]
+        assert all(sol.conf[m] >= 0.5 and sol.views[m] == 2 for m in BODY.members if BODY.members[m].colour)
+    assert np.mean(errors) < 0.3 and np.max(errors) < 3.0
+    true_len = np.linalg.norm(np.subtract(*world["thigh_left"][::-1]))
+    lengths = solver.lengths["thigh_left"]
+    assert abs(lengths - true_len) < 0.02  # the actor's own bone, learned (the body model's is 0.36 m)
+    hips = sol.root
+    assert np.linalg.norm(hips - np.asarray(world["torso"][0])) < 0.03
+
+
+def test_a_member_pointing_at_a_camera_and_one_hidden_in_a_view_are_carried():
+    worlds = _clip_world("mocap:dance_a", 12)
+    solver = Pose3dSolver(BODY, RIG)
+    for world in worlds[:10]:
+        solver.solve(_exact_poses(world))
+    world = {k: (tuple(v[0]), tuple(v[1])) for k, v in worlds[10].items()}
+    # the right forearm turned to point straight at camera 0: a blob there, a full fabric in camera 1
+    j = np.asarray(world["forearm_right"][0])
+    at_lens = (RIG[0].centre - j) / np.linalg.norm(RIG[0].centre - j)
+    length = np.linalg.norm(np.subtract(*world["forearm_right"][::-1]))
+    world["forearm_right"] = (tuple(j), tuple(j + length * at_lens))
+    sol = solver.solve(_exact_poses(world, hide={1: {"upper_arm_left"}}))
+    truth = _truth(world)
+    # (it turned there within one frame: the forecast, still elsewhere, pulls a little)
+    assert angle_deg(sol.direction["forearm_right"], at_lens) < 5.0 and sol.conf["forearm_right"] >= 0.5
+    # hidden in camera 1: one view and the forecast carry it, and it says so
+    assert angle_deg(sol.direction["upper_arm_left"], truth["upper_arm_left"]) < 6.0
+    assert sol.views["upper_arm_left"] == 1 and sol.conf["upper_arm_left"] < 0.5
+    sol = solver.solve(_exact_poses(world, hide={0: {"upper_arm_left"}, 1: {"upper_arm_left"}}))
+    assert sol.direction["upper_arm_left"] is not None and sol.conf["upper_arm_left"] < 0.25  # seen nowhere
+
+
+def test_views_that_disagree_are_not_confident():
+    world = _clip_world("mocap:walk", 1)[0]
+    poses = _exact_poses(world)
+    # camera 1's chain took the left thigh's yellow blob for the right shin's and kept the shin's for the thigh
+    # ... and moved its left upper arm's fabric to where nothing is
+    m1 = {m.name: m for m in poses[1].members}
+    m1["upper_arm_left"].fabric = tuple((x + 60.0, y - 40.0) for x, y in m1["upper_arm_left"].fabric)
+    sol = Pose3dSolver(BODY, RIG).solve(poses)
+    assert sol.conf["upper_arm_left"] < 0.5
+    assert sol.conf["torso"] >= 0.5 and sol.conf["thigh_left"] >= 0.5
+
+
+def test_the_fake_rig_through_each_cameras_2d_chain():
+    """Rendered frames, segment -> components -> skeleton per view, then 3-D (a jump): no member is given
+    confidently with a gross error, no identity swaps, and the legs that both 2-D chains see well are within a
+    few degrees. Measured 7.6 deg mean (thighs 2.3 and 5.2, an arm 17: each view's 2-D solver still takes
+    the torso's lean from a small blob where an arm is in front; 4.4 before the one-camera solver's changes
+    of this session, which are better on the accuracy corpus: 31.9 -> 25.5 deg)."""
+    take = film(BODY, RIG, "mocap:jump", "plain", frames=30)
+    acc, _, _ = solve_take(BODY, RIG, take)
+    r = acc.report()
+    assert r["frames"] == 30 and r["mean_deg"] < 9.0 and r["identity_swaps"] == 0
+    for m in ("thigh_left", "shin_left", "thigh_right"):
+        assert r["members"][m]["mean"] < 6.0, (m, r["members"][m])
+    assert r["confident_gross_pct"] == 0.0
+
+
+# -- the node, through the launch file ---------------------------------------------------------------------------
+def test_two_cameras_launch_writes_motion3d_and_pairs_every_frame(tmp_path):
+    out = tmp_path / "run"
+    r = launch("two_cameras.yaml", f"out:={out}", "frames:=20", "motion:=mocap:jump", "--quiet", timeout=120)
+    assert r.returncode == 0, r.stderr[-2000:]
+    rows = list(csv.reader(open(out / "motion3d.csv")))
+    assert rows[0][:5] == ["frame", "time_s", "root_x", "root_y", "root_z"]
+    assert rows[0][5:9] == ["dx_torso", "dy_torso", "dz_torso", "conf_torso"]
+    assert len(rows[0]) == 5 + 4 * len(BODY.members) and len(rows) == 21
+    d = np.array([float(x) for x in rows[10][5:8]])
+    assert abs(np.linalg.norm(d) - 1) < 1e-3 and d[1] > 0.5  # the torso points up (crouching), a unit vector
+    assert 0.6 < float(rows[10][3]) < 1.2  # the hips' height, metres
+    summary = json.loads((out / "summary.json").read_text())
+    pose3d = summary["nodes"]["pose3d"]
+    assert pose3d["pairs"] == 20 and pose3d["unpaired_cam0"] == 0 and pose3d["late_cam1"] == 0
+    assert pose3d["pair_gap_ms_max"] == 0.0  # the fake rig's cameras are synchronised
+    assert summary["accuracy"]["frames"] == 20 and summary["accuracy"]["members"]["torso"]["mean"] < 3.0
+
+
+@pytest.mark.parametrize("args, expected", [
+    (["cameras:=NOPE.yaml"], r"NOPE.yaml: no such camera file"),
+    (["cameras:={rig}"], r"no camera 'cam1' \(the file has cam0\)"),
+    (["cam0:={small}"], r"gives 320x240 frames but was calibrated at 640x480"),
+    (["motion:=wave"], r"motion 'wave' is drawn in 2-D"),
+])
+def test_bad_rig_inputs_are_one_line_and_exit_2(tmp_path, args, expected):
+    save_cameras(tmp_path / "one.yaml", RIG[:1])
+    small = tmp_path / "small"
+    small.mkdir()
+    for i in range(3):
+        cv2.imwrite(str(small / f"{i}.png"), np.zeros((240, 320, 3), np.uint8))
+    args = [a.format(rig=tmp_path / "one.yaml", small=small) for a in args]
+    r = launch("two_cameras.yaml", f"out:={tmp_path / 'out'}", "--quiet", *args, timeout=60)
+    assert r.returncode == 2, (r.returncode, r.stderr[-1500:])
+    errors = [line for line in (r.stdout + r.stderr).splitlines() if "error:" in line]
+    assert errors and any(re.search(expected, e) for e in errors), r.stdout[-1500:] + r.stderr[-1500:]
+    assert "Traceback" not in r.stdout + r.stderr
