@@ -61,6 +61,7 @@ PARTIAL_COST = 0.5  # for keeping the torso as predicted because its candidate b
 PARTIAL_ALONG, PARTIAL_TURN = 1.4, 40  # a small torso blob this elongated, this near the forecast, gives its angle
 SEEN_ELONGATED = 1.5  # a fabric this much longer than wide shows where its member ends...
 SEEN_ALONG = 20  # ...when it lies within this many degrees of the member's direction
+_SEEN_ALONG_SIN = math.sin(math.radians(SEEN_ALONG))
 SEEN_SHORTEST, SEEN_LONGEST = 0.4, 1.3  # of the model's length: the range a member is taken to have from its fabric
 TORSO_TURN_COST = 1.0  # for turning the torso 90 degrees or more within a frame
 TURN_ROUND_COST = 0.5  # for the actor turning its back (or front) to the camera
@@ -172,10 +173,9 @@ def _seen_end(box: MarkerBox, angle: float, joint: tuple[float, float], length: 
     model's length will do) for a square stub, a blob merged with something, a fabric across the member."""
     if box.length < SEEN_ELONGATED * box.width:
         return None
-    ax = abs_angle(*box.axis)
-    if min(abs(wrap(angle - ax)), abs(wrap(angle - ax - 180))) > SEEN_ALONG:
-        return None
     dx, dy = direction(angle)
+    if abs(dx * box.axis[1] - dy * box.axis[0]) > _SEEN_ALONG_SIN:  # not along the fabric's axis, either way
+        return None
     half = 0.5 * box.length / (MARKER_SPAN[1] - MARKER_SPAN[0])
     end = (box.centroid[0] + dx * half, box.centroid[1] + dy * half)
     reach = (end[0] - joint[0]) * dx + (end[1] - joint[1]) * dy
