@@ -1,5 +1,9 @@
 """Markers in a real room: real photographs, marker-coloured things, real motion capture (cores only)."""
 
+import json
+import subprocess
+import sys
+
 import cv2
 import numpy as np
 import pytest
@@ -118,3 +122,24 @@ def test_real_motion_capture_turned_bent_and_folded(motion):
     r = acc.report()
     assert i >= 45 and r["mean_deg"] is not None and r["mean_deg"] <= MOCAP_GUARDS[motion][0], r
     assert r["confident_gross_pct"] is not None and r["confident_gross_pct"] <= MOCAP_GUARDS[motion][1], r
+
+
+@pytest.mark.slow
+def test_the_hard_preset_as_a_user_runs_it(tmp_path):
+    """The fake camera's `hard` preset (a room: photo, marker-coloured things, shop fabrics, light, webcam) the
+    way the README says: one frame of the actor standing, calibrate, then the whole graph with those filters.
+    Measured: mean 2.9 deg, p95 8.8, no gross errors, coverage 87 % (68.6 deg, 22 % with the built-in filters,
+    which the shop shades do not fit)."""
+    def run(*args: str) -> subprocess.CompletedProcess:
+        return subprocess.run([sys.executable, "-m", *args], capture_output=True, text=True, timeout=300)
+
+    still = run("nodes.capture", "--preset", "hard", "--motion", "still", "--frames", "1", "--write", str(tmp_path / "cal"))
+    assert still.returncode == 0, still.stderr
+    cal = run("nodes.segment.calibrate", str(tmp_path / "cal" / "frame_000000.png"), "--out", str(tmp_path / "cal.yaml"))
+    assert cal.returncode == 0, cal.stderr
+    out = tmp_path / "run"
+    r = run("launch", "full_body.yaml", "preset:=hard", f"filters:={tmp_path / 'cal.yaml'}", "frames:=90",
+            "render:=false", f"out:={out}", "--quiet")
+    assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-2000:]
+    acc = json.loads((out / "summary.json").read_text())["accuracy"]
+    assert acc["mean_deg"] <= 5.0 and acc["gross_pct"] <= 1.0 and acc["coverage"] >= 0.8, acc
