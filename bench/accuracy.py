@@ -19,13 +19,13 @@ from pathlib import Path
 import numpy as np
 
 from bench.corpus import DEFAULT_OUT, ClipSpec, build, clip_path, read_truth
+from body.accuracy import AccuracyTracker
 from body.model import BodyModel, load_body
 from messages import MarkerBox
 from nodes.capture.sources import VideoSource
 from nodes.components.core import extract_markers
 from nodes.components.node import make_finder
 from nodes.segment.core import LabelLut, RoomModel, TableError, load_table
-from nodes.skeleton.accuracy import AccuracyTracker
 from nodes.skeleton.core import SkeletonSolver
 
 BASELINE = "90664d5"  # the solver before the corpus (session 4)

@@ -75,7 +75,7 @@ def summary_table(nodes: dict[str, dict[str, Any]]) -> str:
 
 def accuracy_line(acc: dict[str, Any]) -> str:
     """The error against the source's truth, under the table."""
-    from nodes.skeleton.accuracy import describe
+    from body.accuracy import describe
 
     return "error against the source's truth " + describe(acc)
 

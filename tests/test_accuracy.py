@@ -1,11 +1,11 @@
-"""The accuracy report itself (nodes/skeleton/accuracy.py): known errors give known figures, and an empty
+"""The accuracy report itself (body/accuracy.py): known errors give known figures, and an empty
 solution reads as uncovered with no error figures, never as perfect."""
 
 import numpy as np
 import pytest
 
+from body.accuracy import AccuracyTracker, describe
 from body.model import load_body
-from nodes.skeleton.accuracy import AccuracyTracker, describe
 
 BODY = load_body("full_body")
 MARKED = [n for n, m in BODY.members.items() if m.colour is not None]  # the head has no marker: never counted

@@ -9,13 +9,13 @@ import numpy as np
 import pytest
 
 from bench.corpus import frames_of, load_corpus
+from body.accuracy import AccuracyTracker
 from body.model import load_body, wrap
 from nodes.capture.sources import SyntheticSource
 from nodes.capture.synthetic import PRESETS
 from nodes.components.core import open_labels
 from nodes.components.node import make_finder
 from nodes.segment.core import LabelLut, RoomModel, load_table
-from nodes.skeleton.accuracy import AccuracyTracker
 from nodes.skeleton.core import SkeletonSolver
 
 TABLE = load_table("seed")

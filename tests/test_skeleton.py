@@ -2,12 +2,12 @@
 
 import pytest
 
+from body.accuracy import AccuracyTracker
 from body.model import load_body, wrap
 from nodes.capture.sources import SyntheticSource
 from nodes.capture.synthetic import PRESETS, Realism
 from nodes.components.core import extract_markers
 from nodes.segment.core import LabelLut, load_table
-from nodes.skeleton.accuracy import AccuracyTracker
 from nodes.skeleton.core import OneEuro, SkeletonSolver
 
 TABLE = load_table("seed")
