@@ -10,12 +10,14 @@
 # overlay.mp4, session.mcap (record:=true), summary.json.
 summary: $(var out)/summary.json
 launch:
-  - arg: {name: source, default: synthetic, description: "synthetic | camera | device index | video file | image folder | .mcap log"}
+  - arg: {name: source, default: synthetic, description: "synthetic | camera | device index | video file | image folder | .mcap log (a split log: its _0 file or its folder)"}
   - arg: {name: out, default: "runs/$(now)", type: folder, description: output folder}
   - arg: {name: realtime, default: false, type: bool, description: "true: pace at the source rate, keep only the latest frame; false: lossless, as fast as possible"}
   - arg: {name: frames, default: 0, type: int, min: 0, description: "stop after N frames (0 = whole source; the fake camera: 300)"}
   - arg: {name: render, default: true, type: bool, description: write render.mp4 and overlay.mp4}
   - arg: {name: record, default: false, type: bool, description: "record every topic to session.mcap"}
+  - arg: {name: record_split, default: "off", pattern: "(?i)^(off|[0-9]+(\\.[0-9]+)?(b|kb|mb|gb|s|min|h)(,[0-9]+(\\.[0-9]+)?(b|kb|mb|gb|s|min|h))?)$",
+          description: "split the log (session_0.mcap, session_1.mcap, ...) at a size (256MB; B, KB, MB, GB), a source time (60s; s, min, h), or both (256MB,60s); or off: one session.mcap"}
   - arg: {name: respawn, default: false, type: bool, description: "restart segment and components when they die or stall past stall_timeout (chaos runs: bench/chaos.py)"}
   - arg: {name: stall_timeout, default: 0, type: float, min: 0, description: "seconds a stalled segment or components may hang before the watchdog acts (0 = only named)"}
   - arg: {name: evaluate, default: true, type: bool, description: "compare the pose with the source's truth (the fake camera, a log of it) in summary.json"}
@@ -83,7 +85,7 @@ launch:
       module: nodes.record
       if: $(var record)
       nice: 5
-      params: {path: $(var out)/session.mcap}
+      params: {path: $(var out)/session.mcap, split: $(var record_split)}
   - node:
       name: foxglove
       module: nodes.foxglove

@@ -7,6 +7,11 @@
 `play` swaps every node of the launch file that publishes a replayed topic
 for a player (and drops nodes left without their inputs), so later stages
 run again on the recorded messages, with whatever new parameters you give.
+
+A split log (record_split:=256MB: session_0.mcap, session_1.mcap, ...) reads
+as one: name its first file, its folder, its session name (session.mcap) or,
+for info, a glob or the files themselves; a later split alone is that split.
+A split missing from the set is an error (exit status 2).
 """
 
 from __future__ import annotations
@@ -18,10 +23,15 @@ from collections import defaultdict
 from pathlib import Path
 
 from launch.spec import LaunchDescription, LaunchError, NodeSpec, ResolvedNode, parse
-from nodes.record.mcap_io import LogError, LogMessage, read_records
+from nodes.record.mcap_io import LogError, LogMessage, LogSource, log_files, read_records
 
 
-def info(path: Path) -> int:
+def info(source: LogSource) -> int:
+    try:
+        files = log_files(source)
+    except LogError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
     counts: dict[str, int] = defaultdict(int)
     types: dict[str, str] = {}
     first: dict[str, int] = {}
@@ -29,7 +39,7 @@ def info(path: Path) -> int:
     views: set[str] = set()
     problem = None
     try:
-        for m in read_records(path):
+        for m in read_records(files):
             counts[m.topic] += 1
             if isinstance(m, LogMessage):
                 types[m.topic] = m.type_name
@@ -41,10 +51,14 @@ def info(path: Path) -> int:
     except LogError as exc:
         problem = str(exc)
     if not counts:
-        print(f"error: {problem or f'{path}: the log holds no messages'}", file=sys.stderr)
+        print(f"error: {problem or f'{files[0]}: the log holds no messages'}", file=sys.stderr)
         return 2
     start, end = min(first.values()), max(last.values())
-    print(f"file:      {path} ({path.stat().st_size / 1e6:.1f} MB)")
+    size = f"{sum(f.stat().st_size for f in files) / 1e6:.1f} MB"
+    if len(files) == 1:
+        print(f"file:      {files[0]} ({size})")
+    else:
+        print(f"files:     {files[0]} .. {files[-1].name} ({len(files)} splits, {size})")
     print(f"duration:  {(end - start) / 1e9:.3f} s")
     print(f"start:     {start / 1e9:.3f} s   end: {end / 1e9:.3f} s  (source time)")
     print(f"messages:  {sum(counts.values())}")
@@ -101,9 +115,11 @@ def main(argv: list[str] | None = None) -> int:
     command = argv[0]
     ap = argparse.ArgumentParser(prog=f"python -m launch.replay {command}", epilog=__doc__.split("\n\n", 1)[1],
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("log", type=Path, help="an MCAP log written by the recorder")
     if command == "info":
-        return info(ap.parse_args(argv[1:]).log)
+        ap.add_argument("log", nargs="+", help="an MCAP log written by the recorder, or a split log's files")
+        logs = ap.parse_args(argv[1:]).log
+        return info(logs[0] if len(logs) == 1 else logs)
+    ap.add_argument("log", type=Path, help="an MCAP log written by the recorder (a split log: its first file)")
     ap.add_argument("rest", nargs="*", metavar="LAUNCH.yaml | name:=value")
     ap.add_argument("--topics", action="append", default=[],
                     help="comma-separated topics to replay, may repeat (default: all but /stats)")

@@ -6,6 +6,7 @@ Format (modelled on ROS 2's YAML launch files):
     launch:
       - arg: {name: source, default: synthetic, description: what to capture}
       - arg: {name: frames, default: 0, type: int, min: 0}   # also float, bool, str, folder; max, choices
+      - arg: {name: split, default: "off", pattern: "^(off|[0-9]+(MB|s))$"}   # a regular expression
       - node:
           name: capture
           module: nodes.capture
@@ -58,8 +59,8 @@ class Strict(BaseModel):
 
 
 class ArgSpec(Strict):
-    """A launch argument; `type`, `min`, `max` and `choices` make a bad value one line at launch, naming the
-    argument, instead of a node's failure (or a silent zero-frame run) later."""
+    """A launch argument; `type`, `min`, `max`, `choices` and `pattern` make a bad value one line at launch,
+    naming the argument, instead of a node's failure (or a silent zero-frame run) later."""
 
     name: str = Field(pattern=r"^[A-Za-z_][A-Za-z0-9_]*$")
     default: Any = None
@@ -68,21 +69,25 @@ class ArgSpec(Strict):
     min: float | None = None
     max: float | None = None
     choices: list[Any] | None = None
+    pattern: str | None = None  # a str's accepted forms; `description` should spell them out
 
     def check(self, value: Any, where: str) -> Any:
         """The value, validated; LaunchError `WHERE: name:=value: what is wrong; what to pass`."""
-        if self.type is None and self.choices is None:
+        if self.type is None and self.choices is None and self.pattern is None:
             return value
         kind = {"int": int, "float": float, "bool": bool}.get(self.type or "str", str)
         schema: Any = Annotated[kind, Field(ge=self.min, le=self.max, strict=kind in (int, bool) or None,
                                             allow_inf_nan=False if kind is float else None,
-                                            min_length=1 if kind is str else None)]
+                                            min_length=1 if kind is str else None,
+                                            pattern=self.pattern if kind is str else None)]
         if self.choices is not None:
             schema = Literal[tuple(self.choices)]
         try:
             value = TypeAdapter(schema).validate_python(value)
         except ValidationError as exc:
-            raise LaunchError(f"{where}: {self.name}:={_text(value)}: {exc.errors()[0]['msg'].lower()}; "
+            err = exc.errors()[0]
+            what = "not one of the accepted forms" if err["type"] == "string_pattern_mismatch" else err["msg"].lower()
+            raise LaunchError(f"{where}: {self.name}:={_text(value)}: {what}; "
                               f"pass {self.name}:={self._hint()}") from None
         if self.type == "folder":
             _check_folder(self.name, Path(value), where)
@@ -374,7 +379,8 @@ def _parse_list(items: list[Any], at: tuple, path: Path, lines: dict[tuple, int]
         if kind == "arg":
             arg = _validate(ArgSpec, body, path, lines, body_at, "arg")
             if arg.name in given:
-                values[arg.name] = arg.check(_typed(given[arg.name]), where)
+                text = arg.type == "str" or arg.pattern is not None  # taken as written: `off` is no bool
+                values[arg.name] = arg.check(given[arg.name] if text else _typed(given[arg.name]), where)
             elif arg.default is not None:
                 values[arg.name] = arg.check(substitute(arg.default, values, where), where)
             else:

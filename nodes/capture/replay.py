@@ -1,4 +1,6 @@
-"""`source:=FILE.mcap`: the recorded camera stream (and its ground truth) instead of a camera."""
+"""`source:=FILE.mcap`: the recorded camera stream (and its ground truth) instead of a camera.
+
+A split log (its first file, its folder or its session name: `mcap_io.log_files`) plays as one."""
 
 from __future__ import annotations
 
@@ -6,15 +8,19 @@ from pathlib import Path
 
 from messages import GroundTruth, Image
 from nodes.capture.sources import Frame, Source, SourceError
-from nodes.record.mcap_io import LogError, read_all, read_log
+from nodes.record.mcap_io import LogError, log_files, read_all, read_log
 
 
 class McapSource(Source):
     def __init__(self, path: Path) -> None:
         self.path = path
-        truths, _ = read_all(path, ["/camera/truth"])
+        try:
+            files = log_files(path)  # a split missing from a set stops here, before any frame
+        except LogError as exc:
+            raise SourceError(str(exc)) from None
+        truths, _ = read_all(files, ["/camera/truth"])
         self.truths = {m.message.header.seq: m.message for m in truths if isinstance(m.message, GroundTruth)}
-        self.messages = read_log(path, ["/camera/image"])
+        self.messages = read_log(files, ["/camera/image"])
         try:
             first = self._next()
         except LogError as exc:

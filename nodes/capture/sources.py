@@ -175,13 +175,13 @@ def open_source(source: str | int, *, body: BodyModel, motion: str, fps: float, 
     if text.isdigit():
         return CameraSource(int(text))
     path = Path(os.path.expanduser(text))
-    if path.is_dir():
+    if path.is_dir() and not any(path.glob("*.mcap")):
         return FolderSource(path, fps)
-    if path.suffix.lower() == ".mcap":
+    if path.is_dir() or path.suffix.lower() == ".mcap":  # a log, or a split log's folder
         from nodes.capture.replay import McapSource
 
         return McapSource(path)
     if not path.exists():
         raise SourceError(f"{text}: no such file or folder (source is synthetic, camera, a device index, "
-                          "a video file, an image folder or a .mcap log)")
+                          "a video file, an image folder, a .mcap log or a split log's folder)")
     return VideoSource(path)

@@ -21,13 +21,18 @@ log before them) reads the same.
 
 log_time and publish_time are the message's source stamp (header.stamp_ns),
 sequence its header.seq: replay follows recorded time, never the wall clock.
+
+A session may be split (`nodes/record/split.py`) into `STEM_0.mcap`, `STEM_1.mcap`, ..., each a whole
+MCAP file; every reader here takes a `LogSource` (`log_files`) and reads a split set as one log.
 """
 
 from __future__ import annotations
 
+import glob
 import json
 import os
-from collections.abc import Iterator
+import re
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, TYPE_CHECKING
@@ -52,8 +57,70 @@ FRAMES_DOC = ("easymocap.frames: u64le N, N x u64le sizes, then N frames: topic,
               "{t: type, v: version, m: fields, a: [[field, dtype, shape], ...]}, then each array's bytes")
 
 
+MESSAGE_RECORD_BYTES = 31  # an MCAP Message record's opcode, length, channel, sequence and two times
+SPLIT_NAME = re.compile(r"^(?P<stem>.+)_(?P<index>\d+)\.mcap$")
+LogSource = str | Path | Sequence[str | Path]  # see log_files
+
+
 class LogError(ValueError):
     """A missing, corrupt or truncated log: says how many messages could be read."""
+
+
+def split_path(path: Path, index: int) -> Path:
+    """`session.mcap` -> `session_3.mcap`: the rosbag2 naming of a split session's files."""
+    return path.with_name(f"{path.stem}_{index}{path.suffix}")
+
+
+def log_files(source: LogSource) -> list[Path]:
+    """The files of one recorded session in replay order, from any of the accepted forms:
+    a log file (`session.mcap`, or a later split `session_2.mcap`: that file alone); a split set's first
+    file `session_0.mcap`, or its session name `session.mcap` when only the splits exist: the whole set;
+    a folder holding one log or one split set; a glob (`'runs/x/session_*.mcap'`) or a list of files.
+    A set must be whole (from `_0` for the first-file, name and folder forms) with no split missing."""
+    if not isinstance(source, (str, Path)):
+        files = [Path(s) for s in source]
+        for f in files:
+            if not f.is_file():
+                raise LogError(f"{f}: no such log file")
+        return _one_session(files, whole=False, what=", ".join(map(str, source)))
+    path = Path(os.path.expanduser(str(source)))
+    if path.is_dir():
+        found = sorted(path.glob("*.mcap"))
+        if not found:
+            raise LogError(f"{path}: no .mcap log in this folder")
+        return _one_session(found, whole=True, what=str(path))
+    if path.is_file():
+        m = SPLIT_NAME.match(path.name)
+        if m is None or m["index"] != "0":
+            return [path]
+        return _one_session(sorted(path.parent.glob(f"{glob.escape(m['stem'])}_*.mcap")), whole=True, what=str(path))
+    if split_path(path, 0).is_file():
+        return log_files(split_path(path, 0))
+    if glob.has_magic(str(path)):
+        found = [Path(f) for f in glob.glob(str(path))]
+        if not found:
+            raise LogError(f"{path}: no log matches")
+        return _one_session(found, whole=False, what=str(path))
+    raise LogError(f"{path}: no such log file")
+
+
+def _one_session(files: list[Path], whole: bool, what: str) -> list[Path]:
+    """`files` as one session's splits in order: LogError for several logs or a missing split."""
+    if len(files) == 1:
+        return files
+    matches = [SPLIT_NAME.match(f.name) for f in files]
+    stems = {(f.parent, m["stem"]) if m else f for f, m in zip(files, matches, strict=True)}
+    if len(stems) > 1:
+        names = ", ".join(f.name for f in sorted(files)[:4]) + (", ..." if len(files) > 4 else "")
+        raise LogError(f"{what}: holds several logs ({names}); name one file, or a split set's first file")
+    indexed = sorted((int(m["index"]), f) for f, m in zip(files, matches, strict=True) if m)
+    first = 0 if whole else indexed[0][0]
+    for expected, (index, f) in enumerate(indexed, start=first):
+        if index != expected:
+            gone = f.with_name(f"{matches[0]['stem']}_{expected}.mcap")
+            raise LogError(f"{what}: split {gone} is missing (a split set replays whole: "
+                           f"{indexed[0][1].name} to {indexed[-1][1].name} without a gap)")
+    return [f for _, f in indexed]
 
 
 def _schema(cls: type[Message]) -> bytes:
@@ -73,6 +140,7 @@ class LogWriter:
     view_schemas: dict[tuple[str, str, bytes], int] = field(default_factory=dict)
     view_counts: dict[str, int] = field(default_factory=dict)
     counts: dict[str, int] = field(default_factory=dict)
+    size: int = 0  # bytes written, about the file's (chunks are not compressed): where a split is due
 
     def __post_init__(self) -> None:
         self.fh = open(self.path, "wb")
@@ -98,9 +166,13 @@ class LogWriter:
         cls = type(msg)
         cid = self.channel(topic, cls)
         data = self.zstd.compress(pack(encode(topic, msg))) if cls.array_fields() else msg.model_dump_json().encode()
-        self.writer.add_message(cid, log_time=msg.header.stamp_ns, data=data,
-                                publish_time=msg.header.stamp_ns, sequence=msg.header.seq)
+        self._add(cid, msg, data)
         self.counts[topic] += 1
+
+    def _add(self, channel: int, msg: Message, data: bytes) -> None:
+        self.writer.add_message(channel, log_time=msg.header.stamp_ns, data=data,
+                                publish_time=msg.header.stamp_ns, sequence=msg.header.seq)
+        self.size += MESSAGE_RECORD_BYTES + len(data)
 
     def write_view(self, source: str, view: View, msg: Message) -> None:
         """A Foxglove view of `msg` (recorded from `source`), at the same stamp and sequence."""
@@ -111,8 +183,7 @@ class LogWriter:
             self.channels[view.topic] = self.writer.register_channel(view.topic, view.encoding,
                                                                      self.view_schemas[key], {VIEW_OF: source})
             self.view_counts[view.topic] = 0
-        self.writer.add_message(self.channels[view.topic], log_time=msg.header.stamp_ns, data=view.data,
-                                publish_time=msg.header.stamp_ns, sequence=msg.header.seq)
+        self._add(self.channels[view.topic], msg, view.data)
         self.view_counts[view.topic] += 1
 
     def flush(self) -> None:
@@ -120,7 +191,10 @@ class LogWriter:
         os.fsync(self.fh.fileno())
 
     def close(self) -> None:
+        """Finish the file (summary and index) and sync it: once closed, a crash cannot spoil it."""
         self.writer.finish()
+        self.fh.flush()
+        os.fsync(self.fh.fileno())
         self.fh.close()
 
 
@@ -160,11 +234,14 @@ def _decode(schema_name: str, encoding: str, data: bytes, topic: str) -> Message
     return cls.model_validate_json(data)
 
 
-def read_records(path: Path, topics: list[str] | None = None) -> Iterator[LogMessage | LogView]:
-    """Everything in file order, our messages decoded, Foxglove views as they are; a defect ends the
-    iteration with LogError naming how many were read."""
-    if not path.is_file():
-        raise LogError(f"{path}: no such log file")
+def read_records(source: LogSource, topics: list[str] | None = None) -> Iterator[LogMessage | LogView]:
+    """Everything in file order (a split set's files one after the other), our messages decoded, Foxglove
+    views as they are; a defect ends the iteration with LogError naming how many were read."""
+    for path in log_files(source):
+        yield from _read_file(path, topics)
+
+
+def _read_file(path: Path, topics: list[str] | None) -> Iterator[LogMessage | LogView]:
     count = 0
     with open(path, "rb") as fh:
         try:
@@ -185,18 +262,18 @@ def read_records(path: Path, topics: list[str] | None = None) -> Iterator[LogMes
             raise LogError(f"{path}: corrupt or truncated log after {count} readable messages ({what})") from None
 
 
-def read_log(path: Path, topics: list[str] | None = None) -> Iterator[LogMessage]:
+def read_log(source: LogSource, topics: list[str] | None = None) -> Iterator[LogMessage]:
     """Our messages in file order (Foxglove views skipped); a defect ends it with LogError, as read_records."""
-    for m in read_records(path, topics):
+    for m in read_records(source, topics):
         if isinstance(m, LogMessage):
             yield m
 
 
-def read_all(path: Path, topics: list[str] | None = None) -> tuple[list[LogMessage], str | None]:
+def read_all(source: LogSource, topics: list[str] | None = None) -> tuple[list[LogMessage], str | None]:
     """Everything readable, and the defect (if any) that stopped the reading."""
     out: list[LogMessage] = []
     try:
-        for m in read_log(path, topics):
+        for m in read_log(source, topics):
             out.append(m)
     except LogError as exc:
         return out, str(exc)

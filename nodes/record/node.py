@@ -3,7 +3,8 @@
     - node:
         name: record
         module: nodes.record
-        params: {path: runs/demo/session.mcap, topics: [], foxglove: true, foxglove_image: jpeg}  # [] = every topic
+        params: {path: runs/demo/session.mcap, topics: [], foxglove: true, foxglove_image: jpeg,  # [] = every topic
+                 split: "off"}  # or 256MB, 60s, 256MB,60s: session_0.mcap, session_1.mcap, ... (split.py)
 
 Subscribes `reliable`, so nothing is dropped (back-pressure instead). With
 `foxglove` (the default), each message's Foxglove views (`messages/foxglove.py`)
@@ -12,7 +13,7 @@ plots; `foxglove_image: raw` makes the camera's view lossless (and as big as
 the frames). The
 file is flushed (chunk closed, fsync) every `flush_s` seconds, so a SIGKILL
 loses at most that much. The log describes itself: the launch graph and
-every node's parameters are stored as MCAP metadata.
+every node's parameters are stored as MCAP metadata (in every split).
 """
 
 from __future__ import annotations
@@ -23,10 +24,12 @@ import time
 from pathlib import Path
 from typing import Literal
 
+from pydantic import field_validator
+
 from graph import Node, NodeError, NodeParams
 from messages import Message
 from messages.foxglove import views
-from nodes.record.mcap_io import LogWriter
+from nodes.record.split import SplitLimit, SplitLog
 
 
 class RecordParams(NodeParams):
@@ -35,6 +38,16 @@ class RecordParams(NodeParams):
     flush_s: float = 1.0
     foxglove: bool = True  # also Foxglove's views of each message (`messages/foxglove.py`)
     foxglove_image: Literal["jpeg", "raw"] = "jpeg"  # the camera's view: JPEG copy, or lossless RawImage
+    split: str = "off"  # off, or a size and/or a source time per split (SplitLimit.parse)
+
+    @field_validator("split", mode="before")
+    @classmethod
+    def _split_form(cls, value: object) -> object:
+        """A bad form fails when the graph is planned, before anything starts; YAML reads `off` as false."""
+        value = "off" if value is False else value
+        if isinstance(value, str):
+            SplitLimit.parse(value)
+        return value
 
 
 def _git_revision() -> str:
@@ -51,28 +64,29 @@ class RecordNode(Node):
 
     def setup(self) -> None:
         path = Path(self.params.path)
-        try:
-            path.parent.mkdir(parents=True, exist_ok=True)
-            self.log_file = LogWriter(path)
-        except OSError as exc:
-            raise NodeError(f"record: cannot write {path}: {exc.strerror}") from None
         graph = self.config.get("graph", {})
-        self.log_file.metadata("easymocap.launch", {
+        metadata = {"easymocap.launch": {
             "git_revision": _git_revision(),
             "graph": json.dumps(graph.get("nodes", {})),
             "args": json.dumps(graph.get("args", {})),
             "launch_file": graph.get("file", ""),
-        })
+        }}
+        try:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            self.log_file = SplitLog(path, SplitLimit.parse(self.params.split), metadata)
+        except OSError as exc:
+            raise NodeError(f"record: cannot write {path}: {exc.strerror}") from None
         self.wanted = set(self.params.topics)
         self.last_flush = time.monotonic()
 
     def on_message(self, msg: Message) -> None:
         if self.wanted and self.topic not in self.wanted:
             return
-        self.log_file.write(self.topic, msg)
-        if self.params.foxglove:
-            for view in views(self.topic, msg, self.params.foxglove_image):
-                self.log_file.write_view(self.topic, view, msg)
+        shown = views(self.topic, msg, self.params.foxglove_image) if self.params.foxglove else []
+        try:
+            self.log_file.write(self.topic, msg, shown)
+        except OSError as exc:  # a split's file could not be made (disk full, folder gone)
+            raise NodeError(f"record: cannot write {self.log_file.paths[-1]}: {exc.strerror}") from None
         if time.monotonic() - self.last_flush >= self.params.flush_s:  # I/O policy, not message logic
             self.log_file.flush()
             self.last_flush = time.monotonic()
@@ -84,4 +98,6 @@ class RecordNode(Node):
         shown = self.log_file.view_counts
         if shown:
             counts += f"; Foxglove views: {len(shown)} channels, {sum(shown.values())} messages"
-        self.log(f"recorded {self.params.path}: {counts}; " + (f"LOSS: {lost}" if lost else "no loss"))
+        paths = self.log_file.paths
+        where = str(paths[0]) if len(paths) == 1 else f"{paths[0]} .. {paths[-1].name} ({len(paths)} splits)"
+        self.log(f"recorded {where}: {counts}; " + (f"LOSS: {lost}" if lost else "no loss"))

@@ -7,19 +7,19 @@
 
 `rate: 0` plays as fast as the graph takes the messages (lossless); `rate: 1`
 at the recorded pace (recorded stamps, not the arrival times, set the pace).
+`path` may name a split log (`mcap_io.log_files`): its splits play as one.
 """
 
 from __future__ import annotations
 
 import time
-from pathlib import Path
 
 from mcap.exceptions import McapError
 from mcap.reader import make_reader
 
 from graph import Node, NodeError, NodeParams, Port
 from messages import MESSAGE_TYPES
-from nodes.record.mcap_io import VIEW_OF, LogError, read_log
+from nodes.record.mcap_io import VIEW_OF, LogError, LogSource, log_files, read_log
 
 
 class PlayerParams(NodeParams):
@@ -30,20 +30,22 @@ class PlayerParams(NodeParams):
     start_offset: float = 0.0  # seconds from the start of the log
 
 
-def recorded_topics(path: Path) -> dict[str, str]:
-    """topic -> message type name, from the file's channels and schemas (Foxglove's views are not ours)."""
-    try:
-        with open(path, "rb") as fh:
-            summary = make_reader(fh).get_summary()
-    except (OSError, McapError, ValueError, EOFError) as exc:
-        raise LogError(f"{path}: cannot read the log's summary ({exc})") from None
-    if summary is None:
-        raise LogError(f"{path}: the log has no summary (truncated?); `python -m launch.replay info` reads it")
+def recorded_topics(source: LogSource) -> dict[str, str]:
+    """topic -> message type name, from the channels and schemas of every split (Foxglove's views are not
+    ours): one split may lack a topic that another has."""
     out = {}
-    for ch in summary.channels.values():
-        schema = summary.schemas.get(ch.schema_id)
-        if schema is not None and VIEW_OF not in ch.metadata:
-            out[ch.topic] = schema.name.removeprefix("easymocap.")
+    for path in log_files(source):
+        try:
+            with open(path, "rb") as fh:
+                summary = make_reader(fh).get_summary()
+        except (OSError, McapError, ValueError, EOFError) as exc:
+            raise LogError(f"{path}: cannot read the log's summary ({exc})") from None
+        if summary is None:
+            raise LogError(f"{path}: the log has no summary (truncated?); `python -m launch.replay info` reads it")
+        for ch in summary.channels.values():
+            schema = summary.schemas.get(ch.schema_id)
+            if schema is not None and VIEW_OF not in ch.metadata:
+                out.setdefault(ch.topic, schema.name.removeprefix("easymocap."))
     return out
 
 
@@ -57,7 +59,7 @@ class PlayerNode(Node):
     @classmethod
     def ports(cls, params: PlayerParams) -> tuple[dict[str, Port], dict[str, Port]]:
         try:
-            recorded = recorded_topics(Path(params.path))
+            recorded = recorded_topics(params.path)
         except LogError:
             return {}, {}  # setup() reports the problem as one line
         wanted = params.topics or [t for t in recorded if t != "/stats"]
@@ -65,7 +67,7 @@ class PlayerNode(Node):
                     if t in recorded and recorded[t] in MESSAGE_TYPES}
 
     def setup(self) -> None:
-        path = Path(self.params.path)
+        path = self.params.path
         try:
             recorded = recorded_topics(path)
         except LogError as exc:
@@ -79,7 +81,7 @@ class PlayerNode(Node):
         self.played = 0
 
     def _restart(self) -> None:
-        self.messages = read_log(Path(self.params.path), list(self.by_topic))
+        self.messages = read_log(self.params.path, list(self.by_topic))
         self.t0_log: int | None = None
         self.t0_wall = time.monotonic()
 

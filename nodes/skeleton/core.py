@@ -65,6 +65,7 @@ _SEEN_ALONG_SIN = math.sin(math.radians(SEEN_ALONG))
 SEEN_SHORTEST, SEEN_LONGEST = 0.4, 1.3  # of the model's length: the range a member is taken to have from its fabric
 TORSO_TURN_COST = 1.0  # for turning the torso 90 degrees or more within a frame
 TURN_ROUND_COST = 0.5  # for the actor turning its back (or front) to the camera
+FACING_RETRY_COST = 2.5  # a body costing more is tried turned round
 
 
 def side_angles(box: MarkerBox) -> list[float]:
@@ -386,7 +387,7 @@ class SkeletonSolver:
                     if abs(wrap(side - h.raw[self.body.root])) > 1:
                         other = self._hypothesis(h.torso, boxes, by_colour, side, h.trusted)
                         best = other if other.cost < best.cost else best
-        if best.cost > RETRY_COST and best.torso is not None:  # a poor fit: perhaps the actor turned round
+        if best.cost > FACING_RETRY_COST and best.torso is not None:  # a poor fit: perhaps the actor turned round
             turned = self._hypothesis(best.candidate, boxes, by_colour, best.side, best.trusted, -best.facing)
             best = turned if turned.cost + TURN_ROUND_COST < best.cost else best
         best = self._challenged(best, tried)
