@@ -242,17 +242,13 @@ _CORE_KERNEL = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (9, 9))
 _SLIVER_KERNEL = cv2.getStructuringElement(cv2.MORPH_RECT, (3, 3))
 
 
-STATIC_STEP = 2  # the room's still mask comes at half resolution (nodes/segment/core.py: RoomModel)
-
-
 class MarkerFinder:
     """Label images -> candidate marker boxes in a real room, several per colour, for the body to choose.
 
     Each component is reported with the share of its pixels that show the room's own colour, unchanged for
     seconds (`static`, from the segment's RoomModel); where a blob is partly static (a fabric touching a
-    cushion of its colour) its moving part
-    is a candidate of its own. The `keep` per colour are chosen by `biggest` (by moving area); the skeleton
-    decides between them.
+    cushion of its colour) its moving part is a candidate of its own. The `keep` per colour are chosen by
+    `biggest` (by moving area); the skeleton decides between them.
     """
 
     def __init__(self, colours: list[str], keep: dict[str, int], min_area: int, open_px: int = 3) -> None:
@@ -261,10 +257,12 @@ class MarkerFinder:
         self.min_area = min_area
         self.open_px = open_px
 
-    def _still(self, static: np.ndarray, part: Component) -> np.ndarray:
-        """The part's pixels whose sample of the room is static (uint8 0/255 over its bounding box)."""
+    @staticmethod
+    def _still(static: np.ndarray, step: int, part: Component) -> np.ndarray:
+        """The part's pixels whose cell of the room's mask (`step` pixels a side) is still (uint8 0/255 over its
+        bounding box)."""
         h, w = part.mask.shape
-        s = STATIC_STEP
+        s = step
         y0, x0 = part.y // s, part.x // s
         cells = static[y0:(part.y + h + s - 1) // s, x0:(part.x + w + s - 1) // s]
         full = cv2.resize(cells, (cells.shape[1] * s, cells.shape[0] * s), interpolation=cv2.INTER_NEAREST)
@@ -277,6 +275,7 @@ class MarkerFinder:
     def __call__(self, labels: np.ndarray, still: np.ndarray | None = None) -> list[MarkerBox]:
         """`still`: the segment's RoomModel mask (half resolution, 255 = the room's colour, unchanged)."""
         static = still if still is not None and still.any() else None
+        step = labels.shape[1] // static.shape[1] if static is not None else 0  # the RoomModel's: half resolution
         scored: list[Component] = []
         for comp in find_components(labels, self.min_area, self.open_px):
             parts = [comp]
@@ -288,7 +287,7 @@ class MarkerFinder:
                           for x, y, a, m in _components_of(*_label_image(solid), self.min_area)]
             for part in parts:
                 if static is not None:
-                    room = self._still(static, part)
+                    room = self._still(static, step, part)
                     still_px = cv2.countNonZero(room)
                     part.static = still_px / part.area
                     # a fabric against a still thing of its colour: its moving part too (none on a still actor)

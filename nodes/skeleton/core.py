@@ -37,11 +37,10 @@ from dataclasses import dataclass, field
 import cv2
 import numpy as np
 
-from body.model import BodyModel, abs_angle, direction, wrap
+from body.model import MARKER_SPAN, BodyModel, abs_angle, direction, wrap
 from messages import MarkerBox
 from nodes.skeleton.forecast import forecast_gap, kept_velocity
 
-MARKER_SPAN = (0.14, 0.86)  # fabric covers this part of a member (the marker layout of README)
 MISSING_COST = 0.9
 HISTORY = 150  # frames of each member's angle kept for forecasting a gap (5 s at 30 fps)
 MAX_GAP = 15  # frames a gap is forecast from the member's past
