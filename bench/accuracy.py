@@ -122,10 +122,10 @@ def evaluate(spec: ClipSpec, folder: Path, pipelines: list[Pipeline], body: Body
     for fname in ("builtin", "calibrated"):
         table = tables.get(fname)
         lut = LabelLut(table) if table is not None else None
-        labels = [lut(f) for f in frames] if lut is not None else None
+        labels = [lut(f) for f in frames] if lut is not None else []
         for p in pipelines:
             acc = AccuracyTracker(body)
-            if table is None or labels is None:
+            if table is None:
                 for absd, vis in truth:  # no filters: nothing found, every visible member uncovered
                     acc.update(absd, {}, None, {}, vis)
                 out[f"{fname}/{p.name}"] = (acc, why)

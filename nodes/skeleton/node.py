@@ -14,7 +14,7 @@ from typing import Literal
 
 from pydantic import Field
 
-from body.model import BodyError, BodyModel, load_body, relative_from_absolute, wrap
+from body.model import BodyError, BodyModel, direction, load_body, relative_from_absolute, wrap
 from body.rig import RigError
 from graph import Node, NodeError, NodeParams, Port
 from messages import BodyPose, MarkerBox, MarkerSet, MemberPose
@@ -44,7 +44,8 @@ def fabric_segment(box: MarkerBox, abs_deg: float) -> tuple[tuple[float, float],
         angle, half = abs_deg, math.sqrt(long_ * short) / 2
     else:
         angle, half = sides[k], (long_ if k < 2 else short) / 2
-    dx, dy = -math.sin(math.radians(angle)) * half, -math.cos(math.radians(angle)) * half
+    ux, uy = direction(angle)
+    dx, dy = ux * half, uy * half
     (cx, cy) = box.center
     return (cx - dx, cy - dy), (cx + dx, cy + dy)
 
