@@ -390,7 +390,7 @@ class SkeletonSolver:
             turned = self._hypothesis(best.candidate, boxes, by_colour, best.side, best.trusted, -best.facing)
             best = turned if turned.cost + TURN_ROUND_COST < best.cost else best
         best = self._challenged(best, tried)
-        self.facing = best.facing
+        self.facing = self._facing = best.facing  # the frame's joints (_finish) hang as the chosen body's do
         if best.torso is not None:
             box = boxes[best.torso]
             if best.trusted:
