@@ -1,10 +1,12 @@
 """BVH for the body model: an incremental writer (DESIGN.md's contract) and a reader.
 
 Writer: the joints of a `body.rig.Rig` (one per member, named as the member,
-at the member's joint; or Mixamo's tree), at rest in the T-pose, so a
-member's Zrotation is its `rel` angle less its T-pose one. Each joint has
-`Zrotation Xrotation Yrotation` (X and Y always 0); X right, Y up, the image
-plane is X-Y; units are metres (or the model's pixels, for the fake camera).
+at the member's joint; or Mixamo's tree), at rest in the T-pose. Each joint has
+`Zrotation Xrotation Yrotation`, the Euler angles of its rotation relative to
+its parent (R = Rz Rx Ry). In 2-D (`write`) a member's Zrotation is its `rel`
+angle less its T-pose one, X and Y always 0, the image plane X-Y; in 3-D
+(`write_pose`, the world of `cameras.yaml`) all three turn. X right, Y up;
+units are metres (or the model's pixels, for the fake camera).
 
 Reader: any BVH (ours, CMU- or Mixamo-style names); joint positions by
 forward kinematics, projected onto the X-Y plane, mapped onto members.
@@ -21,7 +23,7 @@ from typing import IO
 import numpy as np
 
 from body.model import BodyModel, abs_angle
-from body.rig import Rig
+from body.rig import Rig, euler_zxy
 
 
 class BvhError(ValueError):
@@ -33,7 +35,7 @@ FRAMES_FIELD = 12  # "Frames:" is rewritten in place, padded to this width
 
 
 def _numbers(values) -> str:
-    return " ".join(f"{v + 0.0:.6f}" for v in values)  # + 0.0: no "-0.000000"
+    return " ".join(f"{round(v, 6) + 0.0:.6f}" for v in values)  # rounded, + 0.0: no "-0.000000"
 
 
 class BvhWriter:
@@ -73,12 +75,18 @@ class BvhWriter:
         lines.append(f"{pad}}}")
 
     def write(self, root: tuple[float, float], rel: dict[str, float | None]) -> None:
-        """One frame: the hips' image position and each member's rel angle (None: never seen)."""
+        """One 2-D frame: the hips' image position and each member's rel angle (None: never seen)."""
         if self.origin is None:
             self.origin = root
-        vals = list(self.rig.root_position(root, self.origin, self.lift))
-        for z in self.rig.rotations(rel):
-            vals += [z, 0.0, 0.0]
+        self.write_pose(self.rig.root_position(root, self.origin, self.lift),
+                        self.rig.local_rotations(self.rig.world_2d(rel)))
+
+    def write_pose(self, root: tuple[float, float, float] | np.ndarray, local: np.ndarray) -> None:
+        """One frame: the root joint's position (rig units) and every joint's rotation relative to its parent
+        ((joints, 3, 3), `Rig.local_rotations`)."""
+        vals = [float(v) for v in root]
+        for m in local:
+            vals += euler_zxy(m)
         self.fh.write(_numbers(vals) + "\n")
         self.frames += 1
 

@@ -4,7 +4,8 @@ What any glTF viewer, a web page, Blender, Godot or Unity plays as it is: the
 rig's joints as nodes (each End Site as a joint of its own, `<joint>_end`, so a
 viewer shows whole bones), one skin, one mesh bound to it in the rig's rest pose
 (the T-pose, hips at the origin), and one animation: each member joint's
-rotation about Z and the hips' translation, keyed at the source's frame times.
+rotation (about Z in 2-D; any, from a 3-D run) and the hips' translation, keyed at
+the source's frame times.
 Units are metres, Y up, the character facing +Z (glTF's own convention).
 """
 
@@ -17,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from body.rig import Rig
+from body.rig import Rig, quaternions, rot_z
 
 ARRAY_BUFFER, ELEMENT_ARRAY_BUFFER = 34962, 34963
 FLOAT, UNSIGNED_SHORT, UNSIGNED_INT = 5126, 5123, 5125
@@ -65,8 +66,9 @@ class _Bin:
 
 def glb_bytes(rig: Rig, skin: SkinData, times: np.ndarray, rotations: np.ndarray, roots: np.ndarray,
               name: str = "character") -> bytes:
-    """`times` (f,) seconds from 0, increasing; `rotations` (f, joints) degrees about Z, each joint's own (as
-    Rig.rotations gives); `roots` (f, 3) the hips' position in metres (as Rig.root_position gives)."""
+    """`times` (f,) seconds from 0, increasing; `rotations` each joint's own, relative to its parent: (f, joints)
+    degrees about Z (Rig.rotations, 2-D) or (f, joints, 3, 3) matrices (Rig.local_rotations); `roots` (f, 3) the
+    hips' position in metres (Rig.root_position, or the world's in 3-D)."""
     rest, ends = rig.rest_positions()
     joints = rig.joints
     names = [j.name for j in joints] + [f"{j.name}_end" for j in joints if j.end is not None]
@@ -104,12 +106,15 @@ def glb_bytes(rig: Rig, skin: SkinData, times: np.ndarray, rotations: np.ndarray
         channels.append({"sampler": len(samplers) - 1, "target": {"node": node, "path": path}})
 
     animate(0, "translation", np.asarray(roots))
-    half = np.radians(np.asarray(rotations, np.float64)) / 2
+    rotations = np.asarray(rotations, np.float64)
+    if rotations.ndim == 2:
+        rotations = np.array([[rot_z(a) for a in frame] for frame in rotations]).reshape(*rotations.shape, 3, 3)
+    q = quaternions(rotations)
+    for f in range(1, len(q)):  # each key on the same side as the last: the viewer interpolates the short way
+        q[f] *= np.where(np.sum(q[f] * q[f - 1], axis=-1) < 0, -1.0, 1.0)[:, None]
     for i, j in enumerate(joints):
         if j.member is not None:
-            q = np.zeros((len(times), 4))
-            q[:, 2], q[:, 3] = np.sin(half[:, i]), np.cos(half[:, i])
-            animate(i, "rotation", q)
+            animate(i, "rotation", q[:, i])
     mesh_node = len(nodes)
     nodes.append({"name": name, "mesh": 0, "skin": 0})
     doc = {

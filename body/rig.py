@@ -3,9 +3,19 @@
 Animators' tools expect three things of a motion file that our body model does
 not give: real units, a rest pose they know (the T-pose: arms out sideways, legs
 straight down) and joint names they recognise. A `Rig` is that tree, built once
-from the body model; per frame it turns the solved relative angles into each
-joint's rotation about Z (the image plane: X right, Y up, Z towards the camera)
-and the hips' image position into metres.
+from the body model. Per frame each member gets a world rotation that takes it
+from the T-pose to its solved direction, and each joint its rotation relative to
+its parent (`local_rotations`, the one path motion.bvh, motion.glb and the 3-D
+character share):
+
+- 2-D (`world_2d`): the solved relative angles, a turn about Z (the image plane:
+  X right, Y up, Z towards the camera); the hips' image position into metres;
+- 3-D (`world_3d`): the member's unit direction in the world frame of
+  `cameras.yaml` (the same axes). A direction fixes a member's rotation up to a
+  twist about itself: a limb takes the least turn from where its father carries
+  it (a forearm keeps its upper arm's twist), and the root's twist (the actor
+  turning about the spine) is the one that best puts its children's joints (the
+  shoulders and hips) where they were solved, or else the last frame's.
 
 Scale: `height` metres is the actor's standing height, which the body model is
 `stature` pixels tall (its T-pose's height unless the model says otherwise), so
@@ -20,7 +30,9 @@ joint positions give the members' angles exactly as our own tree does.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field, replace
 from typing import Literal
 
 import numpy as np
@@ -36,6 +48,61 @@ FOOT = (0.12, 0.05)  # heel to toe base, toe base to tip, in statures: only alon
 
 class RigError(ValueError):
     pass
+
+
+def rest_direction(abs_deg: float) -> np.ndarray:
+    """A direction in the image (DESIGN.md's abs angle: 0 up, 90 to the image's left) as a world vector, Y up."""
+    a = math.radians(abs_deg)
+    return np.array([-math.sin(a), math.cos(a), 0.0])
+
+
+def rot_z(deg: float) -> np.ndarray:
+    c, s = math.cos(math.radians(deg)), math.sin(math.radians(deg))
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def about(axis: np.ndarray, rad: float) -> np.ndarray:
+    """The rotation by `rad` about the unit `axis` (Rodrigues)."""
+    x, y, z = axis
+    k = np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
+    return np.eye(3) + math.sin(rad) * k + (1.0 - math.cos(rad)) * (k @ k)
+
+
+def swing(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """The least rotation taking unit `a` to unit `b` (about their common normal); a half turn about Z, or about
+    X for `a` along Z, when they are opposite."""
+    axis = np.cross(a, b)
+    s, c = float(np.linalg.norm(axis)), float(np.dot(a, b))
+    if s < 1e-12:
+        if c > 0:
+            return np.eye(3)
+        other = np.array([1.0, 0.0, 0.0]) if abs(a[2]) > 0.9 else np.array([0.0, 0.0, 1.0])
+        perp = other - a * np.dot(a, other)
+        return about(perp / np.linalg.norm(perp), math.pi)
+    return about(axis / s, math.atan2(s, c))
+
+
+def euler_zxy(m: np.ndarray) -> tuple[float, float, float]:
+    """Degrees (z, x, y) with m = Rz(z) Rx(x) Ry(y): a BVH joint's `Zrotation Xrotation Yrotation` channels."""
+    x = math.asin(max(-1.0, min(1.0, float(m[2, 1]))))
+    if math.cos(x) > 1e-9:
+        z = math.atan2(-m[0, 1], m[1, 1])
+        y = math.atan2(-m[2, 0], m[2, 2])
+    else:  # X at +-90 deg: Z and Y turn about one axis; all of it on Z
+        z, y = math.atan2(m[1, 0], m[0, 0]), 0.0
+    return math.degrees(z), math.degrees(x), math.degrees(y)
+
+
+def quaternions(m: np.ndarray) -> np.ndarray:
+    """(..., 3, 3) rotations -> (..., 4) unit quaternions (x, y, z, w), w >= 0 (glTF's order)."""
+    m = np.asarray(m, np.float64)
+    w = np.sqrt(np.maximum(0.0, 1 + m[..., 0, 0] + m[..., 1, 1] + m[..., 2, 2])) / 2
+    x = np.sqrt(np.maximum(0.0, 1 + m[..., 0, 0] - m[..., 1, 1] - m[..., 2, 2])) / 2
+    y = np.sqrt(np.maximum(0.0, 1 - m[..., 0, 0] + m[..., 1, 1] - m[..., 2, 2])) / 2
+    z = np.sqrt(np.maximum(0.0, 1 - m[..., 0, 0] - m[..., 1, 1] + m[..., 2, 2])) / 2
+    q = np.stack([np.copysign(x, m[..., 2, 1] - m[..., 1, 2]), np.copysign(y, m[..., 0, 2] - m[..., 2, 0]),
+                  np.copysign(z, m[..., 1, 0] - m[..., 0, 1]), w], axis=-1)
+    return q / np.linalg.norm(q, axis=-1, keepdims=True)
 
 
 @dataclass(frozen=True)
@@ -79,6 +146,16 @@ class Rig:
     hip_height: float  # metres from the floor (the soles at rest) up to the hips
     body: BodyModel
     rest_abs: dict[str, float]  # each member's absolute direction in the T-pose
+    carrier: dict[str, int] = field(init=False)  # member -> the joint at the member's joint, turning with it
+    rest_dir: dict[str, np.ndarray] = field(init=False)  # each member's T-pose direction, world (Y up)
+
+    def __post_init__(self) -> None:
+        self.carrier = {}
+        for i, j in enumerate(self.joints):
+            if j.member is not None:
+                self.carrier.setdefault(j.member, i)
+        self.rest_dir = {n: rest_direction(a) for n, a in self.rest_abs.items()}
+        self._rest_at = self.rest_positions()[0]
 
     @classmethod
     def build(cls, body: BodyModel, naming: str = "members", height: float | None = None) -> Rig:
@@ -107,23 +184,92 @@ class Rig:
                 ends[i] = pos[i] + j.end
         return pos, ends
 
-    def rotations(self, rel: dict[str, float | None]) -> np.ndarray:
-        """Each joint's rotation about Z relative to its parent (degrees, (-180, 180]): a member's joint
-        turns it from the T-pose to its solved direction; a member never seen keeps the model's rest angle."""
+    def world_2d(self, rel: Mapping[str, float | None]) -> dict[str, np.ndarray]:
+        """Each member's world rotation from the T-pose: a turn about Z to its solved direction (a member never
+        seen keeps the model's rest angle to its father)."""
         absolute: dict[str, float] = {}
-        turn: dict[str, float] = {}  # a member's world turn away from its T-pose direction
+        world: dict[str, np.ndarray] = {}
         for name in self.body.order:
             m = self.body.members[name]
             r = rel.get(name)
             absolute[name] = (m.angle if r is None else r) + (absolute[m.father] if m.father else 0.0)
-            turn[name] = absolute[name] - self.rest_abs[name]
-        world = np.zeros(len(self.joints))
-        local = np.zeros(len(self.joints))
+            world[name] = rot_z(absolute[name] - self.rest_abs[name])
+        return world
+
+    def world_3d(self, directions: Mapping[str, Sequence[float] | None],
+                 joints: Mapping[str, Sequence[float] | None] | None = None, last: np.ndarray | None = None
+                 ) -> dict[str, np.ndarray]:
+        """Each member's world rotation from the T-pose to its unit `direction` (world frame; None: never seen,
+        rigid with its father). `joints` (world points of the members' joints, any missing) fix the root's
+        twist; without them it keeps `last`'s (the root's world rotation the frame before), else none."""
+        world: dict[str, np.ndarray] = {}
+        for name in self.body.order:
+            m = self.body.members[name]
+            raw = directions.get(name)
+            d = None if raw is None else np.asarray(raw, np.float64)
+            if d is not None and not (np.isfinite(d).all() and np.linalg.norm(d) > 1e-9):
+                d = None
+            base = world[m.father] if m.father else (np.eye(3) if last is None else last)
+            if d is None:
+                world[name] = base
+                continue
+            d = d / np.linalg.norm(d)
+            w = swing(base @ self.rest_dir[name], d) @ base
+            if not m.father and joints:
+                w = about(d, self._twist(name, w, d, joints)) @ w
+            world[name] = w
+        return world
+
+    def _twist(self, root: str, w: np.ndarray, d: np.ndarray, joints: Mapping[str, Sequence[float] | None]
+               ) -> float:
+        """The turn about `d` that best takes the root's children's rest joints (carried by `w`) to where they
+        were solved, seen across `d` (a 2-D Procrustes fit: each child weighs by how far off the axis it is)."""
+        hips = joints.get(root)
+        if hips is None:
+            return 0.0
+        rest_root = self._rest_at[self.carrier[root]]
+        num = den = 0.0
+        for name, m in self.body.members.items():
+            at = joints.get(name)
+            if m.father != root or at is None or name not in self.carrier:
+                continue
+            q = w @ (self._rest_at[self.carrier[name]] - rest_root)
+            p = np.asarray(at, np.float64) - np.asarray(hips, np.float64)
+            q, p = q - d * np.dot(q, d), p - d * np.dot(p, d)
+            num += float(np.dot(d, np.cross(q, p)))
+            den += float(np.dot(q, p))
+        return math.atan2(num, den) if math.hypot(num, den) > 1e-12 else 0.0
+
+    def joint_world(self, world: Mapping[str, np.ndarray]) -> np.ndarray:
+        """(joints, 3, 3): each joint's world rotation, a member's joint its member's, any other its parent's."""
+        out = np.zeros((len(self.joints), 3, 3))
         for i, j in enumerate(self.joints):
-            above = world[j.parent] if j.parent >= 0 else 0.0
-            world[i] = turn[j.member] if j.member is not None else above
-            local[i] = wrap(world[i] - above)
-        return local
+            out[i] = world[j.member] if j.member is not None else (out[j.parent] if j.parent >= 0 else np.eye(3))
+        return out
+
+    def local_rotations(self, world: Mapping[str, np.ndarray]) -> np.ndarray:
+        """(joints, 3, 3): each joint's rotation relative to its parent (a BVH frame's, a glTF node's)."""
+        w = self.joint_world(world)
+        parents = np.array([j.parent for j in self.joints])
+        above = np.where((parents >= 0)[:, None, None], w[np.maximum(parents, 0)], np.eye(3))
+        return np.einsum("jki,jkl->jil", above, w)
+
+    def positions(self, root: Sequence[float], world: Mapping[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+        """World positions of every joint and End Site (NaN if none) with the root joint at `root`."""
+        w = self.joint_world(world)
+        pos = np.zeros((len(self.joints), 3))
+        ends = np.full((len(self.joints), 3), np.nan)
+        for i, j in enumerate(self.joints):
+            pos[i] = np.asarray(root, np.float64) if j.parent < 0 else pos[j.parent] + w[j.parent] @ j.offset
+            if j.end is not None:
+                ends[i] = pos[i] + w[i] @ j.end
+        return pos, ends
+
+    def rotations(self, rel: dict[str, float | None]) -> np.ndarray:
+        """2-D: each joint's rotation about Z relative to its parent (degrees, (-180, 180]): a member's joint
+        turns it from the T-pose to its solved direction; a member never seen keeps the model's rest angle."""
+        local = self.local_rotations(self.world_2d(rel))
+        return np.array([wrap(math.degrees(math.atan2(m[1, 0], m[0, 0]))) for m in local])
 
     def root_position(self, root: tuple[float, float], origin: tuple[float, float], lift: float
                       ) -> tuple[float, float, float]:
@@ -221,3 +367,23 @@ class _Builder:
                 self.add(f"{side}Foot", f"{side}Leg" if last == shin else f"{side}UpLeg", foot, None)
                 self.add(f"{side}ToeBase", f"{side}Foot", foot + np.array([0.0, 0.0, FOOT[0] * self.stature_px]), None,
                          np.array([0.0, 0.0, FOOT[1] * self.stature_px]))
+
+
+class Take3d:
+    """A 3-D take on a rig, frame by frame: the root's last world rotation carries its twist over frames whose
+    joints cannot fix it, and the last hips position a frame without one (at first: the rig standing on the
+    world's origin)."""
+
+    def __init__(self, rig: Rig) -> None:
+        self.rig = rig
+        self.last: np.ndarray | None = None
+        self.root = np.array([0.0, rig.hip_height, 0.0])
+
+    def frame(self, root: Sequence[float] | None, directions: Mapping[str, Sequence[float] | None],
+              joints: Mapping[str, Sequence[float] | None] | None = None) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+        """(the hips' world position, each member's world rotation) of one solved frame."""
+        if root is not None and np.isfinite(root).all():
+            self.root = np.asarray(root, np.float64)
+        world = self.rig.world_3d(directions, joints, self.last)
+        self.last = world[self.rig.body.root]
+        return self.root.copy(), world

@@ -81,17 +81,17 @@ def replace_publishers(desc: LaunchDescription, log: Path, topics: list[str], ra
                        start_offset: float) -> LaunchDescription:
     """The launch with a player instead of the nodes that publish the replayed topics."""
     from graph.run import node_class
+    from launch.plan import _topic as graph_topic
     from nodes.record.player import recorded_topics
 
     recorded = recorded_topics(log)
     topics = topics or [t for t in recorded if t != "/stats"]
-    ports = {}  # node -> (topics it needs, topics it publishes), after remapping
+    ports = {}  # node -> (topics it needs, topics it publishes), as the graph names them (remap, namespace)
     for rn in desc.nodes:
         cls = node_class(rn.spec.module)
         ins, outs = cls.ports(cls.Params.model_validate(rn.spec.params))
-        remap = rn.spec.remap
-        ports[rn.spec.name] = ({remap.get(p.topic, p.topic) for p in ins.values() if not p.optional},
-                               {remap.get(p.topic, p.topic) for p in outs.values()})
+        ports[rn.spec.name] = ({graph_topic(rn.spec, p.topic) for p in ins.values() if not p.optional},
+                               {graph_topic(rn.spec, p.topic) for p in outs.values()})
     kept = [rn for rn in desc.nodes if not ports[rn.spec.name][1] & set(topics)]
     changed = True
     while changed:  # drop nodes whose required inputs nobody publishes any more

@@ -1,14 +1,18 @@
 # 3-D motion from two cameras: each camera's own 2-D chain (camera.yaml, under /cam0/ and /cam1/), then the
-# 3-D skeleton pairing their poses by source time -> /body/pose3d and motion3d.csv.
+# 3-D skeleton pairing their poses by source time -> /body/pose3d, motion3d.csv and a 3-D motion.bvh; the render
+# node draws the character in 3-D (view:=cam0|cam1|orbit) and the 3-D skeleton over each camera's frames.
 #
 #   python -m launch two_cameras.yaml                          # the fake rig: two webcams 70 deg apart, 3 m
 #   python -m launch two_cameras.yaml motion:=mocap:spin preset:=hard filters0:=cal0.yaml filters1:=cal1.yaml
 #   python -m launch two_cameras.yaml cam0:=0 cam1:=2 cameras:=cameras.yaml realtime:=true
 #   python -m launch --show-args two_cameras.yaml
 #
-# More cameras: include camera.yaml once more (namespace: cam2, view: cam2) and add cam2 to pose3d's views.
-# Outputs in out:=DIR (default runs/3d-<stamp>): motion3d.csv, session.mcap (record:=true), summary.json
-# (with the fake rig: the error of the 3-D directions against its truth).
+# More cameras: include camera.yaml once more (namespace: cam2, view: cam2) and add cam2 to pose3d's and render's
+# views (and to view's choices).
+# Outputs in out:=DIR (default runs/3d-<stamp>): motion3d.csv, motion.bvh (3-D rotations), motion.glb,
+# render.mp4 (the character from view:=cam0|cam1|orbit), overlay_cam0.mp4 and overlay_cam1.mp4 (the 3-D skeleton
+# projected into each camera), session.mcap (record:=true), summary.json (with the fake rig: the error of the
+# 3-D directions against its truth).
 summary: $(var out)/summary.json
 launch:
   - arg: {name: cam0, default: synthetic, description: "camera cam0's source: synthetic (the fake rig) | camera | device index | video file | image folder | .mcap log"}
@@ -25,6 +29,11 @@ launch:
   - arg: {name: filters0, default: $(var filters), description: "cam0's colour table (default: filters)"}
   - arg: {name: filters1, default: $(var filters), description: "cam1's colour table (default: filters)"}
   - arg: {name: body, default: full_body, description: "body model: full_body or a YAML file"}
+  - arg: {name: render, default: true, type: bool, description: "write render.mp4, overlay_cam0.mp4, overlay_cam1.mp4 and motion.glb"}
+  - arg: {name: view, default: cam0, choices: [cam0, cam1, orbit], description: "the character's virtual camera in render.mp4: cam0 (the first camera's view), cam1, or orbit (circling the actor)"}
+  - arg: {name: preview, default: "off", description: "port for the live browser preview on 127.0.0.1 (cam0's overlay and the character), or off"}
+  - arg: {name: height, default: 1.75, type: float, min: 0.3, max: 3.0, description: "the actor's height in metres: the scale of motion.bvh, motion.glb and the character"}
+  - arg: {name: skeleton, default: members, choices: [members, mixamo], description: "joint names of motion.bvh and motion.glb: members or mixamo"}
   - include:
       file: camera.yaml
       namespace: cam0
@@ -41,7 +50,17 @@ launch:
       module: nodes.pose3d
       required: true
       delivery: $(if $(var realtime) latest reliable)
-      params: {views: [cam0, cam1], cameras: $(var cameras), body: $(var body), out: $(var out)}
+      params: {views: [cam0, cam1], cameras: $(var cameras), body: $(var body), out: $(var out),
+               actor_height: $(var height), skeleton: $(var skeleton)}
+  - node:
+      name: render
+      scheduling: $(if $(var realtime) normal batch)
+      module: nodes.render.node3d
+      if: $(var render)
+      nice: 10  # the heaviest node, off the pose latency path
+      delivery: $(if $(var realtime) latest reliable)
+      params: {views: [cam0, cam1], cameras: $(var cameras), view: $(var view), body: $(var body), out: $(var out),
+               preview: $(var preview), actor_height: $(var height), skeleton: $(var skeleton)}
   - node:
       name: evaluate3d
       scheduling: $(if $(var realtime) normal batch)

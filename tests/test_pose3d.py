@@ -171,6 +171,7 @@ def test_two_cameras_launch_writes_motion3d_and_pairs_every_frame(tmp_path):
     (["cameras:={rig}"], r"no camera 'cam1' \(the file has cam0\)"),
     (["cam0:={small}"], r"gives 320x240 frames but was calibrated at 640x480"),
     (["motion:=wave"], r"motion 'wave' is drawn in 2-D"),
+    (["view:=side"], r"view:=side: input should be 'cam0', 'cam1' or 'orbit'"),
 ])
 def test_bad_rig_inputs_are_one_line_and_exit_2(tmp_path, args, expected):
     save_cameras(tmp_path / "one.yaml", RIG[:1])
@@ -184,3 +185,142 @@ def test_bad_rig_inputs_are_one_line_and_exit_2(tmp_path, args, expected):
     errors = [line for line in (r.stdout + r.stderr).splitlines() if "error:" in line]
     assert errors and any(re.search(expected, e) for e in errors), r.stdout[-1500:] + r.stderr[-1500:]
     assert "Traceback" not in r.stdout + r.stderr
+
+
+# -- a 3-D run end to end: motion.bvh and motion.glb in Blender, the render, the overlays, a replay -------------
+@pytest.fixture(scope="module")
+def run3d(tmp_path_factory):
+    out = tmp_path_factory.mktemp("run3d")
+    r = launch("two_cameras.yaml", f"out:={out}", "frames:=30", "motion:=mocap:spin", "record:=true", "--quiet",
+               timeout=240)
+    assert r.returncode == 0, r.stderr[-2000:]
+    return out
+
+
+@pytest.fixture(scope="module")
+def mixamo3d(tmp_path_factory):
+    out = tmp_path_factory.mktemp("mixamo3d")
+    r = launch("two_cameras.yaml", f"out:={out}", "frames:=30", "motion:=mocap:spin", "skeleton:=mixamo",
+               "height:=1.62", "render:=false", "evaluate:=false", "--quiet", timeout=240)
+    assert r.returncode == 0, r.stderr[-2000:]
+    return out
+
+
+def _directions(row: dict[str, str]) -> dict[str, np.ndarray]:
+    return {m: np.array([float(row[f"d{a}_{m}"]) for a in "xyz"]) for m in BODY.members if row[f"dx_{m}"]}
+
+
+def _read_rows(path) -> list[dict[str, str]]:
+    with open(path, newline="") as fh:
+        return list(csv.DictReader(fh))
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("variant", ["members", "mixamo"])
+def test_blender_imports_the_3d_motion_bvh_with_the_directions_of_motion3d_csv(run3d, mixamo3d, variant):
+    """A 3-D run's motion.bvh through Blender's own importer (Forward -Z, Up Y, native rotations): every
+    member's direction from the imported joint positions within 0.5 deg of motion3d.csv's, in all three axes
+    (the actor spins: the members point towards and away from the cameras), the hips where the csv has them."""
+    from tests.test_end_to_end import BONES, blender_import
+
+    out = run3d if variant == "members" else mixamo3d
+    bones = BONES[variant] | ({"torso": ("torso", "head")} if variant == "members" else {})
+    data = blender_import(out / "motion.bvh", "--file-axes")
+    rows = _read_rows(out / "motion3d.csv")
+    assert len(data["frames"]) == len(rows) == 30
+    worst, checked, depth = 0.0, 0, 0.0
+    for row, joints in zip(rows, data["frames"], strict=True):
+        for name, d in _directions(row).items():
+            bone, end = bones[name]
+            head = np.array(joints[bone][0])
+            tail = np.array(joints[bone][1] if end == "tail" else joints[end][0])
+            worst = max(worst, angle_deg(tail - head, d))
+            depth = max(depth, abs(d[2]))
+            checked += 1
+        hips = bones["torso"][0]
+        assert joints[hips][0] == pytest.approx([float(row[f"root_{a}"]) for a in "xyz"], abs=2e-3)
+    assert checked >= 30 * 8 and depth > 0.7
+    assert worst < 0.5, worst
+    tops = [y for head, tail in data["rest"].values() for y in (head[1], tail[1])]
+    assert max(tops) - min(tops) == pytest.approx(1.75 if variant == "members" else 1.62, rel=0.005)
+
+
+@pytest.mark.slow
+def test_blender_imports_the_3d_motion_glb_with_the_directions_of_motion3d_csv(run3d):
+    from tests.test_end_to_end import blender_import
+
+    data = blender_import(run3d / "motion.glb", "--fps", "30", "--file-axes")
+    rows = _read_rows(run3d / "motion3d.csv")
+    assert data["keys"] == pytest.approx([float(r["time_s"]) * 30 for r in rows], abs=1e-3)
+    ends = {"torso": "head", "upper_arm_left": "forearm_left", "upper_arm_right": "forearm_right",
+            "thigh_left": "shin_left", "thigh_right": "shin_right"} | {
+        n: f"{n}_end" for n in ("head", "forearm_left", "forearm_right", "shin_left", "shin_right")}
+    worst = 0.0
+    for row, joints in zip(rows, data["frames"], strict=True):
+        for name, d in _directions(row).items():
+            worst = max(worst, angle_deg(np.subtract(joints[ends[name]][0], joints[name][0]), d))
+    assert worst < 0.5, worst
+
+
+def _frames(path) -> list[np.ndarray]:
+    cap = cv2.VideoCapture(str(path))
+    out = []
+    while (got := cap.read())[0]:
+        out.append(got[1])
+    return out
+
+
+@pytest.mark.slow
+def test_the_3d_render_and_each_cameras_overlay_follow_the_solved_3d_pose(run3d):
+    """render.mp4 (camera 0's view, the default): the character's dough lies on the solved 3-D members
+    projected through camera 0. overlay_cam1.mp4: camera 1's recorded frame, changed along the solved members
+    projected through camera 1 and nowhere far from them."""
+    from nodes.record.mcap_io import read_all
+    from tests.test_render3d import _near
+
+    msgs, problem = read_all(run3d / "session.mcap", ["/body/pose3d", "/cam1/camera/image"])
+    assert problem is None
+    poses = [m.message for m in msgs if m.topic == "/body/pose3d"]
+    images = {m.message.header.stamp_ns: m.message.data for m in msgs if m.topic == "/cam1/camera/image"}
+    render, overlay = _frames(run3d / "render.mp4"), _frames(run3d / "overlay_cam1.mp4")
+    assert len(render) == len(overlay) == len(poses) == 30
+    assert len(_frames(run3d / "overlay_cam0.mp4")) == 30
+    from nodes.render.view3d import pinhole
+
+    view0 = pinhole(RIG[0], 640, 480)
+    for k in (5, 15, 25):
+        world = {m.name: (m.joint, m.end) for m in poses[k].members if m.joint and m.end and m.conf >= 0.5}
+        assert len(world) >= 5
+        frame = render[k].astype(int)
+        dough = (frame[..., 2] - frame[..., 0] > 60)  # orange on a blue-grey room
+        pts = np.array([view0.project(np.asarray(j) + f * np.subtract(e, j)) for j, e in world.values()
+                        for f in np.linspace(0.3, 0.8, 6)])
+        assert dough[np.round(pts[:, 1]).astype(int), np.round(pts[:, 0]).astype(int)].mean() >= 0.9, k
+        ys, xs = np.nonzero(dough)
+        assert _near(np.stack([xs, ys], 1).astype(float), view0,
+                     {m.name: (m.joint, m.end) for m in poses[k].members if m.joint and m.end}, 25.0).mean() > 0.85
+        changed = np.abs(overlay[k].astype(int) - images[poses[k].stamps_ns["cam1"]].astype(int)).sum(axis=2) > 60
+        pts = np.array([RIG[1].project(np.asarray(j) + f * np.subtract(e, j)) for j, e in world.values()
+                        for f in np.linspace(0.2, 0.8, 8)])
+        assert changed[np.round(pts[:, 1]).astype(int), np.round(pts[:, 0]).astype(int)].mean() >= 0.8, k
+        ys, xs = np.nonzero(changed)
+        assert _near(np.stack([xs, ys], 1).astype(float), RIG[1],
+                     {m.name: (m.joint, m.end) for m in poses[k].members if m.joint and m.end}, 8.0).mean() > 0.9
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("topics", ["/cam0/body/pose,/cam1/body/pose", "/cam0/camera/image,/cam1/camera/image"])
+def test_replaying_a_two_camera_log_gives_identical_motion3d_csv(run3d, tmp_path, topics):
+    """The cameras' recorded poses (pose3d again) or frames (every camera's chain and pose3d again) from the
+    log into the same graph: motion3d.csv and motion.bvh byte for byte."""
+    import subprocess
+    import sys
+
+    from tests.conftest import ROOT
+
+    r = subprocess.run([sys.executable, "-m", "launch.replay", "play", str(run3d / "session.mcap"), "--topics", topics,
+                        "two_cameras.yaml", f"out:={tmp_path}", "render:=false", "evaluate:=false", "--quiet"],
+                       cwd=ROOT, capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stdout[-1500:] + r.stderr[-1500:]
+    for name in ("motion3d.csv", "motion.bvh"):
+        assert (tmp_path / name).read_bytes() == (run3d / name).read_bytes(), name

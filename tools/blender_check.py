@@ -3,7 +3,12 @@ per frame (a .glb: at each of its keyframes, with their times) and at rest.
 
 Run with a Python that has `bpy` (`make test` installs .venv-blender):
     .venv-blender/bin/python tools/blender_check.py motion.bvh > joints.json
+    .venv-blender/bin/python tools/blender_check.py motion.bvh --file-axes > joints.json
     .venv-blender/bin/python tools/blender_check.py motion.glb --fps 30 > joints.json
+
+Positions are Blender's (Z up) unless `--file-axes`: then in the file's own axes (X right, Y up, Z towards the
+first camera: DESIGN.md's world), the import's axis conversion undone, so a 3-D run's motion.bvh reads in the
+frame of its motion3d.csv.
 """
 
 from __future__ import annotations
@@ -20,7 +25,12 @@ def main(argv: list[str]) -> int:
     ap = argparse.ArgumentParser()
     ap.add_argument("path")
     ap.add_argument("--fps", type=int, default=30, help="a .glb's scene rate: its keyframes land on whole frames")
+    ap.add_argument("--file-axes", action="store_true", help="positions in the file's axes (Y up), not Blender's")
     ns = ap.parse_args(argv)
+
+    def at(v) -> list[float]:  # Blender's world (Z up) -> the file's: both importers take its Y up to Blender's Z
+        return [v[0], v[2], -v[1]] if ns.file_axes else list(v)
+
     bpy.ops.wm.read_factory_settings(use_empty=True)
     scene = bpy.context.scene
     if ns.path.endswith(".glb"):
@@ -40,9 +50,9 @@ def main(argv: list[str]) -> int:
     frames = []
     for f in keys:
         scene.frame_set(int(f), subframe=f - int(f))
-        frames.append({pb.name: [list(arm.matrix_world @ pb.head), list(arm.matrix_world @ pb.tail)]
+        frames.append({pb.name: [at(arm.matrix_world @ pb.head), at(arm.matrix_world @ pb.tail)]
                        for pb in arm.pose.bones})
-    rest = {b.name: [list(arm.matrix_world @ b.head_local), list(arm.matrix_world @ b.tail_local)]
+    rest = {b.name: [at(arm.matrix_world @ b.head_local), at(arm.matrix_world @ b.tail_local)]
             for b in arm.data.bones}  # the rest pose (the armature's own): how tall the skeleton is
     meshes = [o for o in scene.objects if o.type == "MESH"]
     print(json.dumps({"fps": scene.render.fps, "keys": keys, "frames": frames, "rest": rest,

@@ -1,9 +1,14 @@
-"""3-D skeleton node: `/NAME/body/pose` of every camera -> `/body/pose3d`, and motion3d.csv in `out`.
+"""3-D skeleton node: `/NAME/body/pose` of every camera -> `/body/pose3d`, and motion3d.csv and motion.bvh in `out`.
 
     - node:
         name: pose3d
         module: nodes.pose3d
-        params: {views: [cam0, cam1], cameras: cameras.yaml, body: full_body, out: runs/demo, fps: 30}
+        params: {views: [cam0, cam1], cameras: cameras.yaml, body: full_body, out: runs/demo, fps: 30,
+                 actor_height: 1.75, skeleton: members}
+
+motion.bvh (body.rig, as the 2-D run's: `skeleton`'s joint names, `actor_height` metres tall, the T-pose at
+rest) carries each member's real 3-D rotation in all three channels, the hips at their place in the world of
+`cameras.yaml`, so its joint positions give motion3d.csv's directions.
 
 Each camera's pose is paired with the others' by source time (graph.join: within half a frame period;
 unpaired and late poses are counted, never mixed) and the set solved by the core. Its stats show how far
@@ -13,12 +18,15 @@ apart each set's stamps were (`pair_gap_ms_p50`, `_max`): webcams are not synchr
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Literal
 
 from pydantic import Field
 
+from body.bvh import BvhWriter
 from body.model import BodyError, load_body
 from body.motion_csv import Motion3dCsvWriter
-from cameras import RigError
+from body.rig import Rig, RigError, Take3d
+from cameras import RigError as CameraRigError
 from cameras.fake import FAKE_RIG, load_rig
 from graph import Node, NodeError, NodeParams, Port
 from graph.join import StampJoin
@@ -33,6 +41,8 @@ class Pose3dParams(NodeParams):
     out: str = ""  # folder for motion3d.csv; empty = no file
     fps: float = Field(30.0, gt=0)  # the cameras' frame rate: a set's stamps lie within half its period
     learn_frames: int = Field(60, ge=1)  # frame sets whose whole sightings teach the actor's bone lengths
+    actor_height: float = Field(1.75, gt=0)  # metres: motion.bvh's scale
+    skeleton: Literal["members", "mixamo"] = "members"  # motion.bvh's joint names
 
 
 def pose3d_message(pose: BodyPose, sol: Solution3d, stamps: dict[str, int]) -> BodyPose3d:
@@ -60,12 +70,14 @@ class Pose3dNode(Node):
         try:
             self.body = load_body(p.body)
             cameras = load_rig(p.cameras, p.views)
-        except (BodyError, RigError) as exc:
+            self.take = Take3d(Rig.build(self.body, p.skeleton, p.actor_height))
+        except (BodyError, CameraRigError, RigError) as exc:
             raise NodeError(str(exc)) from None
         self.solver = Pose3dSolver(self.body, [cameras[v] for v in p.views], p.learn_frames)
         self.join: StampJoin[BodyPose] = StampJoin(p.views, round(0.5e9 / p.fps))
         self.by_topic = {f"/{v}/body/pose": v for v in p.views}
         self.csv: Motion3dCsvWriter | None = None
+        self.bvh: BvhWriter | None = None
         self.first_stamp = 0
 
     def on_message(self, msg: BodyPose) -> None:
@@ -83,9 +95,16 @@ class Pose3dNode(Node):
                     Path(self.params.out).mkdir(parents=True, exist_ok=True)
                     self.csv = Motion3dCsvWriter(Path(self.params.out) / "motion3d.csv", self.body,
                                                  flush_every=max(1, int(self.params.fps)))
+                    self.bvh = BvhWriter(Path(self.params.out) / "motion.bvh", self.body, 1.0 / self.params.fps, 0.0,
+                                         self.take.rig)
                     self.first_stamp = poses[0].header.stamp_ns
+                directions = {m.name: m.direction for m in out.members}
                 self.csv.write(poses[0].header.seq, (poses[0].header.stamp_ns - self.first_stamp) / 1e9, out.root,
-                               {m.name: m.direction for m in out.members}, {m.name: m.conf for m in out.members})
+                               directions, {m.name: m.conf for m in out.members})
+                root, world = self.take.frame(out.root, directions, {m.name: m.joint for m in out.members})
+                self.bvh.write_pose(root, self.take.rig.local_rotations(world))
+                if self.bvh.frames % max(1, int(self.params.fps)) == 0:
+                    self.bvh.flush()
             except OSError as exc:
                 raise NodeError(f"pose3d: cannot write into {self.params.out}: {exc.strerror}") from None
 
@@ -109,5 +128,8 @@ class Pose3dNode(Node):
         if self.csv is not None:
             self.csv.close()
             self.log(f"wrote {self.csv.rows} frame sets to {self.params.out}/motion3d.csv")
+        if self.bvh is not None:
+            self.bvh.close()
+            self.log(f"wrote {self.bvh.frames} frames to {self.params.out}/motion.bvh")
         s = self.join.stats
         self.log(f"paired {s.sets} frame sets; unpaired {s.unpaired}, late {s.late}")

@@ -68,8 +68,11 @@ class RenderNode(Node):
         self.out = Path(p.out) if p.out else None
         if self.out:
             self.out.mkdir(parents=True, exist_ok=True)
+        self._open_preview(p.preview)
+        self.wants_image = "image" in self.config.get("inputs", {})
+
+    def _open_preview(self, port: int | bool | str) -> None:
         self.preview = None
-        port = p.preview
         if port not in (False, None, "off", "", 0) and str(port).isdigit():
             from nodes.render.preview import Preview
 
@@ -78,7 +81,6 @@ class RenderNode(Node):
             except OSError as exc:
                 raise NodeError(f"render: preview port {port}: {exc.strerror} (choose another port)") from None
             self.log(f"preview on {self.preview.address}")
-        self.wants_image = "image" in self.config.get("inputs", {})
 
     def on_image(self, msg: Image) -> None:
         self.images[msg.header.seq] = msg

@@ -45,13 +45,14 @@ void main() {
 FRAGMENT_SHADER = """
 #version 330
 uniform vec3 light_dir;
+uniform vec3 eye_dir;  // towards the viewer
 in vec3 v_norm;
 in vec3 v_col;
 out vec4 f_colour;
 void main() {
     vec3 n = normalize(v_norm);
     float diffuse = max(dot(n, light_dir), 0.0);
-    vec3 h = normalize(light_dir + vec3(0.0, 0.0, 1.0));
+    vec3 h = normalize(light_dir + eye_dir);
     float spec = pow(max(dot(n, h), 0.0), 24.0) * 0.25;
     f_colour = vec4(v_col * (0.38 + 0.62 * diffuse) + vec3(spec), 1.0);
 }
@@ -96,6 +97,7 @@ class CharacterRenderer:
         self.ctx.enable(self.ctx.DEPTH_TEST)
         self.prog = self.ctx.program(vertex_shader=VERTEX_SHADER, fragment_shader=FRAGMENT_SHADER)
         self.prog["light_dir"].value = tuple(np.array([0.35, 0.55, 0.76]) / np.linalg.norm([0.35, 0.55, 0.76]))
+        self.prog["eye_dir"].value = (0.0, 0.0, 1.0)
         self.prog["mvp"].write(_ortho(width, height).T.copy().tobytes())
         self.mesh = self.ctx.vertex_array(self.prog, [(self.ctx.buffer(self.skin.vertices.tobytes()), *LAYOUT)],
                                           index_buffer=self.ctx.buffer(self.skin.indices.tobytes()),
@@ -134,8 +136,6 @@ class CharacterRenderer:
 
     def render(self, segments: dict[str, tuple[tuple[float, float], float]]) -> np.ndarray:
         """BGR image of the character with each member at (joint, abs angle); members not given are hidden."""
-        self.fbo.use()
-        self.fbo.clear(*self.character.background, 1.0, depth=1.0)
         for i, name in enumerate(self.skin.names):  # fathers first
             if name in segments:
                 (x, y), angle = segments[name]
@@ -143,10 +143,16 @@ class CharacterRenderer:
             elif self.fathers[i] >= 0:  # hidden: what is blended with it moves with its father
                 self.bones[i] = self.bones[self.fathers[i]]
             self.shown[i] = name in segments
+        return self._draw(self.ground if self.character.ground else None)
+
+    def _draw(self, ground) -> np.ndarray:
+        """The mesh with the current bones (and `ground`, a vertex array, unless None) -> BGR image."""
+        self.fbo.use()
+        self.fbo.clear(*self.character.background, 1.0, depth=1.0)
         self.prog["bones"].write(self.bones.transpose(0, 2, 1).tobytes())
         self.prog["shown"].write(self.shown.tobytes())
-        if self.character.ground:
-            self.ground.render()
+        if ground is not None:
+            ground.render()
         self.mesh.render()
         if self.resolve is not self.fbo:
             self.ctx.copy_framebuffer(self.resolve, self.fbo)
