@@ -29,7 +29,6 @@ Per frame:
 
 from __future__ import annotations
 
-import itertools
 import math
 from collections import deque
 from dataclasses import dataclass, field
@@ -208,7 +207,6 @@ class SkeletonSolver:
     facing: float = 1.0  # the actor's front (1) or back (-1) to the camera: which side its left limbs hang from
     _facing: float = 1.0  # the facing of the hypothesis being solved
     _sides: dict[int, list[tuple[float, float, float]]] = field(default_factory=dict)  # (angle, its direction)
-    _costs: dict[tuple, list[tuple[float, float]]] = field(default_factory=dict)  # (cost, angle) per direction
     _terms: dict[tuple, tuple] = field(default_factory=dict)  # each (member, box, scale)'s joint-free cost terms
 
     def __post_init__(self) -> None:
@@ -289,13 +287,17 @@ class SkeletonSolver:
         return _closest(sides[:2] if box.length / max(1.0, box.width) >= ELONGATED else sides, 0.0)
 
     def _member_cost(self, name: str, box: MarkerBox, joint: tuple[float, float], scale: float,
-                     father_now: float | None) -> tuple[float, float]:
-        """Cost and angle of `box` as member `name` hanging from `joint`: its cheapest direction."""
-        return min(self._direction_costs(name, box, joint, scale, father_now), key=lambda c: c[0])
+                     father_now: float | None) -> tuple[float, float, float, float]:
+        """Cost, angle and direction of `box` as member `name` hanging from `joint`: its cheapest."""
+        best = None
+        for c in self._direction_costs(name, box, joint, scale, father_now):
+            if best is None or c[0] < best[0]:
+                best = c
+        return best
 
     def _direction_costs(self, name: str, box: MarkerBox, joint: tuple[float, float], scale: float,
-                         father_now: float | None) -> list[tuple[float, float]]:
-        """(cost, angle) of every direction `box` allows as member `name` hanging from `joint`.
+                         father_now: float | None) -> list[tuple[float, float, float, float]]:
+        """(cost, angle, its direction) of every direction `box` allows as member `name` hanging from `joint`.
 
         The directions: its long sides, its short sides for a marker wider than long (the visible stub
         of a mostly hidden one, or one seen end-on), the joint-to-centroid line for a square one. Each
@@ -304,10 +306,6 @@ class SkeletonSolver:
         with the chain and the motion, not the one nearest a joint estimate that may be off by a few
         pixels; and how far apart the best and the opposite direction score says how sure it is.
         """
-        key = (name, id(box), joint, scale, father_now, self._fresh)
-        got = self._costs.get(key)
-        if got is not None:
-            return got
         length = self.body.members[name].length * scale
         vx, vy = box.centroid[0] - joint[0], box.centroid[1] - joint[1]
         expected = 0.5 * length
@@ -330,14 +328,18 @@ class SkeletonSolver:
             candidates = [*candidates, (toward, *direction(toward), 0.0)]
         predicted = self._predict(name, father_now) if self.states[name].missing < 5 and not self._fresh else None
         out = []
-        for angle, dx, dy, cost in candidates:
+        far, near = 1.25 * expected, 0.15 * expected
+        for angle, dx, dy, cost in candidates:  # the hot loop of the solver: plain arithmetic, no calls
             along = vx * dx + vy * dy
             cost += abs(vx * dy - vy * dx) / length
-            cost += max(0.0, along - 1.25 * expected) / length + max(0.0, 0.15 * expected - along) / length
+            over, short = along - far, near - along
+            cost += (over / length if over > 0.0 else 0.0) + (short / length if short > 0.0 else 0.0)
             if predicted is not None:
-                cost += continuity * min(1.0, (wrap(angle - predicted) / 60) ** 2)
-            out.append((cost + shared, angle))
-        self._costs[key] = out
+                turn = angle - predicted
+                if not -180.0 < turn <= 180.0:
+                    turn = wrap(turn)
+                cost += continuity * min(1.0, (turn / 60) ** 2)
+            out.append((cost + shared, angle, dx, dy))
         return out
 
     def _sighting_conf(self, name: str, box: MarkerBox, joint: tuple[float, float], scale: float,
@@ -345,8 +347,8 @@ class SkeletonSolver:
         """How sure a sighting is: below 0.5 where the opposite direction scores nearly as well (a folded
         limb, a blob end-on) or the blob fits the member poorly; a wrong answer must not read as sure."""
         costs = self._direction_costs(name, box, joint, scale, father_now)
-        best_cost, best_angle = min(costs, key=lambda c: c[0])
-        opposite = min((c for c, a in costs if abs(wrap(a - best_angle)) > 90), default=math.inf)
+        best_cost, best_angle = min(costs, key=lambda c: c[0])[:2]
+        opposite = min((c[0] for c in costs if abs(wrap(c[1] - best_angle)) > 90), default=math.inf)
         sure_way = 0.3 + 0.7 * min(1.0, (opposite - best_cost) / FLIP_MARGIN)
         fits = 1.0 - 0.7 * min(1.0, max(0.0, best_cost - FIT_GOOD) / (FIT_POOR - FIT_GOOD))
         return min(sure_way, fits)
@@ -356,7 +358,6 @@ class SkeletonSolver:
         dt = (stamp_ns - self.last_stamp) / 1e9 if self.last_stamp is not None else 0.0
         self.last_stamp = stamp_ns
         self._sides = {}  # each box's side angles and their directions, worked out once per frame
-        self._costs = {}  # each (member, box, joint, ...)'s direction costs, the same across hypotheses
         self._terms = {}
         by_colour = self._shortlist(boxes)
         torso_colour = self.body.members[self.body.root].colour
@@ -566,11 +567,14 @@ class SkeletonSolver:
         m = self.body.members[name]
         if m.father is None or m.father not in joints:
             return None
-        fj, fe = joints[m.father]
         fa = abs_now.get(m.father)
-        if fa is None:
-            return None
-        dx, dy = direction(fa)
+        return self._hang(name, fa, joints[m.father], scale) if fa is not None else None
+
+    def _hang(self, name: str, father_angle: float,
+              father_joints: tuple[tuple[float, float], tuple[float, float]], scale: float) -> tuple[float, float]:
+        """Where member `name` joins its father, seen at `father_angle` from joint to end `father_joints`."""
+        m = self.body.members[name]
+        (fj, fe), (dx, dy) = father_joints, direction(father_angle)
         # along the father as it is seen, joint to end (a forearm hangs where its upper arm's fabric ends)
         k = m.fixation / max(self.body.members[m.father].length, 1e-9)
         off = m.offset * scale * self._facing
@@ -591,31 +595,76 @@ class SkeletonSolver:
         pos, ancestors, limbs = layout
         memo: dict[tuple, tuple[float, float | None, tuple | None, bool]] = {}
 
-        def member(i: int, combo: tuple) -> tuple[float, float | None, tuple | None, bool]:
-            key = (i, combo[i], *[combo[a] for a in ancestors[i]])
-            got = memo.get(key)
-            if got is not None:
-                return got
-            name, idx = chain[i], combo[i]
+        def hang(i: int, father_result: tuple | None) -> tuple[tuple[float, float] | None, float | None]:
+            """Where chain position `i` joins its father, and the father's angle, given the father's result
+            where the father is in the chain."""
+            name = chain[i]
+            if father_result is not None:
+                _c, f_angle, f_joints, _seen = father_result
+                return (self._hang(name, f_angle, f_joints, scale) if f_joints and f_angle is not None else None), f_angle
             father = members[name].father
-            if father in pos:
-                _c, f_angle, f_joints, _seen = member(pos[father], combo)
-                joint = self._joint_of(name, {father: f_angle}, {father: f_joints} if f_joints else {}, scale)
-            else:
-                f_angle = abs_now.get(father) if father else None
-                joint = self._joint_of(name, abs_now, joints, scale)
+            return self._joint_of(name, abs_now, joints, scale), (abs_now.get(father) if father else None)
+
+        def member(i: int, idx: int | None, joint: tuple[float, float] | None, f_angle: float | None
+                   ) -> tuple[float, float | None, tuple | None, bool]:
+            """Cost, angle, (joint, end) and seen-ness of chain position `i` as blob `idx` hanging from `joint`."""
+            name = chain[i]
+            dx = dy = None
             if idx is None or joint is None:
                 cost, angle = (MISSING_COST if idx is None else 2.0), self._predict(name, f_angle)
             else:
-                cost, angle = self._member_cost(name, boxes[idx], joint, scale, f_angle)
+                cost, angle, dx, dy = self._member_cost(name, boxes[idx], joint, scale, f_angle)
             ends = None
             if joint is not None and angle is not None:
                 length = members[name].length * scale
-                dx, dy = direction(angle)
+                if dx is None:
+                    dx, dy = direction(angle)
                 end = _seen_end(boxes[idx], angle, joint, length) if idx is not None else None
                 ends = (joint, end or (joint[0] + dx * length, joint[1] + dy * length))
-            memo[key] = (cost, angle, ends, idx is not None and joint is not None)
-            return memo[key]
+            return cost, angle, ends, idx is not None and joint is not None
+
+        def limb_choices(limb: list[int]) -> list[tuple[float, tuple, set]]:
+            """Every assignment of blobs to the limb (each blob once) worth having, with its cost, cheapest
+            first. Walked depth-first from the limb's top, so a member is costed once per pick of its
+            ancestors (memo). A member with nothing hanging from it in the limb (a forearm) costs at most
+            MISSING_COST unseen, whatever else is picked: an assignment giving it a blob that costs more can
+            never win (leaving it unseen is cheaper and uses fewer blobs), so it is dropped, and a blob too
+            far from its joint for any direction to cost less is not costed at all."""
+            options = [[None, *by_colour.get(members[chain[i]].colour, [])] for i in limb]
+            at = {i: k for k, i in enumerate(limb)}
+            father_at = [at.get(pos.get(members[chain[i]].father, -1), -1) for i in limb]
+            ancestors_at = [[at[a] for a in ancestors[i]] for i in limb]
+            leaf = [not any(i in ancestors[j] for j in limb) for i in limb]
+            picks: list[int | None] = [None] * len(limb)
+            results: list[tuple | None] = [None] * len(limb)
+            scored: list[tuple[float, tuple, set]] = []
+
+            def walk(k: int, total: float) -> None:
+                if k == len(limb):
+                    scored.append((total, tuple(picks), {b for b in picks if b is not None}))
+                    return
+                i = limb[k]
+                joint, f_angle = hang(i, results[father_at[k]] if father_at[k] >= 0 else None)
+                # along + off the member's line >= distance - 1.25 x half its length, for any direction
+                reach = MISSING_COST * members[chain[i]].length * scale + 0.625 * members[chain[i]].length * scale
+                for b in options[k]:
+                    if b is not None and b in picks[:k]:
+                        continue
+                    key = (i, b, *[picks[a] for a in ancestors_at[k]])
+                    r = memo.get(key)
+                    if r is None:
+                        if leaf[k] and b is not None and (joint is None or math.dist(boxes[b].centroid, joint) > reach + 1e-6):
+                            continue
+                        r = memo[key] = member(i, b, joint, f_angle)
+                    if leaf[k] and b is not None and r[0] > MISSING_COST:
+                        continue
+                    picks[k], results[k] = b, r
+                    walk(k + 1, total + r[0])
+                picks[k] = None
+
+            walk(0, 0.0)
+            scored.sort(key=lambda t: t[0])
+            return scored
 
         def assignment(parts: list[tuple[list[int], tuple]]) -> tuple:
             """The blob of each chain position, from (limb, its picks) pairs; None elsewhere."""
@@ -625,17 +674,7 @@ class SkeletonSolver:
                     combo[i] = b
             return tuple(combo)
 
-        choices = []
-        for limb in limbs:
-            scored = []
-            for picks in itertools.product(*([None, *by_colour.get(members[chain[i]].colour, [])] for i in limb)):
-                used = [b for b in picks if b is not None]
-                if len(used) != len(set(used)):
-                    continue
-                combo = assignment([(limb, picks)])
-                scored.append((sum(member(i, combo)[0] for i in limb), picks, set(used)))
-            scored.sort(key=lambda t: t[0])
-            choices.append(scored)
+        choices = [limb_choices(limb) for limb in limbs]
         floor = [sum(c[0][0] for c in choices[k:]) for k in range(len(choices))] + [0.0]
         best_cost, best_picks = math.inf, [c[0][1] for c in choices]
 
@@ -654,7 +693,7 @@ class SkeletonSolver:
         best_combo = assignment(list(zip(limbs, best_picks, strict=True)))
         best: dict[str, tuple[int | None, float | None]] = {}
         for i, name in enumerate(chain):
-            _c, angle, ends, seen = member(i, best_combo)
+            _c, angle, ends, seen = memo[(i, best_combo[i], *[best_combo[a] for a in ancestors[i]])]
             best[name] = (best_combo[i], angle) if seen else (None, None)
             abs_now[name] = angle
             if ends is not None:
