@@ -406,8 +406,8 @@ def _module(name: str) -> Callable[[], None]:
 SECTIONS = {"transport": bench_transport, "vision": bench_vision, "render": bench_render,
             "pipeline": bench_pipeline, "accuracy": bench_accuracy,
             **{name: _module(name) for name in ("cameras", "pose3d", "foxglove")}}
-# long ones, run by name only: `make bench ARGS="chaos longrun"`
-EXTRA = {name: _module(name) for name in ("chaos", "longrun")}
+# long ones, run by name only: `make bench ARGS="chaos longrun"`, `make bench ARGS=hosts`
+EXTRA = {name: _module(name) for name in ("chaos", "longrun", "hosts")}  # hosts: as root (network namespaces)
 
 
 def main(argv: list[str]) -> int:

@@ -22,6 +22,11 @@ thread is doing even while that thread is stuck (in a handler, a driver's
 read, a back-pressured send): a node that stops beating is frozen or gone, one
 that beats but does not progress is stuck, and one whose publisher waits is
 held up by whoever reads it.
+
+On a graph across hosts the config carries `security` (this machine's keys: graph/security.py) and
+`clock_offset_ns` (this host's wall clock minus the launcher's, measured by its agent on the heartbeats):
+latency stamps (`origin_ns`) are kept in the launcher's time, so a hop between hosts whose clocks
+disagree reads its real latency. Source time (`header.stamp_ns`) stays the capturing host's.
 """
 
 from __future__ import annotations
@@ -41,6 +46,7 @@ import numpy as np
 import zmq
 from pydantic import BaseModel, ConfigDict
 
+from graph.security import Guard, Security
 from graph.transport import Publisher, Stopped, Subscriber
 from messages import Header, InputStats, Message, NodeStats
 
@@ -98,6 +104,13 @@ class Node:
         self._extra_stats: dict[str, float | int | str] = {}
         self._doing: tuple[str, int, float] | None = None  # (input or "step", seq, monotonic start): for the beat
         self._beat_stop = threading.Event()
+        self._offset_ns = int(config.get("clock_offset_ns", 0))
+        self._security = Security.from_config(config.get("security"))
+        self._guard: Guard | None = None
+
+    def _clock_ns(self) -> int:
+        """Wall time for latencies, in the launcher's clock (this host's offset taken out)."""
+        return time.time_ns() - self._offset_ns
 
     # -- overridable hooks ---------------------------------------------------------
     @classmethod
@@ -121,10 +134,10 @@ class Node:
 
     # -- API for subclasses --------------------------------------------------------
     def publish(self, output: str, msg: Message) -> None:
-        origin = self._origin_ns or time.time_ns()
+        origin = self._origin_ns or self._clock_ns()
         self._pubs[output].publish(msg, origin, self.live)
         if self._published_at is None:
-            self._published_at = time.time_ns()
+            self._published_at = self._clock_ns()
 
     def wanted(self, output: str) -> bool:
         """Whether anyone subscribes to `output` now: a message no one reads need not be built."""
@@ -133,7 +146,7 @@ class Node:
     def begin_sample(self, header: Header, live: bool = False) -> None:
         """Sources: mark the start of a new sample (the source is the only clock reader)."""
         self.now = header.stamp_ns
-        self._origin_ns = time.time_ns()
+        self._origin_ns = self._clock_ns()
         self.live = live
 
     def set_stat(self, key: str, value: float | int | str) -> None:
@@ -153,8 +166,12 @@ class Node:
         self._subs: dict[str, Subscriber] = {}
         self._handlers: dict[str, Any] = {}
         self._gone: set[str] = set()
+        sec = self._security
+        if sec is not None and any("/" in k for o in self.config.get("outputs", {}).values() for k in o["endpoints"]):
+            self._guard = Guard(self._ctx, sec)  # only listed keys subscribe; the others are counted
         for name, spec in self.config.get("outputs", {}).items():
-            self._pubs[name] = Publisher(spec["topic"], spec["endpoints"], self._ctx, lambda: self._stopping)
+            self._pubs[name] = Publisher(spec["topic"], spec["endpoints"], self._ctx, lambda: self._stopping,
+                                         security=sec, guard=self._guard)
             if spec["topic"] != STATS_TOPIC:  # /stats readers come and go (they never hold a node)
                 self._pubs[name].expected = spec.get("subscribers", {}).get("reliable", 0)
         inputs, _ = self.ports(self.params)
@@ -168,16 +185,21 @@ class Node:
             self._handlers[name] = handler
             self._subs[name] = Subscriber(
                 name, spec["topic"], spec["endpoints"], spec.get("delivery", "reliable"),
-                self._ctx, port.type if port else None, borrow=bool(port and port.borrowed),
+                self._ctx, port.type if port else None, borrow=bool(port and port.borrowed), security=sec,
             )
         self._control = self._ctx.socket(zmq.SUB)
         self._control.setsockopt(zmq.SUBSCRIBE, b"")
         self._report = self._ctx.socket(zmq.PUSH)
         self._report.setsockopt(zmq.LINGER, 3000)
         if "control" in self.config:
-            self._control.connect(self.config["control"])
-            self._report.connect(self.config["report"])
+            self._connect(self._control, self.config["control"])
+            self._connect(self._report, self.config["report"])
         self._started = "control" not in self.config
+
+    def _connect(self, sock: zmq.Socket, endpoint: str) -> None:
+        if self._security is not None:
+            self._security.client(sock, endpoint)
+        sock.connect(endpoint)
 
     def _report_event(self, event: str, **data: Any) -> None:
         if "report" in self.config:
@@ -230,14 +252,14 @@ class Node:
         self.live = live
         self._published_at = None
         if origin_ns:
-            self._arrivals.append((time.time_ns() - origin_ns) / 1e6)
+            self._arrivals.append((self._clock_ns() - origin_ns) / 1e6)
         self._doing = (name, msg.header.seq, time.monotonic())
         cpu0 = time.thread_time()
         handler(msg)
         self._cpu_s += time.thread_time() - cpu0
         self._doing = None
         if origin_ns:  # to this node's first output (what the next node waits for), or to the end of handling
-            self._latencies.append(((self._published_at or time.time_ns()) - origin_ns) / 1e6)
+            self._latencies.append(((self._published_at or self._clock_ns()) - origin_ns) / 1e6)
         self._count_handled()
 
     def _count_handled(self) -> None:
@@ -269,7 +291,8 @@ class Node:
             cpu_ms_per_msg=cpu_s * 1e3 / n if n else None,
             rss_mb=usage.ru_maxrss / 1024,
             pss_mb=_pss_mb(),
-            extra={**self._extra_stats, "handler_cpu_ms": self._cpu_s * 1e3 / max(self._handled, 1),
+            extra={**self._extra_stats, **({"refused": self._guard.refused} if self._guard else {}),
+                   "handler_cpu_ms": self._cpu_s * 1e3 / max(self._handled, 1),
                    **({"arrival_ms_p50": float(np.percentile(self._arrivals, 50))} if self._arrivals else {})},
         )
 
@@ -320,7 +343,7 @@ class Node:
         sock = self._ctx.socket(zmq.PUSH)
         sock.setsockopt(zmq.LINGER, 0)
         sock.setsockopt(zmq.SNDHWM, 4)  # a launcher that does not read (stopped itself) gets no backlog
-        sock.connect(self.config["report"])
+        self._connect(sock, self.config["report"])
         try:
             while not self._beat_stop.wait(HEARTBEAT_S):
                 try:
@@ -390,6 +413,8 @@ class Node:
             pub.close()
         self._control.close(linger=0)
         self._report.close()
+        if self._guard is not None:
+            self._guard.close()  # its monitors close before the context ends
         self._ctx.term()
 
     def _loop_source(self) -> None:

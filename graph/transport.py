@@ -29,6 +29,11 @@ launcher says are gone for good), a publish waits, as for a full queue, so a
 respawning stage loses only what it held when it died. What a stage lost
 shows downstream as a gap in the capture's sequence numbers of a lossless
 stream: the subscriber counts it (`lost`, `gaps`), never silently.
+
+Across hosts (launch files with `machines:`), an output read on another machine binds a tcp socket per
+delivery mode it is read in there (`reliable/tcp`, `latest/tcp`), beside its ipc ones: readers on its own
+host keep ipc and the shared-memory ring, and the ring never crosses a host (the tcp sockets get the
+buffers themselves). Those tcp sockets are CURVE servers and clients (graph/security.py).
 """
 
 from __future__ import annotations
@@ -41,6 +46,7 @@ from typing import Any
 import zmq
 
 from graph import shm
+from graph.security import Guard, Security
 from messages import CodecError, Envelope, Message, decode, encode, encode_eos
 
 DELIVERIES = ("reliable", "latest")
@@ -68,12 +74,16 @@ class Publisher:
     expected: int = 0  # reliable subscribers a lossless stream waits for (a respawning one included)
     blocked_since: float = 0.0  # monotonic start of the back-pressure wait now under way (0: not waiting)
     ring: shm.Ring | None = None
+    security: Security | None = None
+    guard: Guard | None = None
     _next_poll: float = 0.0
 
     def __post_init__(self) -> None:
-        if all(shm.used_on(ep) for ep in self.endpoints.values()):
+        local = [ep for key, ep in self.endpoints.items() if "/" not in key]
+        if local and all(shm.used_on(ep) for ep in local):
             self.ring = shm.Ring()
-        for mode, endpoint in self.endpoints.items():
+        for key, endpoint in self.endpoints.items():
+            mode = _mode(key)
             sock = self.ctx.socket(zmq.XPUB)
             sock.setsockopt(zmq.XPUB_VERBOSER, 1)  # every (un)subscription, so subscribers can be counted
             sock.setsockopt(zmq.LINGER, 2000)
@@ -83,21 +93,29 @@ class Publisher:
                 sock.setsockopt(zmq.SNDTIMEO, SEND_WAIT_MS)  # a full queue: sleep until the reader reads
             else:
                 sock.setsockopt(zmq.SNDHWM, LATEST_HWM)
+            if self.security is not None:
+                self.security.serve(sock, endpoint)
+            if self.guard is not None and "/" in key:
+                self.guard.watch(sock)
             sock.bind(endpoint)
-            self.sockets[mode] = sock
-            self.subscribers[mode] = 0
+            self.sockets[key] = sock
+            self.subscribers[key] = 0
+
+    def count(self, mode: str) -> int:
+        """Subscribers in one delivery mode, over every host."""
+        return sum(n for key, n in self.subscribers.items() if _mode(key) == mode)
 
     def poll_subscriptions(self) -> None:
         """Read pending (un)subscribe notifications to keep subscriber counts current."""
-        for mode, sock in self.sockets.items():
+        for key, sock in self.sockets.items():
             while sock.getsockopt(zmq.EVENTS) & zmq.POLLIN:  # a look, not a recv that raises when empty
                 note = sock.recv(zmq.NOBLOCK)
                 if note[:1] == b"\x01":
-                    self.subscribers[mode] += 1
-                    if mode == "reliable" and self.ring is not None:
+                    self.subscribers[key] += 1
+                    if key == "reliable" and self.ring is not None:  # the ring's readers: this host's only
                         self.ring.reader_joined()
                 elif note[:1] == b"\x00":
-                    self.subscribers[mode] = max(0, self.subscribers[mode] - 1)
+                    self.subscribers[key] = max(0, self.subscribers[key] - 1)
 
     def has_subscribers(self) -> bool:
         self._poll_now_and_then()
@@ -107,7 +125,7 @@ class Publisher:
         deadline = time.monotonic() + timeout_s
         while True:
             self.poll_subscriptions()
-            if all(self.subscribers.get(m, 0) >= n for m, n in expected.items()):
+            if all(self.count(m) >= n for m, n in expected.items()):
                 return True
             if time.monotonic() > deadline or self.should_stop():
                 return False
@@ -125,22 +143,24 @@ class Publisher:
                 sock.poll(10, zmq.POLLIN)
 
     def publish(self, msg: Message, origin_ns: int = 0, live: bool = False) -> None:
-        if not live and self.subscribers.get("reliable", 0) < self.expected and not self.should_stop():
+        if not live and self.count("reliable") < self.expected and not self.should_stop():
             self._wait_until(self._all_listening, eos=False)  # a lossless reader is restarting: wait for it
         frames = encode(self.topic, msg, origin_ns, live)
         self.last_seq = msg.header.seq
         ring = self.ring
         big = ring.big_buffers(frames) if ring is not None else []
+        whole = frames  # what tcp sockets carry: a ring never crosses a host
         if ring is not None and big:
             self._wait_until(lambda: ring.wait_for_credit(self.subscribers["reliable"], CREDIT_WAIT_S), eos=False)
             frames = ring.put(frames, big)
-        self._send(frames)
+        self._send(frames, whole=whole)
         self.sent += 1
 
     def end_of_stream(self) -> None:
         """EOS must reach every subscriber, so even the lossy socket sends it without dropping."""
-        if "latest" in self.sockets:
-            self.sockets["latest"].setsockopt(zmq.XPUB_NODROP, 1)
+        for key, sock in self.sockets.items():
+            if _mode(key) == "latest":
+                sock.setsockopt(zmq.XPUB_NODROP, 1)
         try:
             self._send(encode_eos(self.topic), eos=True)
         except Stopped:
@@ -148,7 +168,7 @@ class Publisher:
 
     def _all_listening(self) -> bool:
         self.poll_subscriptions()
-        if self.subscribers.get("reliable", 0) >= self.expected:
+        if self.count("reliable") >= self.expected:
             return True
         for sock in self.sockets.values():
             sock.poll(int(CREDIT_WAIT_S * 1000), zmq.POLLIN)
@@ -160,17 +180,18 @@ class Publisher:
             self._next_poll = now + 0.01
             self.poll_subscriptions()
 
-    def _send(self, frames: list[Any], eos: bool = False) -> None:
+    def _send(self, frames: list[Any], eos: bool = False, whole: list[Any] | None = None) -> None:
         if "latest" in self.sockets and not self.subscribers["latest"]:
             self.poll_subscriptions()  # a viewer that has just joined (a tool on /stats) gets this very sample
-        for mode, sock in self.sockets.items():
-            if mode == "latest" and not eos:
-                if self.subscribers["latest"]:
-                    sock.send_multipart(frames, copy=False, flags=zmq.NOBLOCK)  # drops when full, never waits
+        for key, sock in self.sockets.items():
+            out = whole if whole is not None and "/" in key else frames
+            if _mode(key) == "latest" and not eos:
+                if self.subscribers[key]:
+                    sock.send_multipart(out, copy=False, flags=zmq.NOBLOCK)  # drops when full, never waits
                 continue
             # always sent, even to no counted subscriber: one that joined since the last look must get a
             # sample to register its cursor on, or the ring would wait for it forever
-            self._wait_until(lambda sock=sock: _sent(sock, frames), eos)
+            self._wait_until(lambda sock=sock, out=out: _sent(sock, out), eos)
         # after the send, off the sample's path: a subscriber that joined since gets the next one
         self._poll_now_and_then()
 
@@ -198,6 +219,11 @@ class Publisher:
         self.sockets.clear()
         if self.ring is not None:
             self.ring.close()
+
+
+def _mode(key: str) -> str:
+    """A socket's delivery mode: `reliable/tcp` is the `reliable` socket for other hosts."""
+    return key.split("/", 1)[0]
 
 
 def _sent(sock: zmq.Socket, frames: list[Any]) -> bool:
@@ -229,6 +255,7 @@ class Subscriber:
     lost: int = 0  # lossless only: samples missing from the sequence (lost upstream, e.g. a stage restarted)
     gaps: list[tuple[int, int]] = field(default_factory=list)  # their (first, last) seqs, for the owner to report
     last_error: str = ""
+    security: Security | None = None
 
     def __post_init__(self) -> None:
         if self.delivery not in DELIVERIES:
@@ -239,6 +266,8 @@ class Subscriber:
             sock.setsockopt(zmq.RCVHWM, LATEST_HWM if self.delivery == "latest" else RELIABLE_HWM)
             sock.setsockopt(zmq.LINGER, 0)
             sock.setsockopt(zmq.SUBSCRIBE, b"")
+            if self.security is not None:
+                self.security.client(sock, endpoint)
             sock.connect(endpoint)
             self.sockets.append(sock)
         self._endpoint_of = {id(sock): ep for sock, ep in zip(self.sockets, self.endpoints, strict=True)}

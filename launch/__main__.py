@@ -24,7 +24,9 @@ from pathlib import Path
 from typing import Any
 
 from graph import shm
+from graph.security import KeyFileError, Security
 from launch.plan import Plan, plan
+from launch.remote import AgentLink, connect_agents
 from launch.spec import LaunchDescription, LaunchError, parse
 from launch.supervisor import Supervisor
 
@@ -172,8 +174,31 @@ def run_description(desc: LaunchDescription, print_only: bool = False, mermaid: 
         shm.remove_leftovers(run_dir.name)  # shared-memory rings of nodes that were killed
 
 
+def _hosts(desc: LaunchDescription, graph: Plan) -> tuple[Security | None, dict[str, AgentLink]]:
+    """This machine's keys and a checked link to every other machine's agent (LaunchError: one line, and
+    nothing started anywhere)."""
+    if not graph.hosts:
+        return None, {}
+    import zmq
+
+    if desc.insecure:
+        print("warning: insecure: true: tcp between the machines is plaintext; anyone on the network can read "
+              "the graph, inject messages and start nodes on --insecure agents", file=sys.stderr, flush=True)
+    try:
+        security = Security(desc.keys, desc.launcher, {m.address: n for n, m in desc.machines.items()}, desc.insecure)
+    except KeyFileError as exc:
+        raise LaunchError(f"{desc.file}: keys: {exc}") from None
+    links = connect_agents(desc.machines, desc.remote, zmq.Context.instance(), security, desc.launcher)
+    return security, links
+
+
 def _run(desc: LaunchDescription, graph: Plan, run_dir: Path, log_dir: Path, quiet: bool) -> int:
-    sup = Supervisor(graph, run_dir, log_dir, quiet=quiet)
+    try:
+        security, agents = _hosts(desc, graph)
+    except LaunchError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    sup = Supervisor(graph, run_dir, log_dir, quiet=quiet, agents=agents, security=security)
     latest = log_dir.parent / "latest"
     try:
         write_json_atomic(log_dir / "graph.json", graph.to_json())
@@ -193,6 +218,11 @@ def _run(desc: LaunchDescription, graph: Plan, run_dir: Path, log_dir: Path, qui
     stats = {n: c.final_stats for n, c in sup.children.items() if c.final_stats}
     summary = build_summary(stats, time.monotonic() - started, code)
     summary["watchdog"] = sup.watchdog.summary(time.monotonic())
+    if agents:
+        summary["machines"] = {name: {"address": link.address, "clock_offset_ms": round(link.offset_ns / 1e6, 3),
+                                      "rtt_ms": round(link.rtt_ns / 1e6, 3), **({"lost": link.lost} if link.lost else {})}
+                               for name, link in agents.items()}
+        summary["security"] = {"refused": sup.refused()}
     sup.watchdog.write(log_dir / "watchdog.json", time.monotonic())
     if stats:
         print(summary_table(summary["nodes"]), flush=True)
@@ -201,6 +231,10 @@ def _run(desc: LaunchDescription, graph: Plan, run_dir: Path, log_dir: Path, qui
         print(line, flush=True)
     if "accuracy" in summary:
         print(accuracy_line(summary["accuracy"]), flush=True)
+    refused = {k: v for k, v in summary.get("security", {}).get("refused", {}).items() if v}
+    if refused:
+        print("security: refused " + ", ".join(f"{v} by {k}" for k, v in refused.items())
+              + " (connections or requests without a listed key)", flush=True)
     if desc.summary:
         write_json_atomic(Path(desc.summary), summary)
         print(f"summary: {desc.summary}")

@@ -29,9 +29,11 @@ launch:
   - arg: {name: body, default: full_body, description: "body model: full_body, upper_body, or a YAML file"}
   - arg: {name: height, default: 1.75, type: float, min: 0.3, max: 3.0, description: "the actor's height in metres: the scale of motion.bvh and motion.glb"}
   - arg: {name: skeleton, default: members, choices: [members, mixamo], description: "joint names in motion.bvh and motion.glb: members (ours) or mixamo (Hips, Spine, LeftArm, ...: retargets as it is)"}
+  - arg: {name: capture_on, default: "", description: "the machine (of a launch file's machines: map that includes this one) that runs capture and segment; empty: the launcher's"}
   - node:
       name: capture
       scheduling: $(if $(var realtime) normal batch)
+      machine: $(var capture_on)
       module: nodes.capture
       required: true
       params: {source: $(var source), realtime: $(var realtime), frames: $(var frames), motion: $(var motion),
@@ -39,6 +41,7 @@ launch:
   - node:
       name: segment
       scheduling: $(if $(var realtime) normal batch)
+      machine: $(var capture_on)
       module: nodes.segment
       required: true
       respawn: $(var respawn)

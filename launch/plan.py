@@ -3,6 +3,12 @@
 Everything here is checked before any process starts: unknown modules,
 invalid params, inputs nobody publishes, type mismatches on a link, and
 handlers missing for declared inputs. The result is printable (`--print`).
+
+Across hosts each node runs on its machine (`machine:`); a link within a host stays ipc (and shared
+memory), and an output read on another host also binds tcp on its own machine's address, at ports
+counted up from that machine's `port` in the plan's order (so `--print` shows the real endpoints and
+nothing listens where the launch file named no address). ipc endpoints of another host's nodes live in
+its agent's run folder (`REMOTE_RUN`, filled in by the agent).
 """
 
 from __future__ import annotations
@@ -16,10 +22,12 @@ from pydantic import ValidationError
 
 from graph.node import STATS_TOPIC, Node, Port
 from graph.run import node_class
+from launch.agent import node_module_problem
 from launch.spec import LaunchDescription, LaunchError, NodeSpec, ResolvedNode
 from messages import NodeStats
 
 STATS_PORT = Port(STATS_TOPIC, NodeStats)
+REMOTE_RUN = "@RUN@"  # in a remote node's ipc endpoints and config: its agent's own run folder
 
 
 @dataclass
@@ -32,13 +40,16 @@ class PlannedNode:
     outputs: dict[str, dict[str, Any]] = field(default_factory=dict)
     source: ResolvedNode | None = None
     graph: dict[str, Any] | None = None  # the whole launch, for nodes that record it
+    machine: str = ""  # where it runs: "" = the launcher's machine
+    security: dict[str, Any] | None = None  # graph/security.py's config, on a graph across hosts
 
     def config(self, control: str, report: str, run_dir: str) -> dict[str, Any]:
         return {
             "name": self.name, "module": self.module, "params": self.params,
             "inputs": self.inputs, "outputs": self.outputs,
-            "control": control, "report": report, "run_dir": run_dir,
+            "control": control, "report": report, "run_dir": REMOTE_RUN if self.machine else run_dir,
             **({"graph": self.graph} if self.graph else {}),
+            **({"security": self.security} if self.security else {}),
         }
 
 
@@ -57,15 +68,43 @@ def _process_settings(node: PlannedNode) -> str:
 class Plan:
     nodes: list[PlannedNode]
     topics: dict[str, dict[str, Any]]  # topic -> {type, publishers: [node], subscribers: [(node, delivery)]}
+    desc: LaunchDescription | None = None
+
+    @property
+    def hosts(self) -> bool:
+        """Whether the graph spans machines."""
+        return any(n.machine for n in self.nodes)
+
+    def where(self, node: PlannedNode) -> str:
+        """`stage (169.254.17.2)`, or `laptop (...), the launcher's`."""
+        desc = self.desc
+        if desc is None or not desc.machines:
+            return "this machine"
+        name = node.machine or desc.launcher
+        return f"{name} ({desc.machines[name].address}{'' if node.machine else ', the launcher'})"
 
     def describe(self) -> str:
-        out = ["nodes:"]
+        out = []
+        if self.desc is not None and self.desc.machines:
+            out.append("machines:")
+            for name, m in self.desc.machines.items():
+                role = ("the launcher" if name == self.desc.launcher
+                        else f"agent: python -m launch.agent --listen {m.address}:{m.port}")
+                runs = [n.name for n in self.nodes if (n.machine or self.desc.launcher) == name]
+                out.append(f"  {name:<10} {m.address}  ({role}): {', '.join(runs) or 'no nodes'}")
+            if self.hosts:
+                how = ("plaintext tcp between hosts (insecure: true)" if self.desc.insecure
+                       else f"tcp + CURVE, keys in {self.desc.keys}")
+                out.append(f"  security: {how}")
+        out.append("nodes:")
         for n in self.nodes:
-            out.append(f"  {n.name}  ({n.module}){_process_settings(n)}")
+            on = f"  on {self.where(n)}" if self.desc is not None and self.desc.machines else ""
+            out.append(f"  {n.name}  ({n.module}){_process_settings(n)}{on}")
             for k, v in n.params.items():
                 out.append(f"      param {k} = {v!r}")
             for k, v in n.inputs.items():
-                out.append(f"      in  {k:<8} <- {v['topic']}  [{v['delivery']}]")
+                via = f"  via {', '.join(_shown(e) for e in v['endpoints'])}" if self.hosts else ""
+                out.append(f"      in  {k:<8} <- {v['topic']}  [{v['delivery']}]{via}")
             for k, v in n.outputs.items():
                 out.append(f"      out {k:<8} -> {v['topic']}  ({v['type']})")
         out.append("topics:")
@@ -89,6 +128,12 @@ class Plan:
                 for s, d in info["subscribers"]:
                     lines.append(f"  {p} -->|{t} {d}| {s}")
         return "\n".join(lines)
+
+
+def _shown(endpoint: str) -> str:
+    if endpoint.startswith("tcp://"):
+        return endpoint + " (tcp+CURVE)"
+    return "ipc" if endpoint.startswith("ipc://") else endpoint
 
 
 def _free_tcp_port(host: str) -> int:
@@ -115,6 +160,11 @@ def plan(desc: LaunchDescription, run_dir: Path) -> Plan:
             line = rn.lines.get(f"params.{key}") or rn.lines.get("params") or rn.where.rsplit(":", 1)[1]
             what = "unknown parameter" if err["type"] == "extra_forbidden" else err["msg"]
             raise LaunchError(f"{rn.file}:{line}: node {spec.name!r}: params.{key}: {what}") from None
+        if spec.machine and desc.machines:
+            problem = node_module_problem(spec.module)
+            if problem:
+                raise LaunchError(f"{rn.where}: node {spec.name!r}: machine {spec.machine!r}: an agent runs only this "
+                                  f"project's nodes ({problem}); run it on the launcher's machine")
         inputs, outputs = cls.ports(params)
         outputs.setdefault("stats", STATS_PORT)
         for name in spec.qos:
@@ -123,7 +173,7 @@ def plan(desc: LaunchDescription, run_dir: Path) -> Plan:
         for name in inputs:  # a node whose inputs depend on its params may take them all in on_message
             if not hasattr(cls, f"on_{name}") and cls.on_message is Node.on_message:
                 raise LaunchError(f"{rn.where}: node {spec.name!r}: input {name!r} has no handler on_{name}()")
-        pn = PlannedNode(spec.name, spec.module, cls, params.model_dump(mode="json"), source=rn)
+        pn = PlannedNode(spec.name, spec.module, cls, params.model_dump(mode="json"), source=rn, machine=spec.machine)
         for name, port in outputs.items():
             topic = _topic(spec, port.topic)
             publishers.setdefault(topic, []).append((pn, name, port))
@@ -167,18 +217,35 @@ def plan(desc: LaunchDescription, run_dir: Path) -> Plan:
             pn.inputs[name] = {"topic": topic, "delivery": delivery, "type": ptype.__name__,
                                "publishers": {}, "endpoints": []}
             topics[topic]["subscribers"].append((pn.name, delivery))
+    by_name = {pn.name: pn for pn in planned}
+    next_port = {name: m.port + (2 if name == desc.launcher else 1) for name, m in desc.machines.items()}
+    for pn in planned:
+        spec = pn.source.spec
+        _, outputs = declared[pn.name]
         for name, port in outputs.items():
             topic = _topic(spec, port.topic)
             endpoints = {}
             for mode in ("reliable", "latest"):
                 endpoint_id += 1
-                if desc.network.transport == "ipc":
+                if pn.machine:
+                    endpoints[mode] = f"ipc://{REMOTE_RUN}/{endpoint_id}.{mode[0]}"
+                elif desc.network.transport == "ipc" or desc.remote:
                     endpoints[mode] = f"ipc://{run_dir}/{endpoint_id}.{mode[0]}"
                 else:
                     endpoints[mode] = f"tcp://{desc.network.host}:{_free_tcp_port(desc.network.host)}"
+            # read on another host: a tcp socket per delivery mode read there, on this node's machine's address
+            home = pn.machine or desc.launcher
+            for mode in ("reliable", "latest"):
+                if any(d == mode and by_name[r].machine != pn.machine for r, d in topics[topic]["subscribers"]
+                       if r != pn.name):
+                    endpoints[f"{mode}/tcp"] = f"tcp://{desc.machines[home].address}:{next_port[home]}"
+                    next_port[home] += 1
             pn.outputs[name] = {"topic": topic, "type": port.type.__name__, "endpoints": endpoints,
                                 "subscribers": {"reliable": 0, "latest": 0}}
-    by_name = {pn.name: pn for pn in planned}
+    if desc.remote:
+        servers = {m.address: name for name, m in desc.machines.items()}
+        for pn in planned:
+            pn.security = {"keys": str(desc.keys), "me": desc.launcher, "servers": servers, "insecure": desc.insecure}
     everything = {"file": str(desc.file), "args": {k: str(v) for k, v in desc.values.items()},
                   "nodes": {pn.name: {"module": pn.module, "params": pn.params} for pn in planned}}
     for pn in planned:
@@ -191,12 +258,13 @@ def plan(desc: LaunchDescription, run_dir: Path) -> Plan:
                     continue  # a node never listens to itself (its own /stats)
                 pub = by_name[pub_name]
                 out = next(o for o in pub.outputs.values() if o["topic"] == inp["topic"])
-                endpoint = out["endpoints"][inp["delivery"]]
+                across = "/tcp" if pub.machine != pn.machine else ""
+                endpoint = out["endpoints"][inp["delivery"] + across]
                 inp["endpoints"].append(endpoint)
                 inp["publishers"].setdefault(pub_name, []).append(endpoint)
                 out["subscribers"][inp["delivery"]] += 1
                 out.setdefault("readers", {})[pn.name] = inp["delivery"]  # who a lossless output waits for
-    return Plan(planned, topics)
+    return Plan(planned, topics, desc)
 
 
 def _topic(spec: NodeSpec, topic: str) -> str:

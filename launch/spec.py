@@ -24,6 +24,18 @@ Format (modelled on ROS 2's YAML launch files):
       - include: {file: camera.yaml, namespace: cam1}   # its nodes cam1_NAME, its topics /cam1/...
       - group: {if: $(var record), launch: [...]}
 
+Across hosts (README, "Nodes on several hosts"):
+
+    machines:                          # name -> address (or {address, port}); the launcher's first
+      laptop: 169.254.17.1             # its ports: PORT (control), PORT+1 (reports), then outputs
+      stage: {address: 169.254.17.2, port: 7600}   # its agent: python -m launch.agent --listen ADDR:PORT
+    launcher: laptop                   # where this launcher runs (default: the first machine)
+    keys: keys                         # this machine's key pair and the others' public keys
+    insecure: false                    # true: plaintext tcp between hosts (a warning; never by default)
+    launch:
+      - node: {name: capture, module: nodes.capture, machine: stage}
+      - group: {machine: $(var capture_on), launch: [...]}   # or include: {..., machine: stage}
+
 Substitutions `$(var NAME)`, `$(env NAME [DEFAULT])`, `$(if COND THEN ELSE)`,
 `$(eq A B)` and `$(now)` (the launch's start, YYYYmmdd-HHMMSS)
 are resolved eagerly, innermost first; a value that is one whole substitution
@@ -45,6 +57,7 @@ import yaml
 from pydantic import BaseModel, ConfigDict, Field, TypeAdapter, ValidationError
 
 LAUNCH_DIR = Path(__file__).resolve().parent
+MACHINE = r"^([A-Za-z_][A-Za-z0-9_\-]*)?$"
 NAMESPACE = r"^([A-Za-z_][A-Za-z0-9_]*(/[A-Za-z_][A-Za-z0-9_]*)*)?$"
 SUBST = re.compile(r"\$\(([^()$]*)\)")
 STARTED = time.strftime("%Y%m%d-%H%M%S")
@@ -156,6 +169,8 @@ class NodeSpec(Conditional):
     scheduling: Literal["normal", "batch"] = "normal"
     # its topics (after remap; all but /stats) go under /NAMESPACE/ (an include's namespace sets it)
     namespace: str = Field("", pattern=NAMESPACE)
+    # the machine (of `machines:`) that runs it; empty: the launcher's (a group's or include's sets it)
+    machine: str = Field("", pattern=MACHINE)
 
 
 class IncludeSpec(Conditional):
@@ -164,10 +179,12 @@ class IncludeSpec(Conditional):
     # the included nodes are named NAMESPACE_NAME and their topics put under /NAMESPACE/: one file included
     # once per camera gives each camera its own chain (nested includes: /outer/inner/)
     namespace: str = Field("", pattern=NAMESPACE)
+    machine: str = Field("", pattern=MACHINE)  # for its nodes that name none
 
 
 class GroupSpec(Conditional):
     launch: list[Any]
+    machine: str = Field("", pattern=MACHINE)  # for its nodes that name none
 
 
 class NetworkSpec(Strict):
@@ -175,9 +192,21 @@ class NetworkSpec(Strict):
     host: str = "127.0.0.1"
 
 
+DEFAULT_PORT = 7600
+
+
+class MachineSpec(Strict):
+    address: str = Field(pattern=r"^[0-9A-Za-z.:\-]+$")
+    port: int = Field(DEFAULT_PORT, ge=1024, le=65000)  # the agent's (or the launcher's control); outputs above
+
+
 class FileSpec(Strict):
     network: NetworkSpec = Field(default_factory=NetworkSpec)
     summary: str | None = None
+    machines: dict[str, MachineSpec | str] = Field(default_factory=dict)
+    launcher: str | None = None
+    keys: str = "keys"
+    insecure: bool = False
     launch: list[Any]
 
 
@@ -198,6 +227,15 @@ class LaunchDescription:
     network: NetworkSpec = field(default_factory=NetworkSpec)
     summary: str | None = None
     where: dict[str, str] = field(default_factory=dict)  # arg name -> "file:line" of its declaration
+    machines: dict[str, MachineSpec] = field(default_factory=dict)
+    launcher: str = ""  # the launcher's machine ("" when the launch file names none: one host)
+    keys: Path = Path("keys")
+    insecure: bool = False
+
+    @property
+    def remote(self) -> list[str]:
+        """The machines, other than the launcher's, that run a node."""
+        return sorted({n.spec.machine for n in self.nodes if n.spec.machine and n.spec.machine != self.launcher})
 
     def make_folders(self) -> None:
         """Every `type: folder` argument's folder, made and writable (the one side effect, run by the CLI)."""
@@ -355,6 +393,10 @@ def _parse_file(path: Path, given: dict[str, Any], desc: LaunchDescription, top:
         raise _validation_error(exc, path, lines, (), "launch file") from None
     if top:
         desc.network = spec.network
+        _parse_machines(spec, path, lines, desc)
+    elif spec.machines or spec.launcher:
+        raise LaunchError(f"{path}:{lines.get(('machines',)) or lines.get(('launcher',), 0)}: machines: only the "
+                          f"launch file given to the launcher names machines; move the map there")
     values: dict[str, Any] = {}
     _parse_list(spec.launch, ("launch",), path, lines, given, values, desc)
     unknown = sorted(set(given) - set(desc.args))
@@ -365,10 +407,48 @@ def _parse_file(path: Path, given: dict[str, Any], desc: LaunchDescription, top:
     if top:
         desc.values = values
         desc.summary = substitute(spec.summary, values, f"{path}:{lines.get(('summary',), 0)}")
+        _check_machines(desc, path, lines)
+
+
+def _parse_machines(spec: FileSpec, path: Path, lines: dict[tuple, int], desc: LaunchDescription) -> None:
+    for name, m in spec.machines.items():
+        where = f"{path}:{lines.get(('machines', name), 0)}"
+        if not re.fullmatch(MACHINE, name) or not name:
+            raise LaunchError(f"{where}: machines: {name!r}: a machine name is letters, digits, _ and -")
+        if isinstance(m, str):
+            try:
+                m = MachineSpec(address=m)
+            except ValidationError:
+                raise LaunchError(f"{where}: machines: {name}: {m!r} is not an address; "
+                                  f"write {name}: ADDRESS or {name}: {{address: ADDRESS, port: PORT}}") from None
+        desc.machines[name] = m
+    if spec.launcher is not None and spec.launcher not in desc.machines:
+        raise LaunchError(f"{path}:{lines.get(('launcher',), 0)}: launcher: unknown machine {spec.launcher!r} "
+                          f"(machines: {', '.join(desc.machines) or 'none'}); name one of machines:")
+    desc.launcher = spec.launcher or next(iter(desc.machines), "")
+    keys = Path(spec.keys).expanduser()
+    desc.keys = keys if keys.is_absolute() else (Path.cwd() / keys)
+    desc.insecure = spec.insecure
+    addresses = [m.address for m in desc.machines.values()]
+    if len(set(addresses)) != len(addresses):
+        raise LaunchError(f"{path}:{lines.get(('machines',), 0)}: machines: two machines share an address; "
+                          f"give each machine its own")
+
+
+def _check_machines(desc: LaunchDescription, path: Path, lines: dict[tuple, int]) -> None:
+    """Every node's machine is one of the map's; the launcher's machine means local."""
+    for n in desc.nodes:
+        m = n.spec.machine
+        if m and m not in desc.machines:
+            known = ", ".join(desc.machines) or "none: the launch file has no machines: map"
+            raise LaunchError(f"{n.where}: node {n.spec.name!r}: machine: unknown machine {m!r} (machines: {known}); "
+                              f"add it to machines: or name one of them")
+        if m == desc.launcher:
+            n.spec.machine = ""
 
 
 def _parse_list(items: list[Any], at: tuple, path: Path, lines: dict[tuple, int],
-                given: dict[str, Any], values: dict[str, Any], desc: LaunchDescription) -> None:
+                given: dict[str, Any], values: dict[str, Any], desc: LaunchDescription, machine: str = "") -> None:
     for i, item in enumerate(items):
         here = (*at, i)
         where = f"{path}:{lines.get(here, 0)}"
@@ -392,6 +472,7 @@ def _parse_list(items: list[Any], at: tuple, path: Path, lines: dict[tuple, int]
         if kind == "node":
             node = _validate(NodeSpec, body, path, lines, body_at, "node")
             if node.active:
+                node.machine = node.machine or machine
                 flat = {".".join(str(p) for p in k[len(body_at):]): v for k, v in lines.items() if k[: len(body_at)] == body_at}
                 if any(n.spec.name == node.name for n in desc.nodes):
                     raise LaunchError(f"{where}: node name {node.name!r} is used twice")
@@ -404,6 +485,8 @@ def _parse_list(items: list[Any], at: tuple, path: Path, lines: dict[tuple, int]
                     raise LaunchError(f"{where}: include: no such file {inc.file}")
                 sub = LaunchDescription(file=target)
                 _parse_file(target, {k: v for k, v in inc.args.items()}, sub, top=False)
+                for n in sub.nodes:
+                    n.spec.machine = n.spec.machine or inc.machine or machine
                 if inc.namespace:
                     for n in sub.nodes:
                         n.spec.name = f"{inc.namespace.replace('/', '_')}_{n.spec.name}"
@@ -415,7 +498,7 @@ def _parse_list(items: list[Any], at: tuple, path: Path, lines: dict[tuple, int]
         elif kind == "group":
             grp = _validate(GroupSpec, body, path, lines, body_at, "group")
             if grp.active:
-                _parse_list(grp.launch, (*body_at, "launch"), path, lines, given, values, desc)
+                _parse_list(grp.launch, (*body_at, "launch"), path, lines, given, values, desc, grp.machine or machine)
         else:
             raise LaunchError(f"{where}: unknown launch entry {kind!r} (use arg, node, include, group)")
 

@@ -9,6 +9,11 @@ after `sigterm_timeout`, then SIGKILL after `sigkill_timeout`. The watchdog
 (launch/watchdog.py) names stalled nodes as they stall; past a node's
 `stall_timeout` the supervisor acts on it as on a death: kill and respawn,
 or stop the graph for a required node.
+
+A node on another machine (`machine:`) is started by that machine's agent (launch/remote.py is the
+launcher's side): its process is a `RemoteProc`, driven like a local `Popen`, its output lines come
+through the agent, and it reports readiness, beats and stats to this launcher's tcp control and report
+sockets (CURVE). A lost machine counts as the death of each of its nodes, named with the machine.
 """
 
 from __future__ import annotations
@@ -27,7 +32,9 @@ from typing import IO, Any
 
 import zmq
 
+from graph.security import Guard, Security
 from launch.plan import Plan, PlannedNode
+from launch.remote import LOST, AgentLink
 from launch.watchdog import Watchdog
 
 READY_TIMEOUT_S = 60.0
@@ -84,6 +91,8 @@ class Supervisor:
     _errors_said: set[str] = field(default_factory=set)  # one line per problem, however many nodes hit it
     _signalled: int = 0
     _state_at: float = 0.0
+    agents: dict[str, AgentLink] = field(default_factory=dict)  # machine -> its agent, for remote nodes
+    security: Security | None = None
 
     def __post_init__(self) -> None:
         self.watchdog = Watchdog(self.plan)
@@ -95,6 +104,28 @@ class Supervisor:
         self.report = self.ctx.socket(zmq.PULL)
         self.report_endpoint = f"ipc://{self.run_dir}/report"
         self.report.bind(self.report_endpoint)
+        self.controls, self.reports = [self.control], [self.report]
+        self.guard: Guard | None = None
+        self.remote_control = self.remote_report = ""
+        desc = self.plan.desc
+        if self.plan.hosts and desc is not None:  # remote nodes reach us on our machine's address, CURVE
+            me = desc.machines[desc.launcher]
+            self.remote_control, self.remote_report = (f"tcp://{me.address}:{me.port}", f"tcp://{me.address}:{me.port + 1}")
+            if self.security is not None:
+                self.guard = Guard(self.ctx, self.security)
+            for kind, endpoint in ((zmq.XPUB, self.remote_control), (zmq.PULL, self.remote_report)):
+                sock = self.ctx.socket(kind)
+                if kind == zmq.XPUB:
+                    sock.setsockopt(zmq.XPUB_VERBOSE, 1)
+                if self.security is not None:
+                    self.security.serve(sock, endpoint)
+                if self.guard is not None:
+                    self.guard.watch(sock)
+                sock.bind(endpoint)
+                (self.controls if kind == zmq.XPUB else self.reports).append(sock)
+        self._reports = zmq.Poller()
+        for sock in self.reports:
+            self._reports.register(sock, zmq.POLLIN)
         self.control_subscribers = 0
         self.started = False
         self.gone: list[str] = []  # nodes whose streams have ended for good
@@ -103,7 +134,11 @@ class Supervisor:
         self._width = width
         for node in self.plan.nodes:
             cfg = self.run_dir / f"{node.name}.json"
-            cfg.write_text(json.dumps(node.config(self.control_endpoint, self.report_endpoint, str(self.run_dir))))
+            if node.machine:
+                config = node.config(self.remote_control, self.remote_report, str(self.run_dir))
+            else:
+                config = node.config(self.control_endpoint, self.report_endpoint, str(self.run_dir))
+            cfg.write_text(json.dumps(config))
             log = open(self.log_dir / f"{node.name}.log", "a", buffering=1)
             self.children[node.name] = Child(node, cfg, log)
 
@@ -115,19 +150,37 @@ class Supervisor:
 
     def _pump(self, child: Child, stream: IO[bytes]) -> None:
         for raw in iter(stream.readline, b""):
-            line = raw.decode(errors="replace").rstrip("\n")
-            child.log.write(line + "\n")
-            if line.startswith("error:"):
-                with self._print_lock:
-                    if line not in self._errors_said:  # several nodes loading one bad file: said once
-                        self._errors_said.add(line)
-                        print(f"[{child.node.name:<{self._width}}] {line}", flush=True)
-            else:
-                self.say(line, child.node.name)
+            self._line(child, raw.decode(errors="replace").rstrip("\n"))
         stream.close()
+
+    def _line(self, child: Child, line: str) -> None:
+        child.log.write(line + "\n")
+        if line.startswith("error:"):
+            with self._print_lock:
+                if line not in self._errors_said:  # several nodes loading one bad file: said once
+                    self._errors_said.add(line)
+                    print(f"[{child.node.name:<{self._width}}] {line}", flush=True)
+        else:
+            self.say(line, child.node.name)
+
+    def who(self, child: Child) -> str:
+        """`'capture'`, or `'capture' on machine 'stage'` for a remote node."""
+        m = child.node.machine
+        return f"{child.node.name!r} on machine {m!r}" if m else repr(child.node.name)
+
+    def _broadcast(self, text: str) -> None:
+        for sock in self.controls:
+            sock.send_string(text)
 
     # -- processes -----------------------------------------------------------------
     def _spawn(self, child: Child) -> None:
+        if child.node.machine:
+            config = json.loads(child.config_path.read_text())
+            child.proc = self.agents[child.node.machine].start(child.node.name, config, child.spec.nice,
+                                                               child.spec.scheduling)  # type: ignore[assignment]
+            child.ready = False
+            child.exit_code = None
+            return
         env = dict(os.environ, PYTHONUNBUFFERED="1", EMC_SHM_PREFIX=self.run_dir.name)  # its rings, ours to clean
         child.proc = subprocess.Popen(
             [sys.executable, "-u", "-m", "graph.run", str(child.config_path)],
@@ -142,21 +195,44 @@ class Supervisor:
     def _alive(self) -> list[Child]:
         return [c for c in self.children.values() if c.proc is not None and c.proc.poll() is None]
 
+    def _pump_agents(self) -> None:
+        now = time.monotonic()
+        for link in self.agents.values():
+            was_lost = link.lost
+            for msg in link.pump(now):
+                child = self.children.get(str(msg.get("node")))
+                if child is None:
+                    continue
+                if msg["op"] == "log":
+                    self._line(child, str(msg.get("line", "")))
+                elif msg["op"] == "refused":
+                    self.say(f"error: the agent on machine {link.name!r} refused node {child.node.name!r}: {msg.get('why')}")
+            if link.lost and not was_lost:
+                gone = [n for n, p in link.procs.items() if p.returncode == LOST]
+                self.say(f"error: {link.lost}; its nodes: {', '.join(gone) or 'none running'}")
+
     def _drain_reports(self, timeout_ms: int) -> None:
-        if self.control.poll(0, zmq.POLLIN):
-            while True:
-                try:
-                    note = self.control.recv(zmq.NOBLOCK)
-                except zmq.Again:
-                    break
-                self.control_subscribers += 1 if note[:1] == b"\x01" else -1
-        if not self.report.poll(timeout_ms, zmq.POLLIN):
-            return
+        if self.agents:
+            self._pump_agents()
+        for control in self.controls:
+            if control.poll(0, zmq.POLLIN):
+                while True:
+                    try:
+                        note = control.recv(zmq.NOBLOCK)
+                    except zmq.Again:
+                        break
+                    self.control_subscribers += 1 if note[:1] == b"\x01" else -1
+        for report, _ in self._reports.poll(timeout_ms):
+            self._take_reports(report)
+
+    def _take_reports(self, report: zmq.Socket) -> None:
         while True:
             try:
-                rep = self.report.recv_json(zmq.NOBLOCK)
+                rep = report.recv_json(zmq.NOBLOCK)
             except zmq.Again:
                 return
+            if not isinstance(rep, dict) or "event" not in rep:
+                continue
             child = self.children.get(rep.get("node"))
             if child is None:
                 continue
@@ -168,9 +244,9 @@ class Supervisor:
                 if self.started:  # a respawned node: tell it the graph runs and who has finished
                     if not child.ready:
                         self.watchdog.watch(child.node.name, time.monotonic())
-                    self.control.send_string("start")
+                    self._broadcast("start")
                     for gone in self.gone:
-                        self.control.send_string(f"gone {gone}")
+                        self._broadcast(f"gone {gone}")
                 child.ready = True
             elif rep["event"] == "final":
                 child.final_stats = rep["stats"]
@@ -194,7 +270,7 @@ class Supervisor:
         if not self._alive():
             return
         self.say(f"shutting down: {reason}")
-        self.control.send_string("stop")
+        self._broadcast("stop")
         self._signal_all(signal.SIGINT)
         if self._wait_all(self.sigterm_timeout):
             return
@@ -218,7 +294,7 @@ class Supervisor:
         code = self._wait_ready()
         if code is not None:
             return code
-        self.control.send_string("start")
+        self._broadcast("start")
         self.started = True
         now = time.monotonic()
         self.watchdog.started = now
@@ -238,7 +314,10 @@ class Supervisor:
             if dead:
                 c = dead[0]
                 code = c.proc.returncode
-                self.shutdown(f"node {c.node.name!r} exited with status {code} before the graph started")
+                if code == LOST:
+                    self.shutdown(f"node {self.who(c)} was lost with its machine before the graph started")
+                    return 1
+                self.shutdown(f"node {self.who(c)} exited with status {code} before the graph started")
                 return 2 if code == 2 else 1
             if all(c.ready for c in self.children.values()) and self.control_subscribers >= len(self.children):
                 return None
@@ -276,10 +355,14 @@ class Supervisor:
                     self._mark_gone(child.node.name)
                     continue
                 name = child.node.name
+                who, how = self.who(child), f"exited with status {code}"
+                if code == LOST:
+                    how = f"was lost with machine {child.node.machine!r}"
                 if code == 2:
-                    self.shutdown(f"node {name!r} stopped on an input error (status 2)")
+                    self.shutdown(f"node {who} stopped on an input error (status 2)")
                     return 2
-                if child.spec.respawn and child.respawns < child.spec.max_respawns:
+                lost = code == LOST
+                if child.spec.respawn and child.respawns < child.spec.max_respawns and not lost:
                     self.say(f"node {name!r} exited with status {code}; respawn in {child.spec.respawn_delay:g} s")
                     self.watchdog.restarted(name, child.kill_reason or f"exit status {code}")
                     child.kill_reason = ""
@@ -287,10 +370,10 @@ class Supervisor:
                     child.exit_code = None
                     continue
                 if child.spec.required:
-                    self.say(f"error: required node {name!r} exited with status {code}")
-                    self.shutdown(f"required node {name!r} died")
+                    self.say(f"error: required node {who} {how}")
+                    self.shutdown(f"required node {who} died")
                     return 1
-                self.say(f"node {name!r} exited with status {code}; the graph goes on without it")
+                self.say(f"node {who} {how}; the graph goes on without it")
                 failure = 1
                 self._mark_gone(name)
             pending = any(c.restart_at for c in self.children.values())
@@ -301,6 +384,18 @@ class Supervisor:
                 c.reader.join(timeout=2)
         self._drain_reports(100)
         return failure
+
+    def refused(self) -> dict[str, int]:
+        """Connections (and agent requests) refused for want of a listed key, by who refused them."""
+        out: dict[str, int] = {}
+        if self.guard is not None and self.plan.desc is not None:
+            out[f"launcher ({self.plan.desc.launcher})"] = self.guard.refused
+        for name, link in self.agents.items():
+            out[f"agent ({name})"] = link.refused
+        for name, c in self.children.items():
+            if c.final_stats and "refused" in c.final_stats.get("extra", {}):
+                out[name] = int(c.final_stats["extra"]["refused"])
+        return out
 
     def _check_stalls(self, now: float) -> int | None:
         """Name stalls as they start and end; act on those past their node's stall_timeout (an exit code
@@ -337,10 +432,14 @@ class Supervisor:
 
     def _mark_gone(self, name: str) -> None:
         self.gone.append(name)
-        self.control.send_string(f"gone {name}")
+        self._broadcast(f"gone {name}")
 
     def close(self) -> None:
         for c in self.children.values():
             c.log.close()
-        self.control.close(linger=0)
-        self.report.close(linger=0)
+        for link in self.agents.values():
+            link.close()
+        for sock in self.controls + self.reports:
+            sock.close(linger=0)
+        if self.guard is not None:
+            self.guard.close()
