@@ -41,6 +41,8 @@ from messages import MarkerBox
 from nodes.skeleton.forecast import forecast_gap, kept_velocity
 
 MISSING_COST = 0.9
+LOST_COST = 2.0  # a body costing more is also tried afresh on its own torso blob, each side (may be tracked wrong)
+BODY_FIT_GOOD, BODY_FIT_POOR = 4.0, 6.0  # the torso's conf: 1 for a body costing up to the first, 0.3 from the second
 HISTORY = 150  # frames of each member's angle kept for forecasting a gap (5 s at 30 fps)
 MAX_GAP = 15  # frames a gap is forecast from the member's past
 ELONGATED = 1.25  # long/short side ratio above which the torso's long side is trusted
@@ -390,6 +392,11 @@ class SkeletonSolver:
         if best.cost > FACING_RETRY_COST and best.torso is not None:  # a poor fit: perhaps the actor turned round
             turned = self._hypothesis(best.candidate, boxes, by_colour, best.side, best.trusted, -best.facing)
             best = turned if turned.cost + TURN_ROUND_COST < best.cost else best
+        if LOST_COST and best.cost > LOST_COST and best.torso is not None:
+            # a body fitting this badly may be the actor tracked wrong (a torso taken across, held by the motion
+            # so far): the same blob judged afresh, each side, challenges it as a body found elsewhere does
+            tried += [self._hypothesis(best.candidate, boxes, by_colour, side, best.trusted, afresh=True)
+                      for side in side_angles(boxes[best.torso])]
         best = self._challenged(best, tried)
         self.facing = self._facing = best.facing  # the frame's joints (_finish) hang as the chosen body's do
         if best.torso is not None:
@@ -428,8 +435,12 @@ class SkeletonSolver:
         return best
 
     def _sureness(self, h: Hypothesis, boxes: list[MarkerBox]) -> dict[str, float]:
-        """The confidence of each limb sighting of the chosen body (the torso's is 1)."""
+        """The confidence of each sighting of the chosen body: a limb's by its own blob, the torso's by the
+        whole body's fit (a torso taken across or upside down fits its limbs badly: measured on the corpus,
+        every wrong torso cost over 4, most over 6)."""
         out = {}
+        if h.torso is not None:
+            out[self.body.root] = 1.0 - 0.7 * min(1.0, max(0.0, h.cost - BODY_FIT_GOOD) / (BODY_FIT_POOR - BODY_FIT_GOOD))
         for name, idx in h.assigned.items():
             father = self.body.members[name].father
             if father is not None and name in h.joints:
@@ -477,7 +488,8 @@ class SkeletonSolver:
         return out
 
     def _hypothesis(self, torso_idx: int | None, boxes: list[MarkerBox], by_colour: dict[str, list[int]],
-                    side: float | None = None, trust: bool = False, facing: float | None = None) -> Hypothesis:
+                    side: float | None = None, trust: bool = False, facing: float | None = None,
+                    afresh: bool = False) -> Hypothesis:
         """The whole body solved around one torso candidate (or none), its direction the side nearest the
         previous one or `side`, with its cost; no state changes. `trust`: the candidate is taken as the
         whole torso at its own scale, whatever the torso looked like so far (which may have been wrong).
@@ -503,7 +515,7 @@ class SkeletonSolver:
         use_box = torso_box if not partial else None  # mostly hidden (arms in front): keep the predicted torso
         scale = self._scale(use_box, own=trust)
         if use_box is not None:
-            prior = self.states[root].angle
+            prior = self.states[root].angle if not afresh else None
             raw[root] = self._root_angle(use_box, prior) if side is None else side
             ratio = use_box.length / max(1.0, use_box.width)
             whole = ratio >= 1.3 and use_box.area >= 0.8 * area_ref  # a clean torso: its long axis holds
@@ -542,7 +554,7 @@ class SkeletonSolver:
             jump = math.hypot(hips[0] - self.last_hips[0], hips[1] - self.last_hips[1]) / max(torso_len, 1.0)
             # the hips move a fraction of the torso's length a frame; a body found elsewhere is judged
             # afresh, without the motion so far (which belongs to what was tracked until now)
-            self._fresh = jump > REDETECT_JUMP
+            self._fresh = afresh or jump > REDETECT_JUMP
             cost += REDETECT_COST if self._fresh else (jump / 0.5) ** 2
         if torso_angle is not None:
             dx, dy = direction(torso_angle)
