@@ -4,19 +4,23 @@
   ways a camera view could be written (the measurement behind JPEG by default).
 * The render + record graph (`full_body.yaml record:=true`) with and without the views, in alternating
   rounds (this shared machine drifts 20-30 % within seconds): frames/s and the log's size.
-* Live (`realtime:=true`, 30 fps), capture -> /body/pose latency p50 (the skeleton node's, as summary.json
-  has it) without the bridge and with it, a client of the Foxglove protocol subscribed to every channel.
+* Live (`realtime:=true`, 30 fps, render on), capture -> /body/pose latency p50 and p99 (the skeleton node's, as
+  summary.json has it) without the bridge, with it and no client, and with a client of the Foxglove protocol
+  subscribed to every channel (a process of its own at nice 19, as a viewer beside a live capture should run),
+  in rounds whose order rotates; the per-round difference to the run without the bridge, its median; what the
+  bridge's CPU costs a frame and how many camera images reached the client.
 """
 
 from __future__ import annotations
 
+import functools
 import json
+import os
 import socket
 import statistics
 import subprocess
 import sys
 import tempfile
-import threading
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -27,7 +31,7 @@ from bench import print_table as _table
 
 ROOT = Path(__file__).resolve().parent.parent
 LAUNCH = ROOT / "launch" / "full_body.yaml"
-RECORD_PARAMS = "params: {path: $(var out)/session.mcap}"  # the record node's line in full_body.yaml
+RECORD_PARAMS = "params: {path: $(var out)/session.mcap"  # the record node's params in full_body.yaml begin so
 
 
 
@@ -114,7 +118,7 @@ def bench_recording(rounds: int = 5, frames: int = 450) -> None:
         raise RuntimeError(f"{LAUNCH}: the record node's `{RECORD_PARAMS}` line changed; update bench/foxglove.py")
     tmp = Path(tempfile.mkdtemp(prefix="emc-fox-"))
     without = tmp / "full_body_no_views.yaml"  # the same graph, its recorder writing our channels only
-    without.write_text(text.replace(RECORD_PARAMS, RECORD_PARAMS[:-1] + ", foxglove: false}"))
+    without.write_text(text.replace(RECORD_PARAMS, "params: {foxglove: false, path: $(var out)/session.mcap"))
     runs: dict[str, list[tuple[float, float]]] = {"with views": [], "without": []}
     for r in range(rounds):
         order = [("with views", LAUNCH), ("without", without)]
@@ -131,48 +135,64 @@ def bench_recording(rounds: int = 5, frames: int = 450) -> None:
           f"{statistics.median(ratios):.2f} ({(1 - statistics.median(ratios)) * 100:+.1f} % cost)")
 
 
-def _watch(port: int, seconds: float, counts: dict[str, int]) -> threading.Thread:
-    """A Foxglove client subscribed to every channel of the bridge, in a thread (as the app would be)."""
-    from tests.foxglove_client import FoxgloveClient
-
-    def run() -> None:
-        client = FoxgloveClient(f"ws://127.0.0.1:{port}", None, connect_within_s=60)
-        for m in client.messages(seconds):
-            counts[m.topic] = counts.get(m.topic, 0) + 1
-        client.close()
-
-    t = threading.Thread(target=run, daemon=True)
-    t.start()
-    return t
+CLIENT = """
+import json, sys
+from tests.foxglove_client import FoxgloveClient
+client = FoxgloveClient(sys.argv[1], None, connect_within_s=60)
+counts = {}
+for m in client.messages(float(sys.argv[2])):
+    counts[m.topic] = counts.get(m.topic, 0) + 1
+client.close()
+print(json.dumps(counts))
+"""
 
 
-def bench_live(rounds: int = 3, frames: int = 300) -> None:
+def _watch(port: int, seconds: float) -> subprocess.Popen:
+    """A Foxglove client subscribed to every channel of the bridge, in a process of its own at nice 19 (a
+    viewer beside a live capture: the app itself should be run so too), its counts on stdout at the end."""
+    return subprocess.Popen([sys.executable, "-c", CLIENT, f"ws://127.0.0.1:{port}", str(seconds)], cwd=ROOT,
+                            stdout=subprocess.PIPE, text=True, preexec_fn=lambda: os.nice(19))
+
+
+LIVE_RUNS = ("without bridge", "bridge, no client", "bridge + client")
+
+
+def bench_live(rounds: int = 5, frames: int = 300) -> None:
     tmp = Path(tempfile.mkdtemp(prefix="emc-fox-live-"))
-    runs: dict[str, list[dict]] = {"without bridge": [], "with bridge + client": []}
-    received: list[int] = []
+    runs: dict[str, list[dict]] = {name: [] for name in LIVE_RUNS}
     for r in range(rounds):
-        order = ["without bridge", "with bridge + client"]
-        for name in order if r % 2 == 0 else order[::-1]:
+        for name in LIVE_RUNS[r % 3:] + LIVE_RUNS[:r % 3]:  # which goes first rotates
             args = ["realtime:=true", f"frames:={frames}", "render:=true"]
-            during = None
-            counts: dict[str, int] = {}
+            client: list[subprocess.Popen] = []
+            port = _free_port()
             if name != "without bridge":
-                port = _free_port()
                 args.append(f"foxglove:={port}")
-                during = lambda port=port, counts=counts: _watch(port, frames / 30 + 5, counts).join(frames / 30 + 70)  # noqa: E731
-            s = _launch(LAUNCH, tmp / f"{name[:4]}{r}", args, during)
-            runs[name].append(s["nodes"]["skeleton"])
-            if counts:
-                received.append(counts.get("/foxglove/camera/image", 0))
-    rows = [[name, ", ".join(f"{n['latency_ms_p50']:.2f}" for n in v),
-             f"{statistics.median(n['latency_ms_p50'] for n in v):.2f}",
-             f"{statistics.median(n['latency_ms_p99'] for n in v):.2f}", sum(n["dropped"] for n in v)]
-            for name, v in runs.items()]
-    _table(f"live, realtime:=true, {frames} frames at 30 fps, render on: capture -> /body/pose latency, "
-           f"{rounds} alternating rounds (target: the bridge costs nothing measurable)",
-           ["run", "p50 ms per round", "p50 median", "p99 median", "frames skipped"], rows)
-    print(f"the client received {', '.join(map(str, received))} camera images of {frames} per round "
-          "(the bridge is `latest`: it skips frames when busy, the graph does not wait for it)")
+            watch = functools.partial(lambda c, p: c.append(_watch(p, frames / 30 + 5)), client, port)
+            s = _launch(LAUNCH, tmp / f"{name[:6]}{r}", args, watch if name == "bridge + client" else None)
+            row = dict(s["nodes"]["skeleton"])
+            bridge = s["nodes"].get("foxglove")
+            row["bridge_cpu_ms"] = bridge["cpu_ms_per_frame"] * bridge["frames_in"] / frames if bridge else None
+            if client:
+                out, _ = client[0].communicate(timeout=120)
+                row["images"] = json.loads(out or "{}").get("/foxglove/camera/image", 0)
+            runs[name].append(row)
+    base = runs["without bridge"]
+
+    def med(v: list[dict], key: str) -> str:
+        vals = [n[key] for n in v if n.get(key) is not None]
+        return f"{statistics.median(vals):.2f}" if vals else "-"
+
+    def over_base(v: list[dict]) -> str:
+        diffs = [n["latency_ms_p50"] - b["latency_ms_p50"] for n, b in zip(v, base, strict=True)]
+        return "-" if v is base else f"{statistics.median(diffs):+.2f}"
+
+    rows = [[name, ", ".join(f"{n['latency_ms_p50']:.2f}" for n in v), med(v, "latency_ms_p50"),
+             med(v, "latency_ms_p99"), over_base(v), sum(n["dropped"] for n in v), med(v, "bridge_cpu_ms"),
+             med(v, "images")] for name, v in runs.items()]
+    _table(f"live, realtime:=true, {frames} frames at 30 fps, render on: capture -> /body/pose latency (the skeleton's), "
+           f"{rounds} rounds, the order rotating (target: the bridge costs nothing measurable)",
+           ["run", "p50 ms per round", "p50 median", "p99 median", "p50 - without, median of rounds",
+            "frames skipped", "bridge CPU ms/frame", f"camera images the client got (of {frames})"], rows)
 
 
 def main() -> int:

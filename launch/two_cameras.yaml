@@ -5,10 +5,11 @@
 #   python -m launch two_cameras.yaml                          # the fake rig: two webcams 70 deg apart, 3 m
 #   python -m launch two_cameras.yaml motion:=mocap:spin preset:=hard filters0:=cal0.yaml filters1:=cal1.yaml
 #   python -m launch two_cameras.yaml cam0:=0 cam1:=2 cameras:=cameras.yaml realtime:=true
+#   python -m launch two_cameras.yaml realtime:=true foxglove:=8766  # live in Foxglove: launch/foxglove_layout_3d.json
 #   python -m launch --show-args two_cameras.yaml
 #
 # More cameras: include camera.yaml once more (namespace: cam2, view: cam2) and add cam2 to pose3d's and render's
-# views (and to view's choices).
+# views (and to view's choices; and the foxglove node's).
 # Outputs in out:=DIR (default runs/3d-<stamp>): motion3d.csv, motion.bvh (3-D rotations), motion.glb,
 # render.mp4 (the character from view:=cam0|cam1|orbit), overlay_cam0.mp4 and overlay_cam1.mp4 (the 3-D skeleton
 # projected into each camera), session.mcap (record:=true), summary.json (with the fake rig: the error of the
@@ -32,6 +33,7 @@ launch:
   - arg: {name: render, default: true, type: bool, description: "write render.mp4, overlay_cam0.mp4, overlay_cam1.mp4 and motion.glb"}
   - arg: {name: view, default: cam0, choices: [cam0, cam1, orbit], description: "the character's virtual camera in render.mp4: cam0 (the first camera's view), cam1, or orbit (circling the actor)"}
   - arg: {name: preview, default: "off", description: "port for the live browser preview on 127.0.0.1 (cam0's overlay and the character), or off"}
+  - arg: {name: foxglove, default: "off", description: "port for the live Foxglove bridge (Foxglove app: open connection ws://127.0.0.1:PORT; layout launch/foxglove_layout_3d.json), or off"}
   - arg: {name: height, default: 1.75, type: float, min: 0.3, max: 3.0, description: "the actor's height in metres: the scale of motion.bvh, motion.glb and the character"}
   - arg: {name: skeleton, default: members, choices: [members, mixamo], description: "joint names of motion.bvh and motion.glb: members or mixamo"}
   - include:
@@ -76,3 +78,10 @@ launch:
       if: $(var record)
       nice: 5
       params: {path: $(var out)/session.mcap}
+  - node:
+      name: foxglove
+      module: nodes.foxglove
+      unless: $(eq $(var foxglove) off)
+      nice: 10  # a viewer: off the pose latency path, and `latest` so it never holds the graph up
+      delivery: latest
+      params: {port: $(var foxglove), views: [cam0, cam1]}

@@ -11,6 +11,9 @@ the live bridge (`nodes/foxglove`) serves the same views, so a log and a running
 | `/foxglove/body/pose/annotations` | `foxglove.ImageAnnotations`: members (brighter = surer), joints as dots | `BodyPose` |
 | `/foxglove/body/pose/scene` | `foxglove.SceneUpdate`: the same stick figure in 3-D (`scene_point`) | `BodyPose` |
 | `/foxglove/body/pose/angles` | JSON: `abs_<m>`, `rel_<m>`, `conf_<m>` (motion.csv's columns) for the plot panel | `BodyPose` |
+| `/foxglove/body/pose3d/scene` | `foxglove.SceneUpdate`: the 3-D stick figure, frame `world`, metres | `BodyPose3d` |
+| `/foxglove/body/pose3d/tf` | `foxglove.FrameTransform`: `world` (Y up) in `world_z_up` (Z up) | `BodyPose3d` |
+| `/foxglove/body/pose3d/directions` | JSON: `root_<x,y,z>`, `d<x,y,z>_<m>`, `conf_<m>` (motion3d.csv's) | `BodyPose3d` |
 | `/foxglove/stats/<node>` | JSON: rate, latency p50/p99, CPU per message, drops, memory | `NodeStats` |
 
 View topics are `/foxglove` + the source topic (so `/cam1/camera/image` gives `/foxglove/cam1/camera/image`).
@@ -18,6 +21,10 @@ JPEG by default because a lossless copy is as big as the frame: 921 KB for a VGA
 channel's zstd takes 12 KB of the fake camera's frame (a real room's: 800 KB); JPEG costs 1.4 ms and 15-60 KB.
 The PNG is written here (palette + one zlib pass at level 1: 0.8 ms a VGA label image) since OpenCV writes no
 palette PNGs and colouring first, then PNG, took 17 ms. The ground truth gets no views (the evaluator's).
+
+The 3-D figure's points are the pose's joints as they are, in our world frame (Y up); Foxglove's 3-D panel has Z
+up, so each pose comes with the transform that stands `world` up in `world_z_up` (a quarter turn about X), the
+frame the layout's 3-D panel displays (launch/foxglove_layout_3d.json).
 """
 
 from __future__ import annotations
@@ -36,11 +43,23 @@ from foxglove import Schema
 from foxglove import messages as fm
 
 from body.model import DISPLAY_BGR
-from messages.schemas import BodyPose, GroundTruth, Image, LabelImage, MarkerSet, Message, NodeStats
+from messages.schemas import (
+    BodyPose,
+    BodyPose3d,
+    GroundTruth,
+    GroundTruth3d,
+    Image,
+    LabelImage,
+    MarkerSet,
+    Message,
+    NodeStats,
+)
 
 PREFIX = "/foxglove"
 SCENE_M_PER_PX = 0.005  # the 3-D figure's scale: the fake camera's 1.75 m actor (about 350 px) near life-size
 SCENE_FRAME = "image"  # the 3-D view's frame: the image's top-left corner, X right, Z up, Y into the picture
+WORLD_FRAME = "world"  # the 3-D pose's frame (DESIGN.md): metres, Y up, X right from the first camera, Z towards it
+WORLD_Z_UP = "world_z_up"  # the same origin and scale with Z up: what Foxglove's 3-D panel expects
 JPEG_QUALITY = 90
 ImageFormat = Literal["jpeg", "raw"]
 _UNSEEN_BGR = (255, 255, 255)
@@ -64,24 +83,36 @@ def views(topic: str, msg: Message, image: ImageFormat = "jpeg",
           wanted: Callable[[str], bool] = lambda _: True) -> list[View]:
     """The Foxglove views of one message of ours (none for a type Foxglove has no better view of); only
     those whose topic is `wanted` are built (the live bridge encodes no JPEG that nobody watches)."""
-    return [build() for view, build in _builders(topic, msg, image) if wanted(view)]
-
-
-def _builders(topic: str, msg: Message, image: ImageFormat) -> list[tuple[str, Callable[[], View]]]:
-    def at(to: str, fn: Callable[..., View], *args: object) -> tuple[str, Callable[[], View]]:
-        return to, lambda: fn(to, msg, *args)
-
-    if isinstance(msg, Image):
-        return [at(view_topic(topic), image_view, image)]
-    if isinstance(msg, LabelImage):
-        return [at(view_topic(topic), labels_view)]
-    if isinstance(msg, MarkerSet):
-        return [at(view_topic(topic), markers_view)]
-    if isinstance(msg, BodyPose) and not isinstance(msg, GroundTruth):
-        return [at(view_topic(topic, "/annotations"), skeleton_view), at(view_topic(topic, "/scene"), scene_view),
-                at(view_topic(topic, "/angles"), angles_view)]
     if isinstance(msg, NodeStats):
-        return [at(view_topic(f"/stats/{msg.node}"), stats_view)]
+        to = view_topic(f"/stats/{msg.node}")
+        return [stats_view(to, msg)] if wanted(to) else []
+    out = []
+    for suffix, build in _builders(type(msg)):
+        to = view_topic(topic, suffix)
+        if wanted(to):
+            out.append(image_view(to, msg, image) if build is image_view else build(to, msg))
+    return out
+
+
+def view_topics(topic: str, cls: type[Message]) -> list[str]:
+    """The view topics a message of type `cls` on `topic` gets (NodeStats': one per node, known from the message)."""
+    return [view_topic(topic, suffix) for suffix, _ in _builders(cls)]
+
+
+def _builders(cls: type[Message]) -> list[tuple[str, Callable[..., View]]]:
+    """(topic suffix, builder) of each view of a message type; the ground truths get none (the evaluator's)."""
+    if issubclass(cls, (GroundTruth, GroundTruth3d)):
+        return []
+    if issubclass(cls, Image):
+        return [("", image_view)]
+    if issubclass(cls, LabelImage):
+        return [("", labels_view)]
+    if issubclass(cls, MarkerSet):
+        return [("", markers_view)]
+    if issubclass(cls, BodyPose):
+        return [("/annotations", skeleton_view), ("/scene", scene_view), ("/angles", angles_view)]
+    if issubclass(cls, BodyPose3d):
+        return [("/scene", scene3d_view), ("/tf", world_tf_view), ("/directions", directions_view)]
     return []
 
 
@@ -106,16 +137,36 @@ def _stamp(msg: Message) -> fm.Timestamp:
 def image_view(to: str, msg: Image, image: ImageFormat = "jpeg") -> View:
     frame = msg.data
     if image == "raw":
-        h, w = frame.shape[:2]
-        raw = fm.RawImage(timestamp=_stamp(msg), frame_id=msg.header.frame_id, width=w, height=h,
-                          encoding=msg.encoding, step=frame.strides[0], data=np.ascontiguousarray(frame).tobytes())
-        return View(to, fm.RawImage.get_schema(), "protobuf", raw.encode())
+        return View(to, fm.RawImage.get_schema(), "protobuf", raw_image(msg))
     bgr = frame if msg.encoding == "bgr8" else cv2.cvtColor(frame, cv2.COLOR_RGB2BGR)
     ok, jpeg = cv2.imencode(".jpg", bgr, [cv2.IMWRITE_JPEG_QUALITY, JPEG_QUALITY])
     if not ok:
         raise ValueError(f"{to}: JPEG encoding failed for a {frame.shape} frame")
     out = fm.CompressedImage(timestamp=_stamp(msg), frame_id=msg.header.frame_id, data=jpeg.tobytes(), format="jpeg")
     return View(to, fm.CompressedImage.get_schema(), "protobuf", out.encode())
+
+
+def _varint(n: int) -> bytes:
+    out = bytearray()
+    while n > 0x7F:
+        out.append(n & 0x7F | 0x80)
+        n >>= 7
+    out.append(n)
+    return bytes(out)
+
+
+_RAW_DATA_TAG = b"\x32"  # foxglove.RawImage's field 6 (data), length-delimited
+
+
+def raw_image(msg: Image) -> bytes:
+    """A `foxglove.RawImage` of the frame, its pixels copied once: the small fields encoded by the schema's
+    own class, then the data field appended (a protobuf message may carry its fields in any order), where
+    building it with `data=` copied the 921 KB twice more (0.13 -> 0.04 ms a VGA frame, 1 ms under load)."""
+    frame = np.ascontiguousarray(msg.data)
+    h, w = frame.shape[:2]
+    head = fm.RawImage(timestamp=_stamp(msg), frame_id=msg.header.frame_id, width=w, height=h,
+                       encoding=msg.encoding, step=frame.strides[0]).encode()
+    return b"".join((head, _RAW_DATA_TAG, _varint(frame.nbytes), frame.data))
 
 
 def label_palette(colours: list[str]) -> np.ndarray:
@@ -209,6 +260,44 @@ def scene_view(to: str, msg: BodyPose) -> View:
                             lines=[line])  # no lifetime: it stays until the next pose replaces it
     return View(to, fm.SceneUpdate.get_schema(), "protobuf",
                 fm.SceneUpdate(entities=[entity]).encode())
+
+
+# -- the 3-D pose (two or more cameras) ----------------------------------------------------
+_Y_UP_TO_Z_UP = fm.Quaternion(x=float(np.sqrt(0.5)), y=0.0, z=0.0, w=float(np.sqrt(0.5)))  # +90 deg about X: Y -> Z
+
+
+def _limbs3d(msg: BodyPose3d) -> list:
+    return [m for m in msg.members if m.joint is not None and m.end is not None]
+
+
+def scene3d_view(to: str, msg: BodyPose3d) -> View:
+    """The stick figure of the 3-D pose: a line from each member's joint to its free end, world metres."""
+    limbs = _limbs3d(msg)
+    pts = [fm.Point3(x=p[0], y=p[1], z=p[2]) for m in limbs for p in (m.joint, m.end)]
+    colours = [c for m in limbs for c in (_colour(_conf_grey(m.conf)),) * 2]
+    line = fm.LinePrimitive(type=fm.LinePrimitiveLineType.LineList, pose=_IDENTITY, thickness=0.03,
+                            points=pts, color=_colour((200, 200, 200)), colors=colours)
+    entity = fm.SceneEntity(timestamp=_stamp(msg), frame_id=WORLD_FRAME, id="skeleton3d", frame_locked=True,
+                            lines=[line])
+    return View(to, fm.SceneUpdate.get_schema(), "protobuf", fm.SceneUpdate(entities=[entity]).encode())
+
+
+def world_tf_view(to: str, msg: BodyPose3d) -> View:
+    """Our world (Y up) within a Z-up frame of the same origin, at the pose's stamp (a client that joins late
+    gets it with the next pose)."""
+    tf = fm.FrameTransform(timestamp=_stamp(msg), parent_frame_id=WORLD_Z_UP, child_frame_id=WORLD_FRAME,
+                           translation=fm.Vector3(x=0.0, y=0.0, z=0.0), rotation=_Y_UP_TO_Z_UP)
+    return View(to, fm.FrameTransform.get_schema(), "protobuf", tf.encode())
+
+
+def directions_view(to: str, msg: BodyPose3d) -> View:
+    root = msg.root or (None, None, None)
+    values: dict[str, float | int | str | None] = {f"root_{a}": _finite(v) for a, v in zip("xyz", root, strict=True)}
+    for m in msg.members:
+        d = m.direction or (None, None, None)
+        values |= {f"d{a}_{m.name}": _finite(v) for a, v in zip("xyz", d, strict=True)}
+        values[f"conf_{m.name}"] = m.conf
+    return _json_view(to, "easymocap.view.Directions3d", values)
 
 
 # -- scalars for the plot panel --------------------------------------------------------------

@@ -11,6 +11,7 @@ import cv2
 import numpy as np
 import pytest
 from foxglove_schemas_protobuf.CompressedImage_pb2 import CompressedImage
+from foxglove_schemas_protobuf.FrameTransform_pb2 import FrameTransform
 from foxglove_schemas_protobuf.ImageAnnotations_pb2 import ImageAnnotations
 from foxglove_schemas_protobuf.PointsAnnotation_pb2 import PointsAnnotation
 from foxglove_schemas_protobuf.RawImage_pb2 import RawImage
@@ -18,15 +19,19 @@ from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate
 from mcap.reader import make_reader
 
 from body.model import DISPLAY_BGR
-from messages import BodyPose, Header, Image, LabelImage, MarkerBox, MarkerSet, MemberPose
-from messages.foxglove import SCENE_M_PER_PX, image_view, views
+from messages import BodyPose, BodyPose3d, Header, Image, LabelImage, MarkerBox, MarkerSet, MemberPose
+from messages.foxglove import SCENE_M_PER_PX, WORLD_FRAME, WORLD_Z_UP, image_view, views
+from messages.schemas import GroundTruth3d, MemberPose3d
+from nodes.foxglove.node import FoxgloveBridge, FoxgloveParams
 from nodes.record.mcap_io import LogWriter, read_log
 from tests.conftest import ROOT, launch, write
 from tests.foxglove_client import FoxgloveClient
 
 DECODERS = {"foxglove.RawImage": RawImage, "foxglove.CompressedImage": CompressedImage,
-            "foxglove.ImageAnnotations": ImageAnnotations, "foxglove.SceneUpdate": SceneUpdate}
+            "foxglove.ImageAnnotations": ImageAnnotations, "foxglove.SceneUpdate": SceneUpdate,
+            "foxglove.FrameTransform": FrameTransform}
 FRAMES = 20
+LAYOUTS = {"one camera": ROOT / "launch" / "foxglove_layout.json", "two cameras": ROOT / "launch" / "foxglove_layout_3d.json"}
 
 
 def decode(schema_name: str, data: bytes):
@@ -58,6 +63,27 @@ def check_scene(scene, pose: BodyPose) -> None:
     points = [(p.x, p.y, p.z) for p in entity.lines[0].points]
     want = [(x * SCENE_M_PER_PX, 0.0, -y * SCENE_M_PER_PX) for m in limbs(pose) for (x, y) in (m.joint, m.end)]
     assert len(points) == len(want) >= 2 * 8 and np.allclose(points, want)
+
+
+def check_scene3d(scene, pose: BodyPose3d) -> None:
+    """The stick figure's lines are the pose's joint -> end of every member it placed, in world metres."""
+    (entity,) = scene.entities
+    assert entity.frame_id == WORLD_FRAME
+    points = [(p.x, p.y, p.z) for p in entity.lines[0].points]
+    want = [p for m in pose.members if m.joint is not None and m.end is not None for p in (m.joint, m.end)]
+    assert len(points) == len(want) >= 2 * 6 and points == want
+
+
+def check_world_tf(tf) -> None:
+    """`world` (Y up) stands in `world_z_up` with its Y axis along Z: the transform's rotation maps (0, 1, 0)
+    to (0, 0, 1) and keeps the origin."""
+    assert (tf.parent_frame_id, tf.child_frame_id) == (WORLD_Z_UP, WORLD_FRAME)
+    q = tf.rotation
+    rot = np.array([[1 - 2 * (q.y**2 + q.z**2), 2 * (q.x * q.y - q.z * q.w), 2 * (q.x * q.z + q.y * q.w)],
+                    [2 * (q.x * q.y + q.z * q.w), 1 - 2 * (q.x**2 + q.z**2), 2 * (q.y * q.z - q.x * q.w)],
+                    [2 * (q.x * q.z - q.y * q.w), 2 * (q.y * q.z + q.x * q.w), 1 - 2 * (q.x**2 + q.y**2)]])
+    assert np.allclose(rot @ [0, 1, 0], [0, 0, 1]) and np.allclose(rot @ [1, 0, 0], [1, 0, 0])
+    assert (tf.translation.x, tf.translation.y, tf.translation.z) == (0, 0, 0)
 
 
 def check_skeleton(ann: ImageAnnotations, pose: BodyPose) -> None:
@@ -200,31 +226,116 @@ def test_views_of_every_message_type_and_none_of_the_truth():
         "dropped": 3, "pss_mb": 0.0}
 
 
-def test_the_layout_shows_only_topics_the_graph_writes():
-    layout = json.loads((ROOT / "launch" / "foxglove_layout.json").read_text())
-    text = json.dumps(layout["configById"])
-    topics = set(re.findall(r'"(/foxglove/[A-Za-z0-9_/]+?)(?:[."{]|$)', text))
-    member_fields = set(re.findall(r"angles\.((?:abs|rel|conf)_\w+)", text))
-    from body.model import load_body
+def test_the_3d_pose_views_are_its_joints_in_the_world_and_none_of_its_truth():
+    header = Header(seq=4, stamp_ns=7_000_000_001)
+    members = [MemberPose3d(name="torso", direction=(0.0, 1.0, 0.0), conf=0.75, joint=(0.1, 0.9, -0.2),
+                            end=(0.1, 1.45, -0.2), views=2),
+               MemberPose3d(name="head", direction=None, conf=0.0)]
+    pose = BodyPose3d(header=header, root=(0.1, 0.9, -0.2), members=members)
+    by_topic = {v.topic: v for v in views("/body/pose3d", pose)}
+    assert set(by_topic) == {"/foxglove/body/pose3d/scene", "/foxglove/body/pose3d/tf",
+                             "/foxglove/body/pose3d/directions"}
+    scene = SceneUpdate.FromString(by_topic["/foxglove/body/pose3d/scene"].data)
+    assert ns(scene.entities[0].timestamp) == 7_000_000_001
+    (entity,) = scene.entities
+    assert entity.frame_id == WORLD_FRAME
+    assert [(p.x, p.y, p.z) for p in entity.lines[0].points] == [(0.1, 0.9, -0.2), (0.1, 1.45, -0.2)]
+    check_world_tf(FrameTransform.FromString(by_topic["/foxglove/body/pose3d/tf"].data))
+    assert json.loads(by_topic["/foxglove/body/pose3d/directions"].data) == {
+        "root_x": 0.1, "root_y": 0.9, "root_z": -0.2, "dx_torso": 0.0, "dy_torso": 1.0, "dz_torso": 0.0,
+        "conf_torso": 0.75, "dx_head": None, "dy_head": None, "dz_head": None, "conf_head": 0.0}
+    assert views("/cam0/camera/truth3d", GroundTruth3d(header=header, root=None, members=members)) == []
 
-    members = load_body("full_body").members
-    assert member_fields and all(f.split("_", 1)[1] in members for f in member_fields)
-    known = {"/foxglove/camera/image", "/foxglove/segment/labels", "/foxglove/markers",
-             "/foxglove/body/pose/annotations", "/foxglove/body/pose/scene", "/foxglove/body/pose/angles"}
-    nodes = {"capture", "segment", "components", "skeleton", "render", "record", "evaluate", "foxglove"}
-    assert topics and all(t in known or t.removeprefix("/foxglove/stats/") in nodes for t in topics), topics
-    kinds = {panel.split("!")[0] for panel in layout["configById"]}
-    assert {"Image", "3D", "Plot"} <= kinds
+
+def test_the_bridge_serves_each_camera_of_a_rig_and_the_3d_pose():
+    ins, outs = FoxgloveBridge.ports(FoxgloveParams(port=0, views=["cam0", "cam1"]))
+    assert outs == {} and {p.topic for p in ins.values()} == {
+        f"/{v}{t}" for v in ("cam0", "cam1") for t in ("/camera/image", "/segment/labels", "/markers", "/body/pose")
+    } | {"/body/pose3d", "/stats"}
+    ins, _ = FoxgloveBridge.ports(FoxgloveParams(port=0))
+    assert {p.topic for p in ins.values()} >= {"/camera/image", "/body/pose", "/body/pose3d", "/stats"}
 
 
-@pytest.mark.slow
-def test_a_foxglove_client_sees_the_live_graph(tmp_path):
-    """A client of the Foxglove protocol joins a live graph on 127.0.0.1, subscribes to the image and pose
-    channels, and what it decodes is what the graph produced (the same run's log)."""
-    proc = subprocess.Popen([sys.executable, "-m", "launch", "full_body.yaml", f"out:={tmp_path}", "realtime:=true",
-                             "frames:=90", "render:=false", "record:=true", "foxglove:=0"], cwd=ROOT,
+def panel_refs(layout: dict) -> list[tuple[str, str, str, str | None]]:
+    """(panel, what it expects: image | annotations | scene | plot, topic, field) of every topic a panel names."""
+    refs: list[tuple[str, str, str, str | None]] = []
+    for pid, cfg in layout["configById"].items():
+        kind = pid.split("!")[0]
+        if kind == "Image":
+            refs.append((pid, "image", cfg["imageMode"]["imageTopic"], None))
+            refs += [(pid, "annotations", t, None) for t in cfg["imageMode"].get("annotations", {})]
+        elif kind == "3D":
+            refs += [(pid, "scene", t, None) for t in cfg["topics"]]
+        elif kind == "Plot":
+            for path in cfg["paths"]:
+                topic, field = path["value"].split(".", 1)
+                refs.append((pid, "plot", topic, field))
+        else:
+            pytest.fail(f"{pid}: a panel type the layouts do not use")
+    return refs
+
+
+@pytest.mark.parametrize("name", LAYOUTS)
+def test_each_layout_is_one_foxglove_imports(name):
+    """Foxglove's layout JSON (what its Layouts > Import from file takes, and its export writes): panels by id
+    `Type!id` in configById, every one placed once in the mosaic tree `layout`, titles under its own key."""
+    layout = json.loads(LAYOUTS[name].read_text())
+    assert set(layout) == {"configById", "globalVariables", "userNodes", "playbackConfig", "layout"}
+
+    def leaves(node) -> list[str]:
+        if isinstance(node, str):
+            return [node]
+        assert node["direction"] in ("row", "column") and 0 < node.get("splitPercentage", 50) < 100
+        return leaves(node["first"]) + leaves(node["second"])
+
+    placed = leaves(layout["layout"])
+    assert sorted(placed) == sorted(layout["configById"]) and len(set(placed)) == len(placed)
+    for pid, cfg in layout["configById"].items():
+        assert re.fullmatch(r"(Image|3D|Plot)![A-Za-z0-9]+", pid) and cfg.get("foxglovePanelTitle"), pid
+        if pid.startswith("Plot!"):
+            assert cfg["xAxisVal"] == "timestamp" and all(p["timestampMethod"] == "receiveTime" for p in cfg["paths"])
+    assert {kind for _, kind, _, _ in panel_refs(layout)} == {"image", "annotations", "scene", "plot"}
+
+
+def check_layout_against_log(layout: dict, log) -> None:
+    """Every topic a panel of `layout` names is in the log, in a schema that panel shows; each plotted field is
+    a property of its channel's JSON schema and a number in its messages; the 3-D panel's display frame is one
+    the log's scenes or transforms name."""
+    channels: dict[str, tuple[str, dict]] = {}
+    numbers: dict[str, set[str]] = {}
+    frames: set[str] = set()
+    with open(log, "rb") as fh:
+        for schema, channel, message in make_reader(fh).iter_messages():
+            props = json.loads(schema.data).get("properties", {}) if schema.encoding == "jsonschema" else {}
+            channels[channel.topic] = (schema.name, props)
+            if schema.name.startswith("easymocap.view."):
+                numbers.setdefault(channel.topic, set()).update(
+                    k for k, v in json.loads(message.data).items() if isinstance(v, int | float))
+            elif schema.name == "foxglove.SceneUpdate":
+                frames.update(e.frame_id for e in SceneUpdate.FromString(message.data).entities)
+            elif schema.name == "foxglove.FrameTransform":
+                frames.add(FrameTransform.FromString(message.data).parent_frame_id)
+    shows = {"image": {"foxglove.RawImage", "foxglove.CompressedImage"}, "annotations": {"foxglove.ImageAnnotations"},
+             "scene": {"foxglove.SceneUpdate"}}
+    for pid, kind, topic, field in panel_refs(layout):
+        assert topic in channels, f"{pid}: {topic} is not in the log"
+        schema_name, props = channels[topic]
+        if kind == "plot":
+            assert field in props and field in numbers.get(topic, set()), f"{pid}: {topic}.{field}"
+        else:
+            assert schema_name in shows[kind], f"{pid}: {topic} is {schema_name}"
+    for pid, cfg in layout["configById"].items():
+        if pid.startswith("3D!"):
+            assert cfg["followTf"] in frames, (pid, cfg["followTf"], frames)
+
+
+def live_run(out, launch_file: str, args: list[str], wanted: set[str], seconds: float):
+    """Run a launch file live with the bridge on a free port and a client subscribed to `wanted`: what the
+    client got, the server's name, and the launcher's output."""
+    proc = subprocess.Popen([sys.executable, "-m", "launch", launch_file, f"out:={out}", "realtime:=true",
+                             "record:=true", "foxglove:=0", *args], cwd=ROOT,
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-    got = []
+    got, name = [], None
     try:
         deadline, url = time.monotonic() + 60, None
         while url is None and time.monotonic() < deadline:
@@ -233,19 +344,88 @@ def test_a_foxglove_client_sees_the_live_graph(tmp_path):
             found = re.search(r"foxglove bridge on (ws://127\.0\.0\.1:\d+)", line)
             url = found and found.group(1)
         assert url, "no bridge address within 60 s"
-        wanted = {"/foxglove/camera/image", "/foxglove/body/pose/scene", "/foxglove/body/pose/annotations",
-                  "/body/pose"}
         client = FoxgloveClient(url, wanted)
-        got = list(client.messages(seconds=8))
+        got = list(client.messages(seconds=seconds))
+        name = client.server_info.get("name")
         client.close()
-        out, _ = proc.communicate(timeout=60)
+        text, _ = proc.communicate(timeout=90)
     finally:
         if proc.poll() is None:
             proc.kill()
             proc.communicate()
-    assert proc.returncode == 0, out[-3000:]
-    assert client.server_info.get("name") == "easymocap"
-    recorded = {(m.topic, m.message.header.stamp_ns): m.message for m in read_log(tmp_path / "session.mcap")}
+    assert proc.returncode == 0, text[-3000:]
+    return got, name
+
+
+@pytest.fixture(scope="module")
+def one_camera_live(tmp_path_factory):
+    """full_body.yaml live (render on: its stats plots), recorded, a client on the image and pose channels."""
+    out = tmp_path_factory.mktemp("live")
+    wanted = {"/foxglove/camera/image", "/foxglove/body/pose/scene", "/foxglove/body/pose/annotations", "/body/pose"}
+    got, name = live_run(out, "full_body.yaml", ["frames:=150"], wanted, seconds=10)
+    return out, got, name, wanted
+
+
+@pytest.fixture(scope="module")
+def two_cameras_live(tmp_path_factory):
+    """two_cameras.yaml live, recorded, a client on the 3-D pose's channels."""
+    out = tmp_path_factory.mktemp("live3d")
+    wanted = {"/foxglove/body/pose3d/scene", "/foxglove/body/pose3d/tf", "/body/pose3d"}
+    got, _ = live_run(out, "two_cameras.yaml", ["frames:=120", "render:=false", "evaluate:=false"], wanted,
+                      seconds=12)
+    return out, got
+
+
+@pytest.mark.slow
+def test_the_layout_panels_name_topics_of_a_recorded_log(one_camera_live, two_cameras_live):
+    check_layout_against_log(json.loads(LAYOUTS["one camera"].read_text()), one_camera_live[0] / "session.mcap")
+    check_layout_against_log(json.loads(LAYOUTS["two cameras"].read_text()), two_cameras_live[0] / "session.mcap")
+
+
+@pytest.mark.slow
+def test_the_3d_pose_in_the_log_is_its_joints_in_the_world(two_cameras_live):
+    out, _ = two_cameras_live
+    poses = {m.message.header.stamp_ns: m.message for m in read_log(out / "session.mcap") if m.topic == "/body/pose3d"}
+    seen = {"scene": 0, "tf": 0}
+    with open(out / "session.mcap", "rb") as fh:
+        for schema, channel, message in make_reader(fh).iter_messages(
+                topics=["/foxglove/body/pose3d/scene", "/foxglove/body/pose3d/tf"]):
+            assert channel.metadata["view_of"] == "/body/pose3d"
+            view = DECODERS[schema.name].FromString(message.data)
+            if schema.name == "foxglove.SceneUpdate":
+                check_scene3d(view, poses[message.log_time])
+                seen["scene"] += 1
+            else:
+                check_world_tf(view)
+                seen["tf"] += 1
+    assert seen == {"scene": len(poses), "tf": len(poses)} and len(poses) >= 10
+
+
+@pytest.mark.slow
+def test_a_foxglove_client_sees_the_live_3d_pose(two_cameras_live):
+    out, got = two_cameras_live
+    poses = {m.message.header.stamp_ns: m.message for m in read_log(out / "session.mcap") if m.topic == "/body/pose3d"}
+    checked: dict[str, int] = {}
+    for r in got:
+        if r.topic == "/body/pose3d":
+            assert BodyPose3d.model_validate(json.loads(r.data)) == poses[r.log_time]
+        elif r.topic == "/foxglove/body/pose3d/scene":
+            check_scene3d(decode(r.schema_name, r.data), poses[r.log_time])
+        else:
+            check_world_tf(decode(r.schema_name, r.data))
+        checked[r.topic] = checked.get(r.topic, 0) + 1
+    assert set(checked) == {"/foxglove/body/pose3d/scene", "/foxglove/body/pose3d/tf", "/body/pose3d"}, checked
+    assert min(checked.values()) >= 5, checked
+
+
+@pytest.mark.slow
+def test_a_foxglove_client_sees_the_live_graph(one_camera_live):
+    """A client of the Foxglove protocol joins a live graph on 127.0.0.1, subscribes to the image and pose
+    channels, and what it decodes is what the graph produced (the same run's log); the bridge read the inputs
+    nobody watched (labels, markers) only to advertise their channels."""
+    out, got, name, wanted = one_camera_live
+    assert name == "easymocap"
+    recorded = {(m.topic, m.message.header.stamp_ns): m.message for m in read_log(out / "session.mcap")}
     checked: dict[str, int] = {}
     for r in got:
         msg = json.loads(r.data) if r.topic == "/body/pose" else decode(r.schema_name, r.data)
@@ -262,3 +442,6 @@ def test_a_foxglove_client_sees_the_live_graph(tmp_path):
             assert BodyPose.model_validate(msg) == source
         checked[r.topic] = checked.get(r.topic, 0) + 1
     assert set(checked) == wanted and min(checked.values()) >= 10, checked
+    bridge = [m.message for m in read_log(out / "session.mcap") if m.topic == "/stats" and m.message.node == "foxglove"]
+    last = max(bridge, key=lambda m: m.handled).inputs
+    assert last["image"].received >= 10 and last["labels"].received <= 5 and last["markers"].received <= 5, last
