@@ -26,6 +26,7 @@ launch:
   - arg: {name: motion, default: wave, description: "fake camera motion: wave, arms_up_down, jumping_jack, walk, cross_arms, squat, turn, a .bvh file, or real 3-D motion capture mocap:NAME[@YAW] (DeepMimic clips: walk, run, jump, dance_a, kick, getup_faceup, ...; FILE.bvh@YAW)"}
   - arg: {name: preset, default: plain, description: "fake camera realism: plain, mild, studio (grey clutter, a hidden forearm), hard (a user's room: a photo behind, marker-coloured things, shop fabrics, room light, webcam; calibrate the filters)"}
   - arg: {name: filters, default: seed, description: "colour table: seed, seed-demo, or a YAML file (python -m nodes.segment.calibrate)"}
+  - arg: {name: follow, default: false, type: bool, description: "follow each colour's drift with the light during the run (segment: nodes/segment/drift.py)"}
   - arg: {name: body, default: full_body, description: "body model: full_body, upper_body, or a YAML file"}
   - arg: {name: height, default: 1.75, type: float, min: 0.3, max: 3.0, description: "the actor's height in metres: the scale of motion.bvh and motion.glb"}
   - arg: {name: skeleton, default: members, choices: [members, mixamo], description: "joint names in motion.bvh and motion.glb: members (ours) or mixamo (Hips, Spine, LeftArm, ...: retargets as it is)"}
@@ -48,7 +49,7 @@ launch:
       max_respawns: 20
       stall_timeout: $(var stall_timeout)
       delivery: $(if $(var realtime) latest reliable)
-      params: {filters: $(var filters)}
+      params: {filters: $(var filters), follow: $(var follow)}
   - node:
       name: components
       scheduling: $(if $(var realtime) normal batch)
