@@ -42,6 +42,7 @@ from nodes.skeleton.forecast import forecast_gap, kept_velocity
 
 MISSING_COST = 0.9
 LOST_COST = 2.0  # a body costing more is also tried afresh on its own torso blob, each side (may be tracked wrong)
+LOST_CLUTTER = 3  # ...where the frame has at most this many candidate blobs per marker
 BODY_FIT_GOOD, BODY_FIT_POOR = 4.0, 6.0  # the torso's conf: 1 for a body costing up to the first, 0.3 from the second
 HISTORY = 150  # frames of each member's angle kept for forecasting a gap (5 s at 30 fps)
 MAX_GAP = 15  # frames a gap is forecast from the member's past
@@ -215,6 +216,7 @@ class SkeletonSolver:
         for n in self.body.members:
             self.states[n] = MemberState()
             self.filters[n] = OneEuro(self.min_cutoff, self.beta, self.d_cutoff)
+        self._markers = sum(self.body.marker_counts().values())
         self.chains = self._chains()
         self.layouts = [self._layout(chain) for chain in self.chains]
 
@@ -392,9 +394,11 @@ class SkeletonSolver:
         if best.cost > FACING_RETRY_COST and best.torso is not None:  # a poor fit: perhaps the actor turned round
             turned = self._hypothesis(best.candidate, boxes, by_colour, best.side, best.trusted, -best.facing)
             best = turned if turned.cost + TURN_ROUND_COST < best.cost else best
-        if LOST_COST and best.cost > LOST_COST and best.torso is not None:
+        if best.cost > LOST_COST and best.torso is not None and len(boxes) <= LOST_CLUTTER * self._markers:
             # a body fitting this badly may be the actor tracked wrong (a torso taken across, held by the motion
-            # so far): the same blob judged afresh, each side, challenges it as a body found elsewhere does
+            # so far): the same blob judged afresh, each side, challenges it as a body found elsewhere does.
+            # Not in a room full of the markers' colours, where a body found afresh is mostly found wrong
+            # (measured on the corpus: built-in filters over photos keep 30-39 candidates a frame)
             tried += [self._hypothesis(best.candidate, boxes, by_colour, side, best.trusted, afresh=True)
                       for side in side_angles(boxes[best.torso])]
         best = self._challenged(best, tried)
