@@ -175,7 +175,7 @@ def plan(desc: LaunchDescription, run_dir: Path) -> Plan:
                 raise LaunchError(f"{rn.where}: node {spec.name!r}: input {name!r} has no handler on_{name}()")
         pn = PlannedNode(spec.name, spec.module, cls, params.model_dump(mode="json"), source=rn, machine=spec.machine)
         for name, port in outputs.items():
-            topic = _topic(spec, port.topic)
+            topic = graph_topic(spec, port.topic)
             publishers.setdefault(topic, []).append((pn, name, port))
         declared[spec.name] = (inputs, outputs)
         planned.append(pn)
@@ -197,7 +197,7 @@ def plan(desc: LaunchDescription, run_dir: Path) -> Plan:
                 for t, pubs in publishers.items() if {p[0].name for p in pubs} - {pn.name}
             }
         for name, port in inputs.items():
-            topic = port.topic if pn.cls.subscribes_all else _topic(spec, port.topic)
+            topic = port.topic if pn.cls.subscribes_all else graph_topic(spec, port.topic)
             pubs = publishers.get(topic, [])
             if not pubs:
                 if getattr(port, "optional", False):
@@ -223,7 +223,7 @@ def plan(desc: LaunchDescription, run_dir: Path) -> Plan:
         spec = pn.source.spec
         _, outputs = declared[pn.name]
         for name, port in outputs.items():
-            topic = _topic(spec, port.topic)
+            topic = graph_topic(spec, port.topic)
             endpoints = {}
             for mode in ("reliable", "latest"):
                 endpoint_id += 1
@@ -267,7 +267,7 @@ def plan(desc: LaunchDescription, run_dir: Path) -> Plan:
     return Plan(planned, topics, desc)
 
 
-def _topic(spec: NodeSpec, topic: str) -> str:
+def graph_topic(spec: NodeSpec, topic: str) -> str:
     """A port's topic in the graph: remapped, then under the node's namespace (all but /stats, which every
     node shares), as ROS 2's PushRosNamespace puts an included file's topics under /NS/."""
     topic = spec.remap.get(topic, topic)

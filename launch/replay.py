@@ -81,7 +81,7 @@ def replace_publishers(desc: LaunchDescription, log: Path, topics: list[str], ra
                        start_offset: float) -> LaunchDescription:
     """The launch with a player instead of the nodes that publish the replayed topics."""
     from graph.run import node_class
-    from launch.plan import _topic as graph_topic
+    from launch.plan import graph_topic
     from nodes.record.player import recorded_topics
 
     recorded = recorded_topics(log)
