@@ -37,13 +37,13 @@ class SegmentNode(Node):
     Params = SegmentParams
     inputs = {"frame": Port("/camera/image", Image, borrowed=True)}
     outputs = {"labels": Port("/segment/labels", LabelImage)}
+    follow: Follow | None = None  # set in setup; the stats and the close ask for it even when setup failed
 
     def setup(self) -> None:
         try:
             self.table = load_table(self.params.filters)
         except TableError as exc:
             raise NodeError(str(exc)) from None
-        self.follow: Follow | None = None
         if self.params.follow and self.params.method != "lut":
             raise NodeError("follow: true needs method: lut")
         if self.params.follow:
