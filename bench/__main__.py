@@ -1,4 +1,4 @@
-"""Benchmarks (not tests): `python -m bench [transport|vision|render|pipeline|accuracy ...]`, default all.
+"""Benchmarks (not tests): `python -m bench [transport|vision|render|pipeline|accuracy|dora ...]`, default all.
 
 Every table is measured side by side in one run on this machine; ratios are
 computed from those same numbers. `make bench` runs them all.
@@ -36,12 +36,12 @@ def _cpu() -> float:
 
 
 # -- transport ------------------------------------------------------------------------
-def _subscriber(endpoint: str, delivery: str, n: int, conn) -> None:
+def _subscriber(endpoint: str, delivery: str, n: int, conn, borrow: bool = False) -> None:
     import zmq
 
     from graph.transport import Subscriber
 
-    sub = Subscriber("b", "/b", [endpoint], delivery, zmq.Context.instance())
+    sub = Subscriber("b", "/b", [endpoint], delivery, zmq.Context.instance(), borrow=borrow)
     conn.send("ready")
     lat, got, cpu0 = [], 0, None
     while not sub.ended:
@@ -56,7 +56,7 @@ def _subscriber(endpoint: str, delivery: str, n: int, conn) -> None:
     conn.send((lat, got, (_cpu() - (cpu0 or _cpu())) / max(got, 1) * 1e3))
 
 
-def _hop(transport: str, delivery: str, payload: str, n: int, paced: bool) -> list[object]:
+def _hop(transport: str, delivery: str, payload: str, n: int, paced: bool, borrow: bool = False) -> list[object]:
     import zmq
 
     from graph.transport import Publisher
@@ -76,7 +76,7 @@ def _hop(transport: str, delivery: str, payload: str, n: int, paced: bool) -> li
         eps = {"reliable": f"tcp://127.0.0.1:{ports[0]}", "latest": f"tcp://127.0.0.1:{ports[1]}"}
     pub = Publisher("/b", eps, zmq.Context.instance())
     parent, child = mp.Pipe()
-    proc = mp.get_context("fork").Process(target=_subscriber, args=(eps[delivery], delivery, n, child))
+    proc = mp.get_context("fork").Process(target=_subscriber, args=(eps[delivery], delivery, n, child, borrow))
     proc.start()
     parent.recv()
     pub.wait_for_subscribers({delivery: 1}, 10)
@@ -99,7 +99,8 @@ def _hop(transport: str, delivery: str, payload: str, n: int, paced: bool) -> li
     pub.close()
     p50, p99 = np.percentile(lat, [50, 99]) if lat else (float("nan"),) * 2
     rate = n / wall if not paced else float("nan")
-    return [transport, delivery, payload, got, f"{p50:.3f}", f"{p99:.3f}", f"{cpu_pub:.3f}", f"{cpu_sub:.3f}",
+    mode = delivery + (", borrowed" if borrow else "")
+    return [transport, mode, payload, got, f"{p50:.3f}", f"{p99:.3f}", f"{cpu_pub:.3f}", f"{cpu_sub:.3f}",
             "-" if paced else f"{rate:.0f}"]
 
 
@@ -109,6 +110,8 @@ def bench_transport() -> None:
         for delivery in ("reliable", "latest"):
             for payload in ("VGA frame", "1 KB pose"):
                 rows.append(_hop(transport, delivery, payload, 400, paced=True))
+    for delivery in ("reliable", "latest"):  # read in place, as segment and components read (bench/dora.py: the anchor)
+        rows.append(_hop("ipc", delivery, "VGA frame", 400, paced=True, borrow=True))
     _table("transport: one hop, paced at ~400/s (latency = publish to handled, CPU per message per side)",
            ["transport", "delivery", "payload", "received", "p50 ms", "p99 ms", "pub cpu ms", "sub cpu ms", "-"], rows)
     rows = [_hop(t, "reliable", "VGA frame", 3000, paced=False) for t in ("ipc", "tcp")]
@@ -405,7 +408,7 @@ def _module(name: str) -> Callable[[], None]:
 
 SECTIONS = {"transport": bench_transport, "vision": bench_vision, "render": bench_render,
             "pipeline": bench_pipeline, "accuracy": bench_accuracy,
-            **{name: _module(name) for name in ("cameras", "pose3d", "foxglove")}}
+            **{name: _module(name) for name in ("cameras", "pose3d", "foxglove", "dora")}}
 # long ones, run by name only: `make bench ARGS="chaos longrun"`, `make bench ARGS=hosts`
 EXTRA = {name: _module(name) for name in ("chaos", "longrun", "hosts")}  # hosts: as root (network namespaces)
 

@@ -96,6 +96,8 @@ class Node:
         self._latencies: deque[float] = deque(maxlen=LATENCY_WINDOW)  # bounded: nodes may run for hours
         self._arrivals: deque[float] = deque(maxlen=LATENCY_WINDOW)  # capture -> this handler's start
         self._published_at: int | None = None
+        self._held: list[tuple[str, Message, int, bool]] | None = None  # outputs of a lent sample's handler
+        self._lapped = 0  # lent samples overwritten during their handler: outputs dropped, never published
         self._cpu_s = 0.0
         self._cpu_at_start = 0.0
         self._handled = 0
@@ -135,6 +137,9 @@ class Node:
     # -- API for subclasses --------------------------------------------------------
     def publish(self, output: str, msg: Message) -> None:
         origin = self._origin_ns or self._clock_ns()
+        if self._held is not None:  # handling a sample read in place: sent once it is known whole (_handle)
+            self._held.append((output, msg, origin, self.live))
+            return
         self._pubs[output].publish(msg, origin, self.live)
         if self._published_at is None:
             self._published_at = self._clock_ns()
@@ -245,7 +250,10 @@ class Node:
             if spec.get("readers", {}).get(node) == "reliable" and name in self._pubs:
                 self._pubs[name].expected -= 1
 
-    def _handle(self, name: str, handler: Any, msg: Message, origin_ns: int, live: bool) -> None:
+    def _handle(self, name: str, handler: Any, msg: Message, origin_ns: int, live: bool, lease: Any = None) -> None:
+        """Run one handler. With a `lease` (a `latest` sample read in place from shared memory) what the
+        handler publishes is held until it returns, then sent if the slot was not overwritten meanwhile
+        (the seqlock looked at again), else dropped and counted: torn input never leaves the node."""
         self.topic = self._subs[name].topic
         self.now = msg.header.stamp_ns
         self._origin_ns = origin_ns
@@ -255,7 +263,22 @@ class Node:
             self._arrivals.append((self._clock_ns() - origin_ns) / 1e6)
         self._doing = (name, msg.header.seq, time.monotonic())
         cpu0 = time.thread_time()
-        handler(msg)
+        if lease is None:
+            handler(msg)
+        else:
+            self._held = []
+            try:
+                handler(msg)
+            finally:
+                held, self._held = self._held, None
+            if lease.intact():
+                for output, out, origin, out_live in held:
+                    self._pubs[output].publish(out, origin, out_live)
+                    if self._published_at is None:
+                        self._published_at = self._clock_ns()
+            else:
+                self._lapped += 1
+                self._subs[name].dropped += 1
         self._cpu_s += time.thread_time() - cpu0
         self._doing = None
         if origin_ns:  # to this node's first output (what the next node waits for), or to the end of handling
@@ -292,6 +315,7 @@ class Node:
             rss_mb=usage.ru_maxrss / 1024,
             pss_mb=_pss_mb(),
             extra={**self._extra_stats, **({"refused": self._guard.refused} if self._guard else {}),
+                   **({"lapped": self._lapped} if self._lapped else {}),
                    "handler_cpu_ms": self._cpu_s * 1e3 / max(self._handled, 1),
                    **({"arrival_ms_p50": float(np.percentile(self._arrivals, 50))} if self._arrivals else {})},
         )
@@ -455,7 +479,7 @@ class Node:
                     if sub.gaps:
                         self._report_gaps()
                     if env.message is not None:
-                        self._handle(name, handler, env.message, env.origin_ns, env.live)
+                        self._handle(name, handler, env.message, env.origin_ns, env.live, env.lease)
             for sub in self._subs.values():
                 while sub.just_closed:
                     poller.unregister(sub.just_closed.pop())

@@ -13,7 +13,12 @@ Two rules keep readers safe without any lock on the data path:
 * A slot carries a generation number written before and after its data (a
   seqlock), so a `latest` reader that was lapped by the writer sees it and
   drops the sample instead of using torn data. (This relies on stores
-  becoming visible in program order, as on x86-64.)
+  becoming visible in program order, and loads done in program order, as on
+  x86-64.) A `latest` reader that borrows (`Reader.lend`) reads the slot in
+  place, with no copy, and looks at the generation again once its handler is
+  done (`Lease.intact`): a sample lapped meanwhile is dropped, its outputs
+  never published (graph/node.py). The writer goes round SLOTS slots, so a
+  handler has SLOTS frame periods (0.5 s at 30 fps) before that can happen.
 * A lossless reader must never be lapped, so it keeps a cursor (the last
   generation it has copied out) in the ring's control file, and the writer
   reuses a slot only once every registered cursor has passed it and as many
@@ -36,7 +41,6 @@ start what any dead writer left (a launcher killed with SIGKILL).
 from __future__ import annotations
 
 import fcntl
-import json
 import mmap
 import os
 import select
@@ -51,10 +55,14 @@ SHM_DIR = Path("/dev/shm")
 MIN_BYTES = 64 * 1024  # smaller buffers ride in the message: copying them twice costs more than it saves
 SLOTS = 16  # samples a lossless reader may fall behind before the writer waits for it
 READERS = 64  # cursor entries in a control file
-MAGIC = b"EMCSHM3"
+MAGIC = b"EMCSHM4"
 _HEADER = struct.Struct("<Q")  # a slot's generation: 0 while being written
 _CURSOR = struct.Struct("<QQ")  # a reader's pid (0 = free entry) and the last generation it copied out
-_LENGTH = struct.Struct("<I")  # of a descriptor's JSON
+# a descriptor: MAGIC, generation, slot offset, control and data file name lengths, buffer count; the two
+# names; then (frame index, offset, size) per buffer. Packed, not JSON: written and read in 6 us, both
+# sides together, where JSON took 15 (this machine, under load)
+_DESC = struct.Struct("<QQHHB")
+_PLACE = struct.Struct("<BQQ")
 _DEAD_CHECK_S = 0.05  # how often a waiting writer looks for readers that died without leaving
 
 
@@ -107,6 +115,7 @@ class Ring:
         self._registered = 0
         self._joined_at = 0  # see can_write
         self._passed = 0  # the oldest generation every registered reader had copied out at the last look
+        self._names: tuple[str, int, int, bytes] | None = None  # the descriptor's names, packed once per file
 
     def _grow(self, need: int) -> None:
         if self.map is not None and self.path is not None:
@@ -186,13 +195,17 @@ class Ring:
         places = []
         for i, size in zip(big, sizes, strict=True):
             self._bytes[pos:pos + size] = np.frombuffer(frames[i], np.uint8)
-            places.append([i, pos, size])
+            places.append((i, pos, size))
             out[i] = b""
             pos += size
         self.map[base:base + _HEADER.size] = _HEADER.pack(self.written)
-        desc = json.dumps({"c": self.control_path.name, "f": self.path.name, "g": self.written, "h": base,
-                           "p": places}, separators=(",", ":")).encode()
-        return [*out, MAGIC + _LENGTH.pack(len(desc)) + desc]
+        if self._names is None or self._names[0] != self.path.name:
+            c, f = self.control_path.name.encode(), self.path.name.encode()
+            self._names = (self.path.name, len(c), len(f), c + f)
+        _, nc, nf, names = self._names
+        desc = b"".join([MAGIC, _DESC.pack(self.written, base, nc, nf, len(places)), names,
+                         *(_PLACE.pack(*p) for p in places)])
+        return [*out, desc]
 
     def close(self) -> None:
         del self._cursors
@@ -209,6 +222,20 @@ class Ring:
         self.path, self.map = None, None
 
 
+class Lease:
+    """A borrowed `latest` sample's slot: `intact()` while the writer has not begun to overwrite it."""
+
+    __slots__ = ("_head", "_map", "gen")
+
+    def __init__(self, m: mmap.mmap, head: int, gen: int) -> None:
+        self._map, self._head, self.gen = m, head, gen
+
+    def intact(self) -> bool:
+        """Whether every read of the slot so far saw the sample whole: the generation is still ours (the
+        writer zeroes it before its first store into the slot)."""
+        return _HEADER.unpack_from(self._map, self._head)[0] == self.gen
+
+
 class Reader:
     """The reading side: maps rings by name, copies buffers out, says when a slot was overwritten, and
     (when `lossless`) keeps its cursor in each writer's control file."""
@@ -217,24 +244,41 @@ class Reader:
         self.lossless = lossless
         self._pid = os.getpid()
         self.maps: dict[str, mmap.mmap] = {}
+        self.views: dict[str, memoryview] = {}  # one per map, sliced by lend
+        self._names: dict[bytes, tuple[str, str]] = {}  # a descriptor's packed names, decoded once
         self.cursors: dict[str, tuple[mmap.mmap, int, int]] = {}  # control file -> (its map, our entry, credit fd)
 
     @staticmethod
     def carries(frames: list[Any]) -> bool:
         return len(frames) > 2 and bytes(memoryview(frames[-1])[:len(MAGIC)]) == MAGIC
 
+    def _descriptor(self, frames: list[Any]) -> tuple[str, str, int, int, list[tuple[int, int, int]]]:
+        """(control file, data file, generation, slot offset, [(frame index, offset, size)])."""
+        raw = bytes(memoryview(frames[-1]))  # some 60 bytes
+        try:
+            gen, head, nc, nf, count = _DESC.unpack_from(raw, len(MAGIC))
+            at = len(MAGIC) + _DESC.size
+            key = raw[at:at + nc + nf]
+            names = self._names.get(key)
+            if names is None:
+                names = key[:nc].decode(), key[nc:].decode()
+                if len(self._names) > 1024:  # writers come and go (respawns, grown rings): bounded all the same
+                    self._names.clear()
+                self._names[key] = names
+            at += nc + nf
+            places = [_PLACE.unpack_from(raw, at + k * _PLACE.size) for k in range(count)]
+        except (ValueError, struct.error) as exc:
+            raise ValueError(f"bad shared-memory descriptor: {exc}") from None
+        if at + count * _PLACE.size != len(raw) or not all(2 <= i < len(frames) - 1 for i, _, _ in places):
+            raise ValueError("bad shared-memory descriptor: its length or frame indices do not add up")
+        return names[0], names[1], gen, head, places
+
     def take(self, frames: list[Any], borrow: bool = False) -> list[Any] | None:
         """The frames with their buffers back; None if the writer reused the slot meanwhile (stale).
 
         `borrow` (lossless readers only): the buffers are read-only views of the slot, not copies, valid
         until the next take from the same writer, because our cursor holds the slot until then."""
-        try:
-            raw = memoryview(frames[-1])
-            (n,) = _LENGTH.unpack_from(raw, len(MAGIC))
-            desc = json.loads(bytes(raw[len(MAGIC) + _LENGTH.size:len(MAGIC) + _LENGTH.size + n]))
-            control, name, gen, head, places = desc["c"], desc["f"], int(desc["g"]), int(desc["h"]), desc["p"]
-        except (ValueError, KeyError, TypeError, struct.error) as exc:
-            raise ValueError(f"bad shared-memory descriptor: {exc}") from None
+        control, name, gen, head, places = self._descriptor(frames)
         if self.lossless and control not in self.cursors:
             if not self._register(control, gen - 1):
                 return None
@@ -247,7 +291,7 @@ class Reader:
         lend = borrow and self.lossless
         view = memoryview(m) if lend else m
         for i, pos, size in places:
-            out[int(i)] = view[int(pos):int(pos) + int(size)]  # lent: a view; else bytes, a copy to keep
+            out[i] = view[pos:pos + size]  # lent: a view; else bytes, a copy to keep
         if _HEADER.unpack_from(m, head)[0] != gen:
             return None  # overwritten while we copied
         if self.lossless:
@@ -260,6 +304,25 @@ class Reader:
                     pass  # full (the writer is not waiting, so it will look anyway), or the writer is gone
         return out
 
+    def lend(self, frames: list[Any]) -> tuple[list[Any], Lease] | None:
+        """`latest` readers: the frames with read-only views of the slot in place of their buffers, no copy,
+        and the lease to ask, once done with them, whether the writer has come round to the slot meanwhile
+        (then what was read may be torn: drop it). None if it already has (stale)."""
+        if self.lossless:
+            raise ValueError("a lossless reader borrows through its cursor: take(frames, borrow=True)")
+        _, name, gen, head, places = self._descriptor(frames)
+        m = self.maps.get(name) or self._map(name)
+        if m is None:
+            return None
+        lease = Lease(m, head, gen)
+        if not lease.intact():
+            return None
+        out = list(frames[:-1])
+        view = self.views[name]
+        for i, pos, size in places:
+            out[i] = view[pos:pos + size]
+        return out, lease
+
     def _map(self, name: str) -> mmap.mmap | None:
         fd = self._fd(name, os.O_RDONLY)
         if fd < 0:
@@ -268,6 +331,7 @@ class Reader:
             m = self.maps[name] = mmap.mmap(fd, 0, prot=mmap.PROT_READ)
         finally:
             os.close(fd)
+        self.views[name] = memoryview(m)
         return m
 
     def _register(self, control: str, last_read: int) -> bool:
@@ -311,6 +375,12 @@ class Reader:
             if credit >= 0:
                 os.close(credit)
         self.cursors.clear()
+        for v in self.views.values():
+            try:
+                v.release()
+            except BufferError:
+                pass  # a lent view is still referenced
+        self.views.clear()
         for m in self.maps.values():
             try:
                 m.close()

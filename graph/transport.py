@@ -8,15 +8,19 @@ imposing its policy on the other:
   inside ZeroMQ until it fits (back-pressure, woken by the reader, not by
   polling), so nothing is dropped and order is kept.
 * `latest`: the publisher never waits (a full queue drops), and each read
-  drains everything that has arrived and keeps only the newest sample, so a
-  busy node never works on a stale frame. Both sockets send the same frames
+  drains everything that has arrived and opens only the newest sample (the
+  older ones are neither taken from the ring nor decoded), so a busy node
+  never works on a stale frame. Both sockets send the same frames
   zero-copy. (ZMQ_CONFLATE would do the keeping, but only for single-frame
   messages, which costs a packing copy of every image: measured 1.15 ms vs
   0.45 ms per VGA hop.)
 
 On ipc, big array buffers go through shared memory (graph/shm.py), not
 through the sockets; a lossless reader's cursor there is a second
-back-pressure, and a `borrow`ing subscriber reads the buffers in place.
+back-pressure, and a `borrow`ing subscriber reads the buffers in place: a
+lossless one under its cursor, a `latest` one with a lease (the envelope's
+`lease`) that says after use whether the writer came round meanwhile (the
+node then drops what the handler published: graph/node.py).
 
 A subscriber has one socket per publisher, so end-of-stream markers from
 different publishers can never overwrite each other.
@@ -47,13 +51,34 @@ import zmq
 
 from graph import shm
 from graph.security import Guard, Security
-from messages import CodecError, Envelope, Message, decode, encode, encode_eos
+from messages import CodecError, Envelope, Message, decode, encode, encode_eos, is_eos
 
 DELIVERIES = ("reliable", "latest")
 RELIABLE_HWM = 16
 LATEST_HWM = 100  # deep enough that a burst reaches the subscriber, which keeps only its newest
 SEND_WAIT_MS = 20  # a blocked lossless send wakes this often to see whether the node must stop
 CREDIT_WAIT_S = 0.01  # likewise a writer waiting for a free slot, and to see subscribers come and go
+# pyzmq's flags as plain ints: its enum operators cost 8 us a look on the hot path (an EVENTS look 11.7 us
+# with them, 3.4 without)
+_EVENTS, _POLLIN, _NOBLOCK, _SNDMORE = int(zmq.EVENTS), int(zmq.POLLIN), int(zmq.NOBLOCK), int(zmq.SNDMORE)
+
+
+def _send_frames(sock: zmq.Socket, frames: list[Any], flags: int = 0) -> None:
+    """send_multipart without its per-frame enum work (6 us a message instead of 12): a multipart message
+    is atomic, so only the first frame can raise zmq.Again."""
+    last = len(frames) - 1
+    for i, frame in enumerate(frames):
+        sock.send(frame, flags | _SNDMORE if i < last else flags, copy=False)
+
+
+def _recv_frames(sock: zmq.Socket) -> list[Any]:
+    """recv_multipart(copy=False, flags=NOBLOCK) likewise (7 us instead of 15); zmq.Again if none."""
+    frame = sock.recv(_NOBLOCK, copy=False)
+    out = [frame]
+    while frame.more:
+        frame = sock.recv(_NOBLOCK, copy=False)
+        out.append(frame)
+    return out
 
 
 class Stopped(Exception):
@@ -108,8 +133,8 @@ class Publisher:
     def poll_subscriptions(self) -> None:
         """Read pending (un)subscribe notifications to keep subscriber counts current."""
         for key, sock in self.sockets.items():
-            while sock.getsockopt(zmq.EVENTS) & zmq.POLLIN:  # a look, not a recv that raises when empty
-                note = sock.recv(zmq.NOBLOCK)
+            while sock.getsockopt(_EVENTS) & _POLLIN:  # a look, not a recv that raises when empty
+                note = sock.recv(_NOBLOCK)
                 if note[:1] == b"\x01":
                     self.subscribers[key] += 1
                     if key == "reliable" and self.ring is not None:  # the ring's readers: this host's only
@@ -187,7 +212,7 @@ class Publisher:
             out = whole if whole is not None and "/" in key else frames
             if _mode(key) == "latest" and not eos:
                 if self.subscribers[key]:
-                    sock.send_multipart(out, copy=False, flags=zmq.NOBLOCK)  # drops when full, never waits
+                    _send_frames(sock, out, _NOBLOCK)  # drops when full, never waits
                 continue
             # always sent, even to no counted subscriber: one that joined since the last look must get a
             # sample to register its cursor on, or the ring would wait for it forever
@@ -229,7 +254,7 @@ def _mode(key: str) -> str:
 def _sent(sock: zmq.Socket, frames: list[Any]) -> bool:
     """Send, waiting up to the socket's SNDTIMEO for room in a full queue."""
     try:
-        sock.send_multipart(frames, copy=False)
+        _send_frames(sock, frames)
         return True
     except zmq.Again:
         return False
@@ -301,32 +326,62 @@ class Subscriber:
 
     def receive(self, sock: zmq.Socket | None = None) -> list[Envelope]:
         """The next sample of one publisher (in `latest` mode: the newest that has arrived, then its
-        end-of-stream if that has arrived too); [] if none or malformed."""
+        end-of-stream if that has arrived too); [] if none or malformed.
+
+        `latest` drains the socket first and opens only the newest sample (the older ones are never copied
+        out of the ring nor decoded: counted as dropped by their sequence numbers); a borrowing `latest`
+        subscriber gets it in place, its envelope's `lease` to ask after use (graph/shm.py)."""
         sock = sock or self.sockets[0]
+        if self.delivery != "latest":
+            while not sock.closed and sock.getsockopt(_EVENTS) & _POLLIN:
+                env = self._open(_recv_frames(sock))
+                if env is None:
+                    continue  # stale in the ring (cannot happen to a lossless reader's cursor) or malformed
+                if env.eos:
+                    self.end_stream(self._endpoint_of[id(sock)])
+                    return [env]
+                return self._count(sock, env)
+            return []
+        pending: list[list[Any]] = []
+        eos: Envelope | None = None
+        while not sock.closed and sock.getsockopt(_EVENTS) & _POLLIN:  # a look: no raising recv at the end
+            raw = _recv_frames(sock)
+            if is_eos(raw):
+                eos = decode(raw)
+                break
+            pending.append(raw)
+            if len(pending) > 4:  # a backlog of whole frames (tcp) need not all be held: the newest few do
+                del pending[0]
         newest: Envelope | None = None
-        while not sock.closed and sock.getsockopt(zmq.EVENTS) & zmq.POLLIN:  # a look: no raising recv at the end
-            raw = sock.recv_multipart(copy=False, flags=zmq.NOBLOCK)
-            try:
-                if shm.Reader.carries(raw):
+        while pending and newest is None:  # newest first: an older one only if the newest cannot be read
+            newest = self._open(pending.pop())
+        out = self._count(sock, newest)
+        if eos is not None:
+            self.end_stream(self._endpoint_of[id(sock)])
+            out.append(eos)
+        return out
+
+    def _open(self, raw: list[Any]) -> Envelope | None:
+        """One received message decoded, its buffers taken from the ring; None (counted) if stale or bad."""
+        lease = None
+        try:
+            if shm.Reader.carries(raw):
+                if self.borrow and self.delivery == "latest":
+                    lent = self._shm.lend(raw)
+                    frames, lease = lent if lent is not None else (None, None)
+                else:
                     frames = self._shm.take(raw, self.borrow)
-                    if frames is None:  # the publisher reused the slot before we read it: stale
-                        self.dropped += 1
-                        continue
-                    raw = frames
-                env = decode(raw, self.expected)
-            except (CodecError, ValueError) as exc:
-                self.rejected += 1
-                self.last_error = str(exc)
-                if self.delivery == "latest":
-                    continue
-                break
-            if env.eos:
-                self.end_stream(self._endpoint_of[id(sock)])
-                return [*self._count(sock, newest), env]
-            newest = env  # a newer one makes the one before it stale
-            if self.delivery != "latest":
-                break
-        return self._count(sock, newest)
+                if frames is None:  # the publisher reused the slot before we read it: stale
+                    self.dropped += 1
+                    return None
+                raw = frames
+            env = decode(raw, self.expected)
+        except (CodecError, ValueError) as exc:
+            self.rejected += 1
+            self.last_error = str(exc)
+            return None
+        env.lease = lease
+        return env
 
     def _count(self, sock: zmq.Socket, env: Envelope | None) -> list[Envelope]:
         if env is None:

@@ -37,30 +37,57 @@ class Envelope:
     message: Message | None  # None for end of stream
     origin_ns: int
     live: bool
+    lease: Any = None  # a `latest` sample read in place (graph/shm.py's Lease): ask `intact()` after use
 
     @property
     def eos(self) -> bool:
         return self.message is None
 
 
+# the hot path's fixed parts, made once: a type's envelope opening and its arrays' set; an array list's
+# JSON per (field, dtype, shape) seen (a stream keeps its shapes); the topics' bytes. A VGA Image encodes in
+# 5 us instead of 18, most of that the fields' JSON
+_OPENING: dict[type, tuple[str, set[str]]] = {}
+_SPEC: dict[tuple[Any, ...], str] = {}
+_TOPIC: dict[str, bytes] = {}
+EOS_FRAME = json.dumps({EOS_MARK: 1}).encode()
+
+
 def encode(topic: str, msg: Message, origin_ns: int = 0, live: bool = False) -> list[Any]:
-    arrays = msg.array_fields()
+    cls = type(msg)
+    arrays = cls.array_fields()
+    opening = _OPENING.get(cls)
+    if opening is None:
+        opening = _OPENING[cls] = (f'{{"t":"{cls.__name__}","v":{cls.version},"o":', set(arrays))
     buffers: list[Any] = []
-    spec = []
+    key: list[Any] = []
     for name in arrays:
         a = np.ascontiguousarray(getattr(msg, name))
-        spec.append([name, a.dtype.str, list(a.shape)])
+        key += (name, a.dtype.str, a.shape)
         buffers.append(memoryview(a).cast("B") if a.size else b"")
+    spec = _SPEC.get(tuple(key))
+    if spec is None:
+        if len(_SPEC) > 4096:  # shapes that never repeat (a tool's odd sizes): bounded all the same
+            _SPEC.clear()
+        spec = _SPEC[tuple(key)] = json.dumps([[key[k], key[k + 1], list(key[k + 2])] for k in range(0, len(key), 3)],
+                                              separators=(",", ":"))
     # the fields through pydantic's own JSON writer: 7x quicker than json.dumps of model_dump (floats)
-    fields = msg.model_dump_json(exclude=set(arrays)) if arrays else msg.model_dump_json()
-    live_mark = '"l":1,' if live else ""
-    env = (f'{{"t":"{type(msg).__name__}","v":{msg.version},"o":{int(origin_ns)},{live_mark}'
-           f'"a":{json.dumps(spec, separators=(",", ":"))},"m":{fields}}}')
-    return [topic.encode(), env.encode(), *buffers]
+    fields = msg.model_dump_json(exclude=opening[1]) if arrays else msg.model_dump_json()
+    live_mark = ',"l":1' if live else ""
+    env = f'{opening[0]}{int(origin_ns)}{live_mark},"a":{spec},"m":{fields}}}'
+    head = _TOPIC.get(topic)
+    if head is None:
+        head = _TOPIC[topic] = topic.encode()
+    return [head, env.encode(), *buffers]
 
 
 def encode_eos(topic: str) -> list[bytes]:
-    return [topic.encode(), json.dumps({EOS_MARK: 1}).encode()]
+    return [topic.encode(), EOS_FRAME]
+
+
+def is_eos(frames: list[Any]) -> bool:
+    """Whether a received message is an end of stream (as encode_eos writes it), without decoding it."""
+    return len(frames) == 2 and _buffer(frames[1]) == EOS_FRAME
 
 
 def pack(frames: list[Any]) -> bytes:
@@ -91,16 +118,26 @@ def _buffer(frame: Any) -> memoryview:
     return frame.buffer if hasattr(frame, "buffer") else memoryview(frame)
 
 
+_DTYPES: dict[str, np.dtype] = {}
+_TOPICS: dict[bytes, str] = {}
+
+
 def decode(frames: list[Any], expected: type[Message] | None = None) -> Envelope:
     """Decode a received multipart message; raise CodecError with a reason on any defect."""
     if len(frames) < 2:
         raise CodecError(f"expected at least 2 frames, got {len(frames)}")
-    size = sum(len(_buffer(f)) for f in frames)
+    bufs = [_buffer(f) for f in frames]
+    size = sum(b.nbytes for b in bufs)
     if size > MAX_MESSAGE_BYTES:
         raise CodecError(f"message of {size} bytes exceeds the {MAX_MESSAGE_BYTES} byte limit")
     try:
-        topic = bytes(_buffer(frames[0])).decode()
-        env = pydantic_core.from_json(bytes(_buffer(frames[1])))  # twice as quick as json.loads on floats
+        raw_topic = bytes(bufs[0])
+        topic = _TOPICS.get(raw_topic)
+        if topic is None:
+            topic = raw_topic.decode()
+            if len(_TOPICS) < 1024:
+                _TOPICS[raw_topic] = topic
+        env = pydantic_core.from_json(bytes(bufs[1]))  # twice as quick as json.loads on floats
     except ValueError as exc:
         raise CodecError(f"unreadable envelope: {exc}") from None
     if not isinstance(env, dict):
@@ -119,16 +156,20 @@ def decode(frames: list[Any], expected: type[Message] | None = None) -> Envelope
     spec = env.get("a", [])
     if not isinstance(fields, dict) or not isinstance(spec, list) or len(spec) != len(frames) - 2:
         raise CodecError("envelope fields or array list malformed")
-    for (name, dtype, shape), frame in zip(spec, frames[2:], strict=True):
+    for item, buf in zip(spec, bufs[2:], strict=True):
         try:
-            dt = np.dtype(dtype)
+            name, dtype, shape = item
+            dt = _DTYPES.get(dtype) if isinstance(dtype, str) else None
+            if dt is None:
+                dt = np.dtype(dtype)
+                if isinstance(dtype, str) and len(_DTYPES) < 64:
+                    _DTYPES[dtype] = dt
             count = math.prod(int(n) for n in shape)
         except (TypeError, ValueError) as exc:
-            raise CodecError(f"bad array spec for {name!r}: {exc}") from None
-        buf = _buffer(frame)
-        if count * dt.itemsize != len(buf):
+            raise CodecError(f"bad array spec for {item!r}: {exc}") from None
+        if count * dt.itemsize != buf.nbytes:
             raise CodecError(
-                f"array {name!r} {dtype}{shape} needs {count * dt.itemsize} bytes, got {len(buf)}"
+                f"array {name!r} {dtype}{shape} needs {count * dt.itemsize} bytes, got {buf.nbytes}"
             )
         fields[name] = np.frombuffer(buf, dtype=dt).reshape(shape) if count else np.zeros(shape, dt)
     try:

@@ -269,3 +269,182 @@ def test_a_dead_lossless_reader_does_not_hold_the_writer_and_latest_readers_neve
         time.sleep(0.01)
     assert ring.can_write(0)  # its entry was freed
     pub.close(), sub.close()
+
+
+def flat(seq: int) -> Image:
+    """A VGA frame whose every byte is its seq (mod 256): a torn read shows as two values."""
+    return Image(header=Header(seq=seq, stamp_ns=seq), data=np.full((480, 640, 3), seq % 256, np.uint8))
+
+
+def test_a_latest_borrower_reads_the_newest_in_place_and_copies_nothing_older(endpoints):
+    ctx = zmq.Context.instance()
+    pub = publisher(endpoints, ctx)
+    sub = Subscriber("in", "/t", [endpoints["latest"]], "latest", ctx, Image, borrow=True)
+    assert pub.wait_for_subscribers({"latest": 1}, 5.0)
+    for i in range(5):
+        pub.publish(flat(i))
+    deadline = time.monotonic() + 5.0
+    envs = []
+    while not envs and time.monotonic() < deadline:
+        time.sleep(0.05)  # all five queued before the one read
+        envs = sub.receive()
+    (env,) = envs
+    assert env.message.header.seq == 4 and sub.dropped == 4  # the four before it never opened, counted
+    data = env.message.data
+    assert not data.flags.writeable and env.lease is not None and env.lease.intact()
+    assert any(np.shares_memory(data, np.frombuffer(m, np.uint8)) for m in sub._shm.maps.values())
+    assert int(data.min()) == int(data.max()) == 4
+    pub.close(), sub.close()
+
+
+class _Checksum:
+    """The node under test: reads its borrowed frame in two halves, publishes what each half held."""
+
+    @staticmethod
+    def node(endpoints, out_endpoints, between=None):
+        from graph.node import Node, Port
+
+        class Halves(Node):
+            inputs = {"frame": Port("/t", Image, borrowed=True)}
+            outputs = {"out": Port("/o", Image)}
+
+            def on_frame(self, msg: Image) -> None:
+                top = int(msg.data[:240].min()), int(msg.data[:240].max())
+                if between is not None:
+                    between(msg.header.seq)
+                bottom = int(msg.data[240:].min()), int(msg.data[240:].max())
+                self.publish("out", Image(header=msg.header, data=np.array([[[*top, *bottom]]], np.uint8)))
+
+        node = Halves({"name": "halves",
+                       "inputs": {"frame": {"topic": "/t", "endpoints": [endpoints["latest"]], "delivery": "latest"}},
+                       "outputs": {"out": {"topic": "/o", "endpoints": out_endpoints}}})
+        node._open()
+        return node
+
+
+def close(node) -> None:
+    """What the node's run() would close at the end (its context is the shared one: left open)."""
+    for s in node._subs.values():
+        s.close()
+    for p in node._pubs.values():
+        p.close()
+    node._control.close(linger=0)
+    node._report.close(linger=0)
+
+
+def handle_next(node, deadline_s=5.0) -> bool:
+    """Receive the newest input sample and run the node's handler on it, as the node's loop does."""
+    sub = node._subs["frame"]
+    deadline = time.monotonic() + deadline_s
+    while time.monotonic() < deadline:
+        if sub.socket.poll(50):
+            for env in sub.receive():
+                if env.message is not None:
+                    node._handle("frame", node.on_frame, env.message, env.origin_ns, env.live, env.lease)
+                    return True
+    return False
+
+
+def test_a_borrowed_latest_sample_lapped_during_its_handler_is_dropped_and_counted_never_published(
+        endpoints, tmp_path):
+    from graph import shm
+
+    ctx = zmq.Context.instance()
+    up = publisher(endpoints, ctx)
+    out_eps = {"reliable": f"ipc://{tmp_path}/or", "latest": f"ipc://{tmp_path}/ol"}
+    lap = {"at": 1}
+
+    def between(seq: int) -> None:  # the writer comes round to this very slot while the handler reads it
+        if seq == lap["at"]:
+            for i in range(100, 100 + shm.SLOTS):
+                up.publish(flat(i))
+
+    node = _Checksum.node(endpoints, out_eps, between)
+    down = Subscriber("check", "/o", [out_eps["reliable"]], "reliable", ctx, Image)
+    try:
+        assert up.wait_for_subscribers({"latest": 1}, 5.0)
+        assert node._pubs["out"].wait_for_subscribers({"reliable": 1}, 5.0)
+        for seq in (0, 1):
+            up.publish(flat(seq))
+            assert handle_next(node)
+        published = []
+        deadline = time.monotonic() + 2.0
+        while time.monotonic() < deadline and len(published) < 2:
+            if down.socket.poll(50):
+                published += [e.message for e in down.receive() if e.message is not None]
+        seqs = [m.header.seq for m in published]
+        assert seqs == [0], seqs  # seq 1 was lapped mid-handler: its torn halves (1 and 100) never went out
+        assert published[0].data.ravel().tolist() == [0, 0, 0, 0]
+        assert node._lapped == 1 and node._subs["frame"].dropped >= 1
+        assert node._stats().extra["lapped"] == 1
+        assert handle_next(node)  # the newest of the lap, whole, goes out
+        deadline = time.monotonic() + 2.0
+        while time.monotonic() < deadline and not down.socket.poll(50):
+            pass
+        (env,) = down.receive()
+        n = 100 + shm.SLOTS - 1
+        assert env.message.header.seq == n and env.message.data.ravel().tolist() == [n % 256] * 4
+    finally:
+        down.close(), up.close()
+        close(node)
+
+
+def _flood(endpoint_dir: str, n: int, conn) -> None:
+    """Another process: VGA frames to /t as fast as it can, each byte its seq."""
+    ctx = zmq.Context.instance()
+    pub = Publisher("/t", {"reliable": f"ipc://{endpoint_dir}/r", "latest": f"ipc://{endpoint_dir}/l"}, ctx)
+    pub.wait_for_subscribers({"latest": 1}, 10.0)
+    conn.send("go")
+    for i in range(n):
+        pub.publish(flat(i))
+    pub.end_of_stream()
+    conn.send(pub.sent)
+    deadline = time.monotonic() + 10.0
+    pub.wait_for_unsubscribed(lambda: time.monotonic() > deadline)
+    pub.close()
+
+
+def test_a_borrowing_latest_reader_under_a_writer_flooding_its_ring_publishes_only_whole_frames(tmp_path):
+    import multiprocessing as mp
+
+    from graph import shm
+
+    endpoints = {"reliable": f"ipc://{tmp_path}/r", "latest": f"ipc://{tmp_path}/l"}
+    out_eps = {"reliable": f"ipc://{tmp_path}/or", "latest": f"ipc://{tmp_path}/ol"}
+    ctx = zmq.Context.instance()
+
+    def slow(seq: int) -> None:  # long enough, now and then, for the writer to go round the ring
+        if seq % 7 == 0:
+            time.sleep(shm.SLOTS * 0.004)
+
+    node = _Checksum.node(endpoints, out_eps, slow)
+    down = Subscriber("check", "/o", [out_eps["reliable"]], "reliable", ctx, Image)
+    parent, child = mp.get_context("fork").Pipe()
+    writer = mp.get_context("fork").Process(target=_flood, args=(str(tmp_path), 1500, child), daemon=True)
+    writer.start()
+    try:
+        assert node._pubs["out"].wait_for_subscribers({"reliable": 1}, 5.0)
+        assert parent.poll(DEADLINE_S) and parent.recv() == "go"
+        sub, handled, outputs = node._subs["frame"], 0, []
+        deadline = time.monotonic() + DEADLINE_S
+        while not sub.ended:
+            assert time.monotonic() < deadline, f"no end of stream after {DEADLINE_S:.0f} s"
+            if sub.socket.poll(50):
+                for env in sub.receive():
+                    if env.message is not None:
+                        node._handle("frame", node.on_frame, env.message, env.origin_ns, env.live, env.lease)
+                        handled += 1
+            while down.socket.poll(0):
+                outputs += [e.message for e in down.receive() if e.message is not None]
+        t_end = time.monotonic() + 2.0
+        while len(outputs) < handled - node._lapped and time.monotonic() < t_end:
+            if down.socket.poll(50):
+                outputs += [e.message for e in down.receive() if e.message is not None]
+        assert handled > 0 and len(outputs) == handled - node._lapped  # each published or dropped, counted
+        torn = [(m.header.seq, m.data.ravel().tolist()) for m in outputs
+                if m.data.ravel().tolist() != [m.header.seq % 256] * 4]
+        assert not torn, torn[:5]
+    finally:
+        writer.join(DEADLINE_S)
+        down.close()
+        close(node)
