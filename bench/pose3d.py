@@ -13,10 +13,15 @@ line to a camera. Targets (issue 16): plain mean <= 2, p95 <= 5 deg; hard mean <
 
 from __future__ import annotations
 
+import json
+import statistics
+import subprocess
 import sys
+import tempfile
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
@@ -171,8 +176,83 @@ def bench_pose3d(plain: Sequence[str] = PLAIN, hard: Sequence[str] = HARD) -> No
              f"{1e3 * (chain_s + solve_s) / sets:.2f}"]])
 
 
+ROOT = Path(__file__).resolve().parent.parent
+GRAPH_CLIP = "mocap:spin"  # the longest clip (133 frames): a full turn twice, every member in and out of view
+ROUNDS = 3  # of the two-camera and the one-camera graph in turns: this shared machine's speed drifts
+
+
+def _launch(launch_file: str, args: list[str], out: Path) -> dict:
+    r = subprocess.run([sys.executable, "-m", "launch", launch_file, f"out:={out}", *args, "--quiet"],
+                       cwd=ROOT, capture_output=True, text=True, timeout=600)
+    if r.returncode != 0:
+        raise RuntimeError(f"{launch_file} {' '.join(args)}: exit {r.returncode}\n{r.stdout[-2000:]}{r.stderr[-2000:]}")
+    return json.loads((out / "summary.json").read_text())
+
+
+def _per_s(node: dict, done: float) -> float:
+    """`done` things (frame pairs, frames) per second of the node's own span (first to last message handled):
+    its `fps` counts messages, and pose3d handles one per camera and pair."""
+    span = (node["frames_in"] - 1) / node["fps"] if node["fps"] else 0.0
+    return done / span if span > 0 else 0.0
+
+
+def bench_graph(rounds: int = ROUNDS) -> None:
+    """The whole two-camera graph (launch/two_cameras.yaml, render off) offline and live, beside the one-camera
+    graph (full_body.yaml) in the same run, in alternating rounds; medians reported."""
+    tmp = Path(tempfile.mkdtemp(prefix="emc-bench3d-"))
+    quiet = ["render:=false", "evaluate:=false"]
+    two_off: list[float] = []
+    one_off: list[float] = []
+    two_live: list[tuple[float, float]] = []
+    one_live: list[tuple[float, float]] = []
+    cpu3d: list[float] = []
+    for r in range(rounds):
+        runs = [("two", "off"), ("one", "off"), ("two", "live"), ("one", "live")]
+        for which, mode in runs if r % 2 == 0 else runs[::-1]:  # which goes first alternates
+            out = tmp / f"{which}-{mode}-{r}"
+            live = ["realtime:=true"] if mode == "live" else []
+            if which == "two":
+                s = _launch("two_cameras.yaml", [*quiet, *live, f"motion:={GRAPH_CLIP}"], out)
+                p = s["nodes"]["pose3d"]
+                if mode == "off":
+                    two_off.append(_per_s(p, p["pairs"]))
+                    cpu3d.append(p["cpu_ms_per_frame"] * p["frames_in"] / max(p["pairs"], 1))
+                else:
+                    two_live.append((p["latency_ms_p50"], p["latency_ms_p99"]))
+            else:
+                s = _launch("full_body.yaml", [*quiet, *live, "frames:=300"], out)
+                k = s["nodes"]["skeleton"]
+                if mode == "off":
+                    one_off.append(_per_s(k, k["frames_in"]))
+                else:
+                    one_live.append((k["latency_ms_p50"], k["latency_ms_p99"]))
+    med = statistics.median
+
+    def lat(xs: list[tuple[float, float]], q: int) -> str:
+        return f"{med(x[q] for x in xs):.1f}"
+
+    _table(f"the whole graph, render off, medians of {rounds} alternating rounds (this 2-core machine, shared: "
+           "noisy); two cameras: targets offline >= 120 frame pairs/s, live pose p50 <= 15 ms",
+           ["graph", "offline frames (pairs)/s", "live pose p50 ms", "live pose p99 ms", "rounds offline"],
+           [[f"two cameras ({GRAPH_CLIP}, {len(two_off)} x 133 pairs): /body/pose3d", f"{med(two_off):.0f}",
+             lat(two_live, 0), lat(two_live, 1), " ".join(f"{x:.0f}" for x in two_off)],
+            ["one camera (full_body.yaml, 300 frames): /body/pose", f"{med(one_off):.0f}", lat(one_live, 0),
+             lat(one_live, 1), " ".join(f"{x:.0f}" for x in one_off)]])
+    print(f"pose3d node CPU per frame pair offline: {med(cpu3d):.2f} ms (median); live latency is capture to "
+          "/body/pose3d (each camera's whole chain, pairing and the 3-D solve)")
+
+
 def main(argv: list[str] | None = None) -> int:
-    bench_pose3d()
+    """`python -m bench.pose3d [accuracy] [graph]` (default both)."""
+    parts = argv or ["accuracy", "graph"]
+    unknown = [a for a in parts if a not in ("accuracy", "graph")]
+    if unknown:
+        print(f"error: unknown part {unknown[0]!r} (accuracy, graph)", file=sys.stderr)
+        return 2
+    if "accuracy" in parts:
+        bench_pose3d()
+    if "graph" in parts:
+        bench_graph()
     return 0
 
 

@@ -61,17 +61,29 @@ def rot_z(deg: float) -> np.ndarray:
     return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
 
 
+_EYE = np.eye(3)
+_EYE.setflags(write=False)
+
+
+def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """`np.cross` of two 3-vectors, the same products and differences (so the same bits), without its ~50 us of
+    array plumbing: the 3-D take calls it a dozen times a frame."""
+    a0, a1, a2 = a.tolist()
+    b0, b1, b2 = b.tolist()
+    return np.array([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0])
+
+
 def about(axis: np.ndarray, rad: float) -> np.ndarray:
     """The rotation by `rad` about the unit `axis` (Rodrigues)."""
     x, y, z = axis
     k = np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
-    return np.eye(3) + math.sin(rad) * k + (1.0 - math.cos(rad)) * (k @ k)
+    return _EYE + math.sin(rad) * k + (1.0 - math.cos(rad)) * (k @ k)
 
 
 def swing(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """The least rotation taking unit `a` to unit `b` (about their common normal); a half turn about Z, or about
     X for `a` along Z, when they are opposite."""
-    axis = np.cross(a, b)
+    axis = cross(a, b)
     s, c = float(np.linalg.norm(axis)), float(np.dot(a, b))
     if s < 1e-12:
         if c > 0:
@@ -174,6 +186,50 @@ class Rig:
         return cls(_depth_first(builder.joints), scale, (tall - (fk[body.root].joint[1] - top)) * scale, body,
                    {n: s.abs_deg for n, s in fk.items()})
 
+    def owner(self, index: int) -> str:
+        """The member joint `index` turns with: its own, or for a joint rigid with its parent, its parent's."""
+        while self.joints[index].member is None and self.joints[index].parent >= 0:
+            index = self.joints[index].parent
+        return self.joints[index].member or self.body.root
+
+    def length_scales(self, lengths: Mapping[str, float]) -> dict[str, float]:
+        """Each member's `lengths` (rig units) over its modelled length here; a member not named (or not
+        positive) at the named ones' median: an actor with longer bones has a bigger head too."""
+        model = {name: m.length * self.metres_per_px for name, m in self.body.members.items()}
+        ratio = {n: lengths[n] / model[n] for n in model if n in lengths and model[n] > 0 and lengths[n] > 0}
+        typical = float(np.median(list(ratio.values()))) if ratio else 1.0
+        return {n: ratio.get(n, typical) for n in model}
+
+    def stretch(self, member: str, scale: float) -> np.ndarray:
+        """(3, 3): lengthen by `scale` along `member`'s rest direction, nothing across it (its width, where
+        its children sit beside it: the shoulders, the hips, are not measured)."""
+        r = self.rest_dir[member]
+        return np.eye(3) + (scale - 1.0) * np.outer(r, r)
+
+    def with_lengths(self, lengths: Mapping[str, float], attach: Mapping[str, np.ndarray] | None = None) -> Rig:
+        """This rig with the actor's own bone lengths (rig units; `length_scales` for members not named): every
+        offset from a joint (its children's joints, its End Site) stretched along its member's rest direction
+        by that member's scale (`stretch`), so every bone keeps its rest direction and each member its width;
+        `attach` (`Attachments.offsets`) puts the root's children's joints (shoulders, hips) where the actor's
+        are. The hips' height follows the legs (the soles stay on the floor)."""
+        if not any(n in lengths for n in self.body.members) and not attach:
+            return self
+        scale = self.length_scales(lengths)
+        by = {n: self.stretch(n, scale[n]) for n in scale}
+        joints = [replace(j, offset=by[self.owner(j.parent)] @ j.offset if j.parent >= 0 else j.offset,
+                          end=None if j.end is None else by[self.owner(k)] @ j.end)
+                  for k, j in enumerate(self.joints)]
+        if attach:
+            pos = Rig(joints, self.metres_per_px, self.hip_height, self.body, self.rest_abs).rest_positions()[0]
+            root = pos[self.carrier[self.body.root]]
+            for name, at in attach.items():
+                k = self.carrier[name]
+                joints[k] = replace(joints[k], offset=joints[k].offset + (np.asarray(at) - (pos[k] - root)))
+        rig = Rig(joints, self.metres_per_px, self.hip_height, self.body, self.rest_abs)
+        low = np.nanmin(np.concatenate(self.rest_positions())[:, 1])
+        rig.hip_height = self.hip_height + float(low - np.nanmin(np.concatenate(rig.rest_positions())[:, 1]))
+        return rig
+
     def rest_positions(self) -> tuple[np.ndarray, np.ndarray]:
         """World positions at rest (hips at the origin) of every joint and of every End Site (NaN if none)."""
         pos = np.zeros((len(self.joints), 3))
@@ -207,13 +263,12 @@ class Rig:
             m = self.body.members[name]
             raw = directions.get(name)
             d = None if raw is None else np.asarray(raw, np.float64)
-            if d is not None and not (np.isfinite(d).all() and np.linalg.norm(d) > 1e-9):
-                d = None
+            size = np.linalg.norm(d) if d is not None and np.isfinite(d).all() else 0.0
             base = world[m.father] if m.father else (np.eye(3) if last is None else last)
-            if d is None:
+            if d is None or not size > 1e-9:
                 world[name] = base
                 continue
-            d = d / np.linalg.norm(d)
+            d = d / size
             w = swing(base @ self.rest_dir[name], d) @ base
             if not m.father and joints:
                 w = about(d, self._twist(name, w, d, joints)) @ w
@@ -236,7 +291,7 @@ class Rig:
             q = w @ (self._rest_at[self.carrier[name]] - rest_root)
             p = np.asarray(at, np.float64) - np.asarray(hips, np.float64)
             q, p = q - d * np.dot(q, d), p - d * np.dot(p, d)
-            num += float(np.dot(d, np.cross(q, p)))
+            num += float(np.dot(d, cross(q, p)))
             den += float(np.dot(q, p))
         return math.atan2(num, den) if math.hypot(num, den) > 1e-12 else 0.0
 
@@ -367,6 +422,38 @@ class _Builder:
                 self.add(f"{side}Foot", f"{side}Leg" if last == shin else f"{side}UpLeg", foot, None)
                 self.add(f"{side}ToeBase", f"{side}Foot", foot + np.array([0.0, 0.0, FOOT[0] * self.stature_px]), None,
                          np.array([0.0, 0.0, FOOT[1] * self.stature_px]))
+
+
+class Attachments:
+    """Where the actor's shoulders and hips are: each of the root's children's joints (a solved 3-D frame's)
+    relative to the root's joint, in the root's rest frame (its world rotation, twist included, undone); the
+    component-wise median of the first `frames` frames that saw it and the root with conf >= `min_conf`. The
+    3-D solver hangs an upper arm or a thigh at its own fabric, so its joint says where the actor's shoulder
+    or hip is; the body model only guesses the widths."""
+
+    def __init__(self, rig: Rig, frames: int = 60, min_conf: float = 0.5) -> None:
+        self.root = rig.body.root
+        self.kids = [n for n, m in rig.body.members.items()
+                     if m.father == self.root and m.colour and n in rig.carrier]  # hung at their own fabric
+        self.frames, self.min_conf = frames, min_conf
+        self.seen: dict[str, list[np.ndarray]] = {n: [] for n in self.kids}
+
+    def update(self, root_world: np.ndarray, joints: Mapping[str, Sequence[float] | None],
+               conf: Mapping[str, float]) -> None:
+        hips = joints.get(self.root)
+        if hips is None or conf.get(self.root, 0.0) < self.min_conf:
+            return
+        for name in self.kids:
+            at = joints.get(name)
+            if at is not None and conf.get(name, 0.0) >= self.min_conf and len(self.seen[name]) < self.frames:
+                self.seen[name].append(root_world.T @ (np.asarray(at, np.float64) - np.asarray(hips, np.float64)))
+
+    def offsets(self) -> dict[str, np.ndarray]:
+        return {n: np.median(np.array(s), axis=0) for n, s in self.seen.items() if s}
+
+    @property
+    def learned(self) -> bool:
+        return all(len(s) >= self.frames for s in self.seen.values())
 
 
 class Take3d:

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
+from functools import cached_property
 from pathlib import Path
 
 import cv2
@@ -46,10 +47,19 @@ class Camera:
             value.setflags(write=False)
             object.__setattr__(self, key, value)
 
-    @property
+    @cached_property
     def centre(self) -> np.ndarray:
-        """The optical centre in the world: where R X + t is zero."""
-        return -self.R.T @ self.t
+        """The optical centre in the world: where R X + t is zero (computed once: a camera never moves)."""
+        c = -self.R.T @ self.t
+        c.setflags(write=False)
+        return c
+
+    @cached_property
+    def P(self) -> np.ndarray:
+        """(3, 4) [R | t]: the projection of ideal normalised coordinates (triangulation's rows)."""
+        p = np.hstack([self.R, self.t[:, None]])
+        p.setflags(write=False)
+        return p
 
     @property
     def rvec(self) -> np.ndarray:
@@ -93,7 +103,11 @@ class Camera:
 
     def rays(self, uv: np.ndarray) -> np.ndarray:
         """(..., 2) pixels -> (..., 3) unit directions in the world of the rays through them (from `centre`)."""
-        xy = self.normalise(uv)
+        return self.rays_normalised(self.normalise(uv))
+
+    def rays_normalised(self, xy: np.ndarray) -> np.ndarray:
+        """`rays` of points already `normalise`d (a caller that needs them for other things too undoes the
+        lens once)."""
         d = np.concatenate([xy, np.ones_like(xy[..., :1])], axis=-1) @ self.R  # R.T @ d, row-wise
         return d / np.linalg.norm(d, axis=-1, keepdims=True)
 

@@ -30,19 +30,32 @@ def triangulate_points(cameras: Sequence[Camera], uv: np.ndarray) -> np.ndarray:
     if uv.shape[0] != len(cameras):
         raise ValueError(f"{uv.shape[0]} views of points for {len(cameras)} cameras")
     seen = _seen(uv)
-    rows = []
-    for cam, pts, ok in zip(cameras, uv, seen, strict=True):
-        xy = cam.normalise(np.where(ok[..., None], pts, 0.0))
-        P = np.hstack([cam.R, cam.t[:, None]])
-        for k in (0, 1):
-            r = xy[..., k, None] * P[2] - P[k]
-            r = r / np.linalg.norm(r, axis=-1, keepdims=True)
-            rows.append(np.where(ok[..., None], r, 0.0))
-    A = np.stack(rows, axis=-2)  # (..., 2N, 4)
-    X = np.linalg.svd(A)[2][..., -1, :]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        out = X[..., :3] / X[..., 3:]
-    return np.where((seen.sum(axis=0) >= 2)[..., None], out, np.nan)
+    xy = np.stack([cam.normalise(np.where(ok[..., None], pts, 0.0)) for cam, pts, ok in zip(cameras, uv, seen,
+                                                                                           strict=True)])
+    return triangulate_normalised(cameras, xy, seen)
+
+
+def triangulate_normalised(cameras: Sequence[Camera], xy: np.ndarray, seen: np.ndarray) -> np.ndarray:
+    """`triangulate_points` of points already `normalise`d: (N views, ..., 2) ideal normalised coordinates,
+    finite everywhere, and `seen` (N, ...) the views that count. One SVD per point seen twice or more, all of
+    them in one batch."""
+    xy = np.asarray(xy, dtype=np.float64)
+    n = len(cameras)
+    if xy.shape[0] != n or seen.shape != xy.shape[:-1]:
+        raise ValueError(f"{xy.shape[0]} views of points for {n} cameras")
+    P = np.stack([cam.P for cam in cameras]).reshape((n,) + (1,) * (xy.ndim - 2) + (3, 4))
+    # each view's two rows x P[2] - P[0], y P[2] - P[1], scaled to unit length: (N, ..., 2, 4)
+    r = xy[..., :, None] * P[..., 2:3, :] - P[..., :2, :]
+    r = r / np.linalg.norm(r, axis=-1, keepdims=True)
+    r = np.where(seen[..., None, None], r, 0.0)
+    two = seen.sum(axis=0) >= 2
+    out = np.full((*two.shape, 3), np.nan)
+    if two.any():
+        A = np.moveaxis(r, 0, -3)[two]  # (K, N, 2, 4)
+        X = np.linalg.svd(A.reshape(A.shape[0], 2 * n, 4))[2][..., -1, :]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            out[two] = X[..., :3] / X[..., 3:]
+    return out
 
 
 @dataclass(frozen=True)

@@ -206,3 +206,49 @@ def test_the_3d_skeleton_is_projected_into_each_camera_with_its_lens(spin):
     ahead, back = np.array([0, 0, 1.0]), np.array([0.2, 0, 2.0])
     behind = {"x": (tuple(RIG[0].centre + ahead), tuple(RIG[0].centre + back), 1.0)}
     assert not draw_skeleton3d(np.zeros((480, 640, 3), np.uint8), RIG[0], behind).any()
+
+
+def test_the_character_and_motion_glb_take_the_actors_own_bones(spin):
+    """The learned bones (as /body/pose3d's joints carry them): each member's piece of the character is
+    stretched along its bone to the joint its learned length puts its child at, as thick as before, and
+    motion.glb's mesh is refitted to the same rig."""
+    from nodes.render.character import skin_data
+    from nodes.render.node3d import refit_skin
+
+    scale = {"upper_arm_left": 1.2, "forearm_left": 0.85, "thigh_right": 1.1, "torso": 0.95}
+    model = Rig.build(BODY, "members", 1.75)
+    lengths = {m: BODY.members[m].length * model.metres_per_px * scale.get(m, 1.0)
+               for m in BODY.members if BODY.members[m].colour}
+    r = Renderer3d(BODY)
+    reach: dict[str, np.ndarray] = {}
+    try:
+        for learned in (False, True):
+            if learned:
+                r.set_lengths(lengths)
+            pose = truth_pose(spin[10], Take3d(r.rig))
+            bones = r.bones_3d(pose)
+            pos, _ = r.rig.positions(pose.root, pose.world)
+            names = r.skin.names
+            for name, child in (("upper_arm_left", "forearm_left"), ("thigh_right", "shin_right"), ("torso", "head")):
+                bone = np.linalg.norm(pos[r.at[child]] - pos[r.at[name]])
+                assert bone == pytest.approx(lengths[name] if learned else lengths[name] / scale[name], rel=1e-9)
+                # the piece's far end (where the child's piece joins it, a little off the bone in depth) is the
+                # model's, stretched along the bone by the learned over the modelled length from its joint
+                tip = (bones[names.index(name)] @ np.append(r.bind_at[names.index(child)], 1.0))[:3] - pos[r.at[name]]
+                if learned:
+                    w = pose.world[name]
+                    assert tip == pytest.approx(w @ model.stretch(name, scale[name]) @ w.T @ reach[name], abs=1e-9)
+                reach[name] = tip
+        rig = model.with_lengths(lengths)
+        skin = skin_data(r.skin, model)
+        fitted = refit_skin(skin, model, rig, model.length_scales(lengths))
+        arm = model.carrier["upper_arm_left"]
+        only = (skin.joints[:, 0] == arm) & (skin.weights[:, 0] > 0.999)
+        at, to = model.rest_positions()[0][arm], rig.rest_positions()[0][arm]
+        assert only.sum() > 20
+        along = (skin.positions[only] - at) @ model.stretch("upper_arm_left", 1.2).T  # stretched, not thickened
+        assert fitted.positions[only] - to == pytest.approx(along, abs=5e-5)  # float32 vertices
+        same = refit_skin(skin, model, model, model.length_scales({}))
+        assert np.abs(same.positions - skin.positions).max() < 1e-5  # no bones learned: the mesh as it was
+    finally:
+        r.release()

@@ -27,6 +27,7 @@ Directions are in the world frame of `cameras.yaml` (DESIGN.md); `abs`-style ang
 
 from __future__ import annotations
 
+import statistics
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -34,7 +35,8 @@ import numpy as np
 
 from body.model import MARKER_SPAN, BodyModel
 from body.rig import stature
-from cameras import Camera, triangulate_points
+from cameras import Camera
+from cameras.triangulate import triangulate_normalised
 from messages import BodyPose
 
 FULL_PX = 25.0  # a fabric this long on screen fixes its plane to about a degree: full weight
@@ -58,6 +60,9 @@ class Solution3d:
     views: dict[str, int]  # views agreeing on it this frame
     joints: dict[str, tuple[np.ndarray, np.ndarray]]  # joint, free end (metres, world)
     root: np.ndarray | None
+
+
+_EYE = np.eye(3)
 
 
 def _unit(v: np.ndarray) -> np.ndarray:
@@ -91,6 +96,22 @@ class Pose3dSolver:
         for k, name in enumerate(self.marked):
             by_colour.setdefault(body.members[name].colour or "", []).append(k)
         self.twins = [(g[0], g[1]) for g in by_colour.values() if len(g) == 2]
+        # (child, father, share) of every marked member whose father is marked: where `_chain_signs` hangs it
+        hung = [(i, self.index[m.father], m.fixation / body.members[body.root].length - 0.5
+                 if m.father == body.root else np.nan)
+                for i, m in ((i, body.members[n]) for n, i in self.index.items()) if m.father in self.index]
+        self.hung = (np.array([h[0] for h in hung], dtype=int), np.array([h[1] for h in hung], dtype=int),
+                     np.array([h[2] for h in hung], dtype=float))
+
+    @property
+    def learned(self) -> bool:
+        """Every marked member's length is learned from its `learn_frames` whole sightings (it changes no more)."""
+        return all(len(s) >= self.learn_frames for s in self.samples.values())
+
+    @property
+    def learned_lengths(self) -> dict[str, float]:
+        """The bone lengths learned so far (metres), of the members with at least one whole sighting."""
+        return {n: self.lengths[n] for n in self.marked if self.samples[n]}
 
     # -- one frame set ----------------------------------------------------------------------------
     def solve(self, poses: Sequence[BodyPose | None]) -> Solution3d:
@@ -105,10 +126,15 @@ class Pose3dSolver:
                 if i is not None and mp.fabric is not None and mp.conf >= MIN_CONF_2D:
                     seg[v, i] = mp.fabric
                     c2[v, i] = mp.conf
-        seg, c2 = self._pair_twins(seg, c2)
         seen = np.isfinite(seg).all(axis=(-1, -2))
-        rays = np.stack([cam.rays(np.where(seen[v, :, None, None], seg[v], [[0.0, 0.0], [1.0, 1.0]]))
-                         for v, cam in enumerate(self.cameras)])  # (V, M, 2, 3)
+        mid = seg.mean(axis=-2)  # NaN where unseen
+        # the lens undone once per camera and frame, for the segment ends and their midpoints together
+        xy_seg, xy_mid = self._normalise(seg, mid, seen)
+        swap = self._pair_twins(mid, xy_mid)
+        if swap is not None:
+            rows = np.arange(V)[:, None]
+            seg, c2, mid, xy_seg, xy_mid, seen = (a[rows, swap] for a in (seg, c2, mid, xy_seg, xy_mid, seen))
+        rays = np.stack([cam.rays_normalised(xy_seg[v]) for v, cam in enumerate(self.cameras)])  # (V, M, 2, 3)
         normal = np.cross(rays[..., 0, :], rays[..., 1, :])
         size = np.linalg.norm(normal, axis=-1)
         normal = normal / np.maximum(size, 1e-12)[..., None]
@@ -116,89 +142,114 @@ class Pose3dSolver:
         # a blob (a fabric end-on) spans no plane, but its centre and ends still place the axis
         weight = np.where(seen & (size > 1e-9), (0.3 + 0.7 * c2) * np.clip(length_px / FULL_PX, 0.0, 1.0) ** 2, 0.0)
         prior = self._forecast()
-        ends = triangulate_points(self.cameras, np.where(seen[..., None, None], seg, np.nan))  # (M, 2, 3)
+        # both ends and the midpoint of every member, triangulated in one batch: (M, 3 points, 3)
+        two = seen.sum(axis=0) >= 2
+        xy3 = np.concatenate([xy_seg, xy_mid[..., None, :]], axis=-2)
+        seen3 = np.stack([seen, seen, seen & two[None]], axis=-1)
+        pts = triangulate_normalised(self.cameras, xy3, seen3)
+        ends, x = pts[:, :2], pts[:, 2]
         d = self._directions(normal, weight, prior, _unit(ends[:, 1] - ends[:, 0]))
         d = self._orient(d, rays, weight * c2, prior)
-        mid = np.where(seen[..., None], seg.mean(axis=-2), np.nan)
-        centre, agree, iou, extent = self._place(d, rays, mid, seen, weight)
+        mid_rays = np.stack([cam.rays_normalised(xy_mid[v]) for v, cam in enumerate(self.cameras)])  # (V, M, 3)
+        centre, agree, iou, extent = self._place(d, rays, x, mid, mid_rays, seen, weight)
         d = self._chain_signs(d, centre)
         # views that disagree: rest on the most trusted one and the forecast
-        split = (seen.sum(axis=0) >= 2) & (agree.sum(axis=0) < 2)
+        split = two & (agree.sum(axis=0) < 2)
         if split.any():
             best = np.argmax(np.where(seen, weight * (0.2 + c2), -1.0), axis=0)
             only = np.where(np.arange(V)[:, None] == best[None, :], weight, 0.0)
             d2 = self._orient(self._directions(normal, only, prior, None), rays, only * c2, prior)
             d = np.where(split[:, None], d2, d)
-            c_one, _, _, _ = self._place(d, rays, np.where((only > 0)[..., None], mid, np.nan), only > 0, only)
+            c_one, _, _, _ = self._place(d, rays, np.full((M, 3), np.nan), mid, mid_rays, only > 0, only)
             centre = np.where(split[:, None], c_one, centre)
         views = agree.sum(axis=0)
         strength = weight.sum(axis=0)
-        quality = np.array([np.mean(c2[agree[:, i], i]) if views[i] else 0.0 for i in range(M)])
+        with np.errstate(invalid="ignore", divide="ignore"):
+            quality = np.where(views > 0, np.where(agree, c2, 0.0).sum(axis=0) / views, 0.0)
         conf = np.where(views >= 2, 0.5 + 0.5 * np.clip(quality, 0, 1) * np.clip((iou - AGREE_IOU) / 0.4, 0, 1), 0.0)
-        one = (views < 2) & (strength > 0) & (np.isfinite(prior).all(-1) | (weight >= STRONG).sum(0) >= 2)
+        known = np.isfinite(prior).all(-1)
+        one = (views < 2) & (strength > 0) & (known | (weight >= STRONG).sum(0) >= 2)
         conf = np.where(one, 0.4 * np.clip(c2.max(axis=0), 0, 1), conf)
         solved = (views >= 2) | one
-        hidden = ~solved & np.isfinite(prior).all(-1)  # seen nowhere: the forecast carries it
+        hidden = ~solved & known  # seen nowhere: the forecast carries it
         d = np.where(solved[:, None], d, np.where(hidden[:, None], prior, np.nan))
         conf = np.where(hidden, 0.5 * self.conf, conf)
         conf = np.minimum(conf, 0.49, where=views < 2, out=conf)
         self._learn(views, iou, extent)
-        self.prev = np.where(np.isfinite(d).all(-1)[:, None], self.dir, np.nan)
-        self.dir = np.where(np.isfinite(d).all(-1)[:, None], d, self.dir)
+        found = np.isfinite(d).all(-1)[:, None]
+        self.prev = np.where(found, self.dir, np.nan)
+        self.dir = np.where(found, d, self.dir)
         self.conf = conf
         self.centre = np.where(np.isfinite(centre).all(-1)[:, None], centre, self.centre)
         return self._chain(d, conf, views, centre)
 
-    def _pair_twins(self, seg: np.ndarray, c2: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def _normalise(self, seg: np.ndarray, mid: np.ndarray, seen: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Every view's segment ends (V, M, 2, 2) and midpoints (V, M, 2) in ideal normalised coordinates, one
+        undistortion per camera; an unseen member gets a stand-in segment (it has no weight anywhere)."""
+        M = seg.shape[1]
+        stand_in = np.where(seen[..., None, None], seg, [[0.0, 0.0], [1.0, 1.0]])
+        at = np.concatenate([stand_in.reshape(len(self.cameras), 2 * M, 2),
+                             np.where(np.isfinite(mid), mid, 0.0)], axis=1)  # (V, 3M, 2)
+        xy = np.stack([cam.normalise(at[v]) for v, cam in enumerate(self.cameras)])
+        return xy[:, :2 * M].reshape(seg.shape), xy[:, 2 * M:]
+
+    def _pair_twins(self, mid: np.ndarray, xy_mid: np.ndarray) -> np.ndarray | None:
         """Each view's 2-D chain may take one marker of a colour for its twin (a left upper arm and a right
         forearm are both red): each later view's pair is swapped where that puts both fabrics' centres on
         the first view's epipolar lines better, by `TWIN_PX`; the labels stay the first view's, or where the
-        first view is the one that swapped them (its fabrics then jump from where the members were), move."""
-        seg, c2 = seg.copy(), c2.copy()
-        mid = seg.mean(axis=-2)
-        for a, b in self.twins:
-            for v in range(1, len(self.cameras)):
-                pair = [0, v]
-                cams = [self.cameras[0], self.cameras[v]]
-                same = np.stack([mid[pair, a], mid[pair, b]], axis=1)  # (2 views, 2 members, 2)
-                swap = np.stack([mid[pair, a], mid[[v, 0], b][::-1]], axis=1)
-                swap[1] = [mid[v, b], mid[v, a]]
-                if not np.isfinite(same).all():
-                    continue
-                cost = [self._epipolar_px(cams, x) for x in (same, swap)]
-                if cost[1] + TWIN_PX < cost[0]:
-                    seg[v, [a, b]] = seg[v, [b, a]]
-                    c2[v, [a, b]] = c2[v, [b, a]]
-        return seg, c2
-
-    @staticmethod
-    def _epipolar_px(cams: list[Camera], uv: np.ndarray) -> float:
-        """(2 views, K, 2) pixels: the summed reprojection error of their triangulated points."""
-        x = triangulate_points(cams, uv)
-        return float(sum(np.linalg.norm(c.project(x) - uv[k], axis=-1).sum() for k, c in enumerate(cams)))
+        first view is the one that swapped them (its fabrics then jump from where the members were), move.
+        Returns, per view, the member whose sighting each member takes there ((V, M) indices), or None where
+        nothing swaps. All twins and views in one triangulation per view."""
+        V, M = mid.shape[:2]
+        twins = np.array(self.twins, dtype=int).reshape(-1, 2)
+        if not len(twins):
+            return None
+        source: np.ndarray | None = None
+        for v in range(1, V):
+            a, b = twins[:, 0], twins[:, 1]
+            ok = np.isfinite(mid[[0, v]][:, twins]).all(axis=(0, 2, 3))  # (T,): both fabrics in both views
+            if not ok.any():
+                continue
+            a, b = a[ok], b[ok]
+            cams = [self.cameras[0], self.cameras[v]]
+            # the four pairings of the two views' fabrics: a-a, b-b (as labelled), a-b, b-a (swapped)
+            first = np.stack([a, b, a, b], axis=-1)  # (T, 4) member in view 0
+            other = np.stack([a, b, b, a], axis=-1)  # its partner in view v
+            xy = np.stack([xy_mid[0][first], xy_mid[v][other]])  # (2, T, 4, 2)
+            X = triangulate_normalised(cams, xy, np.ones(xy.shape[:-1], dtype=bool))
+            uv = np.stack([mid[0][first], mid[v][other]])
+            err = [np.linalg.norm(c.project(X) - uv[k], axis=-1) for k, c in enumerate(cams)]  # (T, 4) each
+            # as the summed reprojection error of each pairing's two points, view by view
+            same = (err[0][:, 0] + err[0][:, 1]) + (err[1][:, 0] + err[1][:, 1])
+            swapped = (err[0][:, 2] + err[0][:, 3]) + (err[1][:, 2] + err[1][:, 3])
+            flip = swapped + TWIN_PX < same
+            if flip.any():
+                if source is None:
+                    source = np.broadcast_to(np.arange(M)[None, :], (V, M)).copy()
+                source[v, a[flip]], source[v, b[flip]] = b[flip], a[flip]
+        return source
 
     def _chain_signs(self, d: np.ndarray, centre: np.ndarray) -> np.ndarray:
         """A limb points away from where it hangs: from the torso's attachment point (an upper arm, a thigh)
         or from its father's fabric (a forearm from its upper arm's). In 3-D that is never ambiguous, unlike
         in a view where the limb crosses its father; the torso keeps its views' sign."""
-        body, root = self.body, self.body.root
-        r = self.index.get(root)
-        if r is None:
+        root = self.body.root
+        if root not in self.index:
+            return d
+        kid, dad, share = self.hung
+        if not len(kid):
+            return d
+        ok = np.isfinite(d).all(-1) & np.isfinite(centre).all(-1)
+        ok = ok[kid] & ok[dad]
+        # the torso's children hang at their fixation on it (`share` of its length from its centre), the rest at
+        # their father's fabric
+        at = np.where(np.isfinite(share)[:, None], centre[dad] + np.nan_to_num(share)[:, None] * self.lengths[root]
+                      * d[dad], centre[dad])
+        flip = ok & (np.einsum("ki,ki->k", d[kid], centre[kid] - at) < 0)
+        if not flip.any():
             return d
         d = d.copy()
-        for name, i in self.index.items():
-            father = body.members[name].father
-            f = self.index.get(father) if father else None
-            if f is None or not (np.isfinite(d[i]).all() and np.isfinite(centre[i]).all()
-                                 and np.isfinite(d[f]).all() and np.isfinite(centre[f]).all()):
-                continue
-            if father == root:
-                share = body.members[name].fixation / body.members[root].length - 0.5
-                anchor = centre[f] + share * self.lengths[root] * d[f]
-            else:
-                anchor = centre[f]
-            if np.dot(d[i], centre[i] - anchor) < 0:
-                d[i] = -d[i]
+        d[kid[flip]] = -d[kid[flip]]
         return d
 
     def _forecast(self) -> np.ndarray:
@@ -215,32 +266,35 @@ class Pose3dSolver:
         A = np.einsum("vm,vmi,vmj->mij", weight, normal, normal)
         for u, k in ((prior, PRIOR), (ends, ENDS)):
             if u is not None:
-                p = np.nan_to_num(u)
-                A += k * (np.eye(3) - p[:, :, None] * p[:, None, :]) * np.isfinite(u).all(-1)[:, None, None]
+                known = np.isfinite(u)
+                p = np.where(known, u, 0.0)  # unit vectors or NaN: nan_to_num's answer, cheaper
+                A += k * (_EYE - p[:, :, None] * p[:, None, :]) * known.all(-1)[:, None, None]
         return np.linalg.eigh(A)[1][..., 0]
 
     @staticmethod
     def _orient(d: np.ndarray, rays: np.ndarray, trust: np.ndarray, prior: np.ndarray) -> np.ndarray:
         """Joint to free end: as each view's segment runs (weighted by its sure sign), and as the forecast."""
         chord = _unit(rays[..., 1, :] - rays[..., 0, :])
-        vote = np.einsum("vm,vmi,mi->m", trust, np.nan_to_num(chord), d)
-        vote += 0.5 * np.nan_to_num(np.sum(prior * d, axis=-1))
+        vote = np.einsum("vm,vmi,mi->m", trust, np.where(np.isnan(chord), 0.0, chord), d)
+        along = np.sum(prior * d, axis=-1)
+        vote += 0.5 * np.where(np.isnan(along), 0.0, along)
         return d * np.where(vote < 0, -1.0, 1.0)[:, None]
 
-    def _place(self, d: np.ndarray, rays: np.ndarray, mid: np.ndarray, seen: np.ndarray, weight: np.ndarray
-               ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    def _place(self, d: np.ndarray, rays: np.ndarray, x: np.ndarray, mid: np.ndarray, mid_rays: np.ndarray,
+               seen: np.ndarray, weight: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """The fabric's centre on its axis (M, 3), which views agree (V, M), the stretches' IoU (M,) and the
-        longest stretch (M,, metres)."""
+        longest stretch (M,, metres). `x`: the midpoints triangulated where two views saw them (NaN elsewhere);
+        `mid`, `mid_rays`: each view's segment midpoints (V, M, 2) and their rays (V, M, 3)."""
         V = seen.shape[0]
         two = seen.sum(axis=0) >= 2
-        x = triangulate_points(self.cameras, np.where((seen & two)[..., None], mid, np.nan))
         # one view: on its centre's ray, at the depth nearest to where the fabric was
-        for v, cam in enumerate(self.cameras):
-            lone = seen[v] & ~two & np.isfinite(self.centre).all(-1)
-            if lone.any():
-                r = cam.rays(np.where(lone[:, None], mid[v], 0.0))
-                s = np.sum((self.centre - cam.centre) * r, axis=-1)
-                x = np.where(lone[:, None], cam.centre + r * s[:, None], x)
+        lone = seen & ~two & np.isfinite(self.centre).all(-1)
+        if lone.any():
+            for v, cam in enumerate(self.cameras):
+                if lone[v].any():
+                    r = mid_rays[v]
+                    s = np.sum((self.centre - cam.centre) * r, axis=-1)
+                    x = np.where(lone[v][:, None], cam.centre + r * s[:, None], x)
         # each end ray's closest point to the axis through x: t along d
         c = self.centres[:, None, None, :]  # (V, 1, 1, 3)
         a = np.einsum("vmei,mi->vme", rays, d)
@@ -252,7 +306,7 @@ class Pose3dSolver:
         ok = seen & steep & (weight >= STRONG)
         lo, hi = np.where(ok, t.min(axis=-1), np.nan), np.where(ok, t.max(axis=-1), np.nan)
         span = hi - lo
-        longest = np.nanargmax(np.where(ok, span, -1.0), axis=0)
+        longest = np.argmax(np.where(ok & ~np.isnan(span), span, -1.0), axis=0)
         ref_lo = np.take_along_axis(lo, longest[None], 0)[0]
         ref_hi = np.take_along_axis(hi, longest[None], 0)[0]
         with np.errstate(invalid="ignore", divide="ignore"):
@@ -261,17 +315,17 @@ class Pose3dSolver:
             each = np.where(ok, np.clip(inter, 0, None) / union, np.nan)
         agree = ok & (each >= AGREE_IOU)
         # a view whose stretch is unknown (a short blob, rays along the axis): its centre on the axis's image
-        for v, cam in enumerate(self.cameras):
-            weak = seen[v] & ~ok[v] & np.isfinite(x).all(-1)
-            if weak.any():
-                a_uv, b_uv = cam.project(x - 0.1 * d), cam.project(x + 0.1 * d)
+        weak = seen & ~ok & np.isfinite(x).all(-1)
+        for v, cam in enumerate(self.cameras) if weak.any() else ():
+            if weak[v].any():
+                a_uv, b_uv = cam.project(np.stack([x - 0.1 * d, x + 0.1 * d]))
                 u = _unit(b_uv - a_uv)
                 off = mid[v] - a_uv
                 dist = np.abs(off[:, 0] * u[:, 1] - off[:, 1] * u[:, 0])
-                agree[v] |= weak & (dist <= AGREE_PX)
+                agree[v] |= weak[v] & (dist <= AGREE_PX)
         others = np.where(ok & (np.arange(V)[:, None] != longest[None]), each, np.nan)
         with np.errstate(all="ignore"):
-            iou = np.where(ok.sum(axis=0) >= 2, np.nanmin(np.where(np.isnan(others), np.inf, others), axis=0), 1.0)
+            iou = np.where(ok.sum(axis=0) >= 2, np.min(np.where(np.isnan(others), np.inf, others), axis=0), 1.0)
         iou = np.where(np.isfinite(iou), iou, 1.0)
         centre = x + d * np.nan_to_num((ref_lo + ref_hi) / 2)[:, None]
         extent = np.where(ok.sum(axis=0) >= 2, np.take_along_axis(span, longest[None], 0)[0], np.nan)
@@ -283,7 +337,7 @@ class Pose3dSolver:
             s = self.samples[name]
             if len(s) < self.learn_frames and views[i] >= 2 and iou[i] >= WHOLE_IOU and np.isfinite(extent[i]):
                 s.append(float(extent[i]) / share)
-                self.lengths[name] = float(np.median(s))
+                self.lengths[name] = float(statistics.median(s))
 
     def _chain(self, d: np.ndarray, conf: np.ndarray, views: np.ndarray, centre: np.ndarray) -> Solution3d:
         """Each member hung at its father (or at its own fabric, for one fixed to the torso's side)."""
@@ -293,6 +347,10 @@ class Pose3dSolver:
         cf: dict[str, float] = {}
         nv: dict[str, int] = {}
         joints: dict[str, tuple[np.ndarray, np.ndarray]] = {}
+        has_d = np.isfinite(d).all(-1).tolist()
+        has_c = np.isfinite(centre).all(-1).tolist()
+        had_c = np.isfinite(self.centre).all(-1).tolist()
+        conf_, views_ = conf.tolist(), views.tolist()
         for name in body.order:
             m = body.members[name]
             L = self.lengths[name]
@@ -303,17 +361,16 @@ class Pose3dSolver:
                 cf[name] = 0.5 * cf.get(father, 0.0) if father else 0.0
                 nv[name] = 0
             else:
-                ok = bool(np.isfinite(d[i]).all())
-                direction[name] = d[i].copy() if ok else None
-                cf[name] = float(conf[i])
-                nv[name] = int(views[i])
+                direction[name] = d[i].copy() if has_d[i] else None
+                cf[name] = float(conf_[i])
+                nv[name] = int(views_[i])
             u = direction[name]
             if u is None:
                 continue
-            own = i is not None and np.isfinite(self.centre[i]).all()
-            if name == root or (m.father == root and own):
-                c = centre[i] if np.isfinite(centre[i]).all() else self.centre[i]
-                joint = c - 0.5 * L * u if np.isfinite(c).all() else None
+            if name == root or (m.father == root and i is not None and had_c[i]):
+                assert i is not None
+                c = centre[i] if has_c[i] else self.centre[i]
+                joint = c - 0.5 * L * u if has_c[i] or had_c[i] else None
             else:
                 fj = joints.get(m.father) if m.father else None
                 fu = direction.get(m.father) if m.father else None

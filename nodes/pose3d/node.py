@@ -6,9 +6,13 @@
         params: {views: [cam0, cam1], cameras: cameras.yaml, body: full_body, out: runs/demo, fps: 30,
                  actor_height: 1.75, skeleton: members}
 
-motion.bvh (body.rig, as the 2-D run's: `skeleton`'s joint names, `actor_height` metres tall, the T-pose at
-rest) carries each member's real 3-D rotation in all three channels, the hips at their place in the world of
-`cameras.yaml`, so its joint positions give motion3d.csv's directions.
+motion.bvh (body.rig, as the 2-D run's: `skeleton`'s joint names, the T-pose at rest) carries each member's
+real 3-D rotation in all three channels, the hips at their place in the world of `cameras.yaml`, so its joint
+positions give motion3d.csv's directions. Its bones are the actor's own: each member's length as the solver
+learned it and the shoulders' and hips' places on the torso as its solved joints put them (body.rig's
+`Attachments`); the header (the offsets) waits until both are learned (`learn_frames` sightings each) or
+`LEARN_WAIT_S` have passed, the frames till then held back (their rotations do not depend on the lengths). A member
+never learned keeps the body model's proportion (`actor_height` metres tall) at the learned ones' median scale.
 
 Each camera's pose is paired with the others' by source time (graph.join: within half a frame period;
 unpaired and late poses are counted, never mixed) and the set solved by the core. Its stats show how far
@@ -20,18 +24,21 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Literal
 
+import numpy as np
 from pydantic import Field
 
 from body.bvh import BvhWriter
 from body.model import BodyError, load_body
 from body.motion_csv import Motion3dCsvWriter
-from body.rig import Rig, RigError, Take3d
+from body.rig import Attachments, Rig, RigError, Take3d
 from cameras import RigError as CameraRigError
 from cameras.fake import FAKE_RIG, load_rig
 from graph import Node, NodeError, NodeParams, Port
 from graph.join import StampJoin
 from messages import BodyPose, BodyPose3d, MemberPose3d
 from nodes.pose3d.core import Pose3dSolver, Solution3d
+
+LEARN_WAIT_S = 6.0  # of frame sets at `fps`: motion.bvh's bones are those learned by then (a member never seen whole)
 
 
 class Pose3dParams(NodeParams):
@@ -70,7 +77,7 @@ class Pose3dNode(Node):
         try:
             self.body = load_body(p.body)
             cameras = load_rig(p.cameras, p.views)
-            self.take = Take3d(Rig.build(self.body, p.skeleton, p.actor_height))
+            self.model = Rig.build(self.body, p.skeleton, p.actor_height)
         except (BodyError, CameraRigError, RigError) as exc:
             raise NodeError(str(exc)) from None
         self.solver = Pose3dSolver(self.body, [cameras[v] for v in p.views], p.learn_frames)
@@ -78,6 +85,9 @@ class Pose3dNode(Node):
         self.by_topic = {f"/{v}/body/pose": v for v in p.views}
         self.csv: Motion3dCsvWriter | None = None
         self.bvh: BvhWriter | None = None
+        self.take = Take3d(self.model)  # the model's bones until the actor's are learned
+        self.attach = Attachments(self.model, p.learn_frames)
+        self.held: list[tuple[np.ndarray, np.ndarray]] = []  # motion.bvh's frames until the bones are learned
         self.first_stamp = 0
 
     def on_message(self, msg: BodyPose) -> None:
@@ -95,18 +105,37 @@ class Pose3dNode(Node):
                     Path(self.params.out).mkdir(parents=True, exist_ok=True)
                     self.csv = Motion3dCsvWriter(Path(self.params.out) / "motion3d.csv", self.body,
                                                  flush_every=max(1, int(self.params.fps)))
-                    self.bvh = BvhWriter(Path(self.params.out) / "motion.bvh", self.body, 1.0 / self.params.fps, 0.0,
-                                         self.take.rig)
                     self.first_stamp = poses[0].header.stamp_ns
                 directions = {m.name: m.direction for m in out.members}
                 self.csv.write(poses[0].header.seq, (poses[0].header.stamp_ns - self.first_stamp) / 1e9, out.root,
                                directions, {m.name: m.conf for m in out.members})
-                root, world = self.take.frame(out.root, directions, {m.name: m.joint for m in out.members})
-                self.bvh.write_pose(root, self.take.rig.local_rotations(world))
-                if self.bvh.frames % max(1, int(self.params.fps)) == 0:
-                    self.bvh.flush()
+                joints = {m.name: m.joint for m in out.members}
+                root, world = self.take.frame(out.root, directions, joints)
+                if self.bvh is None:
+                    self.attach.update(world[self.body.root], joints, {m.name: m.conf for m in out.members})
+                self.held.append((root, self.take.rig.local_rotations(world)))
+                if self.bvh is None and ((self.solver.learned and self.attach.learned)
+                                         or len(self.held) >= LEARN_WAIT_S * self.params.fps):
+                    self._open_bvh()
+                if self.bvh is not None:
+                    for frame in self.held:
+                        self.bvh.write_pose(*frame)
+                    self.held.clear()
+                    if self.bvh.frames % max(1, int(self.params.fps)) == 0:
+                        self.bvh.flush()
             except OSError as exc:
                 raise NodeError(f"pose3d: cannot write into {self.params.out}: {exc.strerror}") from None
+
+    def _open_bvh(self) -> None:
+        """motion.bvh with the actor's own bones (what the solver and `attach` have learned by now); the frames
+        from then on turn the actor's rig (the root's twist fitted to its shoulders and hips; the rotations
+        held till then, the model's: the members' directions are the same either way)."""
+        learned = self.solver.learned_lengths
+        rig = self.model.with_lengths(learned, self.attach.offsets())
+        self.bvh = BvhWriter(Path(self.params.out) / "motion.bvh", self.body, 1.0 / self.params.fps, 0.0, rig)
+        self.take.rig = rig
+        self.log("motion.bvh: the actor's bones (m) " + (", ".join(f"{n} {x:.3f}" for n, x in learned.items())
+                                                         or f"none learned: the body model, {self.params.actor_height} m"))
 
     def before_stats(self) -> None:
         if not hasattr(self, "join"):  # setup failed: the final stats go out all the same
@@ -125,6 +154,15 @@ class Pose3dNode(Node):
         for v in self.params.views:  # what is still waiting at the end has no partner
             self.join.stats.unpaired[v] += len(self.join.queues[v])
             self.join.queues[v].clear()
+        if self.csv is not None and self.bvh is None:  # a take shorter than the learning: its bones so far
+            try:
+                self._open_bvh()
+                assert self.bvh is not None
+                for frame in self.held:
+                    self.bvh.write_pose(*frame)
+                self.held.clear()
+            except OSError as exc:
+                raise NodeError(f"pose3d: cannot write into {self.params.out}: {exc.strerror}") from None
         if self.csv is not None:
             self.csv.close()
             self.log(f"wrote {self.csv.rows} frame sets to {self.params.out}/motion3d.csv")

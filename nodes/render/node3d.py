@@ -12,12 +12,17 @@ pinhole, the first camera by default) or `orbit` (a virtual camera circling the 
 starting on the first camera's side). overlay_NAME.mp4 per camera of `views` whose images reach the node: its
 frames with the 3-D skeleton projected back through that camera's calibration (lens included), each paired
 with its pose by the set's source stamps (`BodyPose3d.stamps_ns`). motion.glb: the character skinned to the
-rig (`skeleton`'s names, `actor_height` metres), keyed with the 3-D rotations motion.bvh carries.
+rig (`skeleton`'s names), keyed with the 3-D rotations motion.bvh carries. The character's bones are the
+actor's own, as pose3d learned them (each message's joint to free end; `actor_height` metres tall until
+then, and for a member without a marker at the others' scale): render.mp4's from each frame's message,
+motion.glb's from the last, its mesh refitted to them (each vertex carried by its members' scales about their
+joints, as the render does).
 """
 
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 from pathlib import Path
 from typing import Literal
 
@@ -25,9 +30,9 @@ import cv2
 import numpy as np
 from pydantic import Field
 
-from body.gltf import write_glb
+from body.gltf import SkinData, write_glb
 from body.model import BodyError, load_body
-from body.rig import Rig, RigError, Take3d
+from body.rig import Attachments, Rig, RigError, Take3d
 from cameras import Camera
 from cameras import RigError as CameraRigError
 from cameras.fake import FAKE_RIG, load_rig
@@ -36,9 +41,29 @@ from messages import BodyPose3d, Image, NodeStats
 from nodes.render.character import CharacterError, skin_data
 from nodes.render.node import RenderNode
 from nodes.render.renderer import RenderError
-from nodes.render.view3d import ORBIT, Renderer3d, draw_skeleton3d, orbit_camera, pinhole, pose_from_message, skeleton_of
+from nodes.render.view3d import (
+    ORBIT,
+    Renderer3d,
+    bone_lengths,
+    draw_skeleton3d,
+    orbit_camera,
+    pinhole,
+    pose_from_message,
+    skeleton_of,
+)
 
 BUFFER = 90  # frames per camera kept while waiting for their pose
+
+
+def refit_skin(skin: SkinData, model: Rig, rig: Rig, scales: dict[str, float]) -> SkinData:
+    """`skin` (bound to `model`'s rest pose) bound to `rig`'s (`model.with_lengths`): each vertex where its
+    members carry it, each member's piece stretched from its joint along its bone by `scales` (`Rig.stretch`,
+    as the render does; the weights sum to 1)."""
+    at, to = model.rest_positions()[0], rig.rest_positions()[0]
+    by = np.stack([model.stretch(model.owner(k), scales[model.owner(k)]) for k in range(len(model.joints))])
+    j, w = skin.joints, skin.weights
+    moved = to[j] + np.einsum("vkij,vkj->vki", by[j], skin.positions[:, None, :] - at[j])  # (v, 4, 3)
+    return replace(skin, positions=np.einsum("vk,vki->vi", w, moved))
 
 
 class Render3dParams(NodeParams):
@@ -97,6 +122,8 @@ class Render3dNode(RenderNode):
         self.videos = {}
         self.motion: list[BodyPose3d] = []  # for motion.glb
         self.first_stamp: int | None = None
+        self.lengths: dict[str, float] = {}  # the actor's bones in the last message
+        self.attach = Attachments(self.renderer.model_rig)  # and its shoulders and hips, as the messages show
         self.out = Path(p.out) if p.out else None
         if self.out:
             try:
@@ -134,7 +161,17 @@ class Render3dNode(RenderNode):
         p = self.params
         if self.first_stamp is None:
             self.first_stamp = msg.header.stamp_ns
+        lengths = bone_lengths(msg, self.body)
+        learning = not self.attach.learned
+        if learning or lengths.keys() != self.lengths.keys() or any(
+                abs(lengths[n] - self.lengths[n]) > 1e-6 for n in lengths):
+            self.renderer.set_lengths(lengths, self.attach.offsets())
+            self.take.rig = self.renderer.rig  # the root's twist fitted to the actor's shoulders and hips
+            self.lengths = lengths
         pose = pose_from_message(msg, self.take)
+        if learning:
+            self.attach.update(pose.world[self.body.root], {m.name: m.joint for m in msg.members},
+                               {m.name: m.conf for m in msg.members})
         if p.view == ORBIT:
             t = (msg.header.stamp_ns - self.first_stamp) / 1e9
             start = math.degrees(math.atan2(self.cameras[p.views[0]].centre[0], self.cameras[p.views[0]].centre[2]))
@@ -158,18 +195,21 @@ class Render3dNode(RenderNode):
             self.preview.push(overlays.get(p.views[0]), character)
 
     def _write_glb(self) -> None:
-        take = Take3d(self.rig)
+        lengths = bone_lengths(self.motion[-1], self.body)  # the actor's bones, as learned by the end
+        rig = self.rig.with_lengths(lengths, self.attach.offsets())
+        take = Take3d(rig)
         start = self.motion[0].header.stamp_ns
         times, rotations, roots = [], [], []
         for msg in self.motion:
             root, world = take.frame(msg.root, {m.name: m.direction for m in msg.members},
                                      {m.name: m.joint for m in msg.members})
             times.append((msg.header.stamp_ns - start) / 1e9)
-            rotations.append(self.rig.local_rotations(world))
+            rotations.append(rig.local_rotations(world))
             roots.append(root)
         path = self.out / "motion.glb"
+        skin = refit_skin(skin_data(self.renderer.skin, self.rig), self.rig, rig, self.rig.length_scales(lengths))
         try:
-            write_glb(path, self.rig, skin_data(self.renderer.skin, self.rig), np.array(times), np.array(rotations),
+            write_glb(path, rig, skin, np.array(times), np.array(rotations),
                       np.array(roots), self.renderer.character.name)
         except OSError as exc:
             raise NodeError(f"render: cannot write {path}: {exc.strerror}") from None

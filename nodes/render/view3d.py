@@ -121,6 +121,8 @@ class Renderer3d(CharacterRenderer):
                  actor_height: float = 1.75) -> None:
         super().__init__(body, character, width, height)
         self.rig = Rig.build(body, "members", actor_height)
+        self.model_rig = self.rig
+        self.stretch: dict[str, np.ndarray] | None = None  # each member's piece along its bone: the actor's bones
         self.at = {j.member: i for i, j in enumerate(self.rig.joints)}
         self.bind_at = self.skin.bind[:, :3, 3].astype(np.float64)  # each member's joint in the bind pose, px
         self.flat = self.ctx.program(vertex_shader=FLOOR_VERTEX, fragment_shader=FLOOR_FRAGMENT)
@@ -141,6 +143,15 @@ class Renderer3d(CharacterRenderer):
         self.prog["light_dir"].value = tuple(light / np.linalg.norm(light))
         self.prog["eye_dir"].value = tuple(eye)
 
+    def set_lengths(self, lengths: Mapping[str, float], attach: Mapping[str, np.ndarray] | None = None) -> None:
+        """The actor's own bones (metres, as pose3d learned them): the rig's joints where those lengths put them,
+        and each member's piece of the character stretched from its joint along its bone by its learned over
+        its modelled length (`Rig.stretch`: as thick as before); `attach`: the shoulders and hips where the
+        actor's are (`body.rig.Attachments`)."""
+        self.rig = self.model_rig.with_lengths(lengths, attach)
+        scale = self.model_rig.length_scales(lengths)
+        self.stretch = {n: self.model_rig.stretch(n, s) for n, s in scale.items()}
+
     def bones_3d(self, pose: Pose3d) -> np.ndarray:
         """(members, 4, 4) skinning matrices: bind pose (px) -> the member's place in the world (metres)."""
         pos, _ = self.rig.positions(pose.root, pose.world)
@@ -148,7 +159,7 @@ class Renderer3d(CharacterRenderer):
         out = np.zeros((len(self.skin.names), 4, 4))
         for i, name in enumerate(self.skin.names):
             m = np.eye(4)
-            m[:3, :3] = pose.world[name] * k
+            m[:3, :3] = pose.world[name] * k if self.stretch is None else pose.world[name] * k @ self.stretch[name]
             m[:3, 3] = pos[self.at[name]] - m[:3, :3] @ self.bind_at[i]
             out[i] = m
         return out
@@ -185,6 +196,13 @@ def draw_skeleton3d(image: np.ndarray, camera: Camera, members: Mapping[str, tup
         cv2.line(out, j, e, (shade, shade, shade), 3, cv2.LINE_AA)
         cv2.circle(out, j, 4, (40, 40, 255), -1, cv2.LINE_AA)
     return out
+
+
+def bone_lengths(msg: BodyPose3d, body: BodyModel) -> dict[str, float]:
+    """The marked members' lengths in a `/body/pose3d` message (metres, joint to free end): pose3d's learned
+    bones (a member without a marker, the head, is not measured: it takes the others' scale)."""
+    return {m.name: float(np.linalg.norm(np.subtract(m.end, m.joint))) for m in msg.members
+            if m.joint is not None and m.end is not None and m.name in body.members and body.members[m.name].colour}
 
 
 def skeleton_of(msg: BodyPose3d) -> dict[str, tuple[tuple, tuple, float]]:
