@@ -41,6 +41,7 @@ from messages import MarkerBox
 from nodes.skeleton.forecast import forecast_gap, kept_velocity
 
 MISSING_COST = 0.9
+REACH = 1.25  # half-lengths along its member a blob's centroid may lie before it costs (and 0.15 short of)
 LOST_COST = 2.0  # a body costing more is also tried afresh on its own torso blob, each side (may be tracked wrong)
 LOST_CLUTTER = 3  # ...where the frame has at most this many candidate blobs per marker
 BODY_FIT_GOOD, BODY_FIT_POOR = 4.0, 6.0  # the torso's conf: 1 for a body costing up to the first, 0.3 from the second
@@ -182,6 +183,11 @@ def _seen_end(box: MarkerBox, angle: float, joint: tuple[float, float], length: 
     end = (box.centroid[0] + dx * half, box.centroid[1] + dy * half)
     reach = (end[0] - joint[0]) * dx + (end[1] - joint[1]) * dy
     return end if SEEN_SHORTEST * length <= reach <= SEEN_LONGEST * length else None
+
+
+def _fit_conf(cost: float, good: float, poor: float) -> float:
+    """1 for a cost up to `good`, falling to 0.3 from `poor`: a fit this poor must not read as sure."""
+    return 1.0 - 0.7 * min(1.0, max(0.0, cost - good) / (poor - good))
 
 
 def _ragged_cost(box: MarkerBox) -> float:
@@ -332,7 +338,7 @@ class SkeletonSolver:
             candidates = [*candidates, (toward, *direction(toward), 0.0)]
         predicted = self._predict(name, father_now) if self.states[name].missing < 5 and not self._fresh else None
         out = []
-        far, near = 1.25 * expected, 0.15 * expected
+        far, near = REACH * expected, 0.15 * expected
         for angle, dx, dy, cost in candidates:  # the hot loop of the solver: plain arithmetic, no calls
             along = vx * dx + vy * dy
             cost += abs(vx * dy - vy * dx) / length
@@ -354,8 +360,7 @@ class SkeletonSolver:
         best_cost, best_angle = min(costs, key=lambda c: c[0])[:2]
         opposite = min((c[0] for c in costs if abs(wrap(c[1] - best_angle)) > 90), default=math.inf)
         sure_way = 0.3 + 0.7 * min(1.0, (opposite - best_cost) / FLIP_MARGIN)
-        fits = 1.0 - 0.7 * min(1.0, max(0.0, best_cost - FIT_GOOD) / (FIT_POOR - FIT_GOOD))
-        return min(sure_way, fits)
+        return min(sure_way, _fit_conf(best_cost, FIT_GOOD, FIT_POOR))
 
     # -- solving -------------------------------------------------------------------
     def solve(self, boxes: list[MarkerBox], stamp_ns: int) -> Solution:
@@ -444,7 +449,7 @@ class SkeletonSolver:
         every wrong torso cost over 4, most over 6)."""
         out = {}
         if h.torso is not None:
-            out[self.body.root] = 1.0 - 0.7 * min(1.0, max(0.0, h.cost - BODY_FIT_GOOD) / (BODY_FIT_POOR - BODY_FIT_GOOD))
+            out[self.body.root] = _fit_conf(h.cost, BODY_FIT_GOOD, BODY_FIT_POOR)
         for name, idx in h.assigned.items():
             father = self.body.members[name].father
             if father is not None and name in h.joints:
@@ -661,8 +666,8 @@ class SkeletonSolver:
                     return
                 i = limb[k]
                 joint, f_angle = hang(i, results[father_at[k]] if father_at[k] >= 0 else None)
-                # along + off the member's line >= distance - 1.25 x half its length, for any direction
-                reach = MISSING_COST * members[chain[i]].length * scale + 0.625 * members[chain[i]].length * scale
+                # along + off the member's line >= distance - REACH x half its length, for any direction
+                reach = (MISSING_COST + 0.5 * REACH) * members[chain[i]].length * scale if leaf[k] else 0.0
                 for b in options[k]:
                     if b is not None and b in picks[:k]:
                         continue
