@@ -5,8 +5,8 @@ One home for what capture (several cameras), the 3-D solver and render all need 
 "Two or more cameras (3-D)". `cameras.fake` is the fake rig (calibrated virtual cameras with their truth).
 """
 
-from cameras.camera import Camera, RigError, load_cameras, look_at, save_cameras
+from cameras.camera import Camera, CameraNames, RigError, load_cameras, look_at, save_cameras
 from cameras.triangulate import Axis, triangulate_axis, triangulate_points
 
-__all__ = ["Axis", "Camera", "RigError", "load_cameras", "look_at", "save_cameras", "triangulate_axis",
+__all__ = ["Axis", "Camera", "CameraNames", "RigError", "load_cameras", "look_at", "save_cameras", "triangulate_axis",
            "triangulate_points"]

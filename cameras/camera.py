@@ -13,16 +13,27 @@ from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from functools import cached_property
 from pathlib import Path
+from typing import Annotated
 
 import cv2
 import numpy as np
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
+from pydantic import AfterValidator, BaseModel, ConfigDict, Field, field_validator, model_validator
 
 from graph.yamlfile import load_model, write_atomic
 
 # undistortion converges to well below a thousandth of a pixel on a webcam's lens
 _UNDISTORT = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 50, 1e-12)
+
+
+def _distinct(names: list[str]) -> list[str]:
+    twice = sorted({n for n in names if names.count(n) > 1})
+    if twice:
+        raise ValueError(f"{names} name a camera twice ({', '.join(twice)}): list each camera once")
+    return names
+
+
+CameraNames = Annotated[list[str], AfterValidator(_distinct)]  # a node's cameras (`views`), each named once
 
 
 class RigError(ValueError):

@@ -33,6 +33,7 @@ import foxglove
 import zmq
 from pydantic import Field
 
+from cameras import CameraNames
 from graph import Node, NodeError, NodeParams, Port
 from messages import BodyPose, BodyPose3d, Image, LabelImage, MarkerSet, Message, NodeStats
 from messages.foxglove import View, own_json, views
@@ -46,7 +47,7 @@ class FoxgloveParams(NodeParams):
     # the camera's view: lossless RawImage by default, live on 127.0.0.1 (0.1 ms a VGA frame to build, where a
     # JPEG takes 1.1-2.6 ms of a CPU the graph needs); jpeg for a slow link (15-60 KB a frame, not 921)
     image: Literal["jpeg", "raw"] = "raw"
-    views: list[str] = Field(default_factory=list)  # camera namespaces (cam0, cam1); empty: one camera, no prefix
+    views: CameraNames = Field(default_factory=list)  # camera namespaces (cam0, cam1); empty: one camera, no prefix
     idle: bool = True  # SCHED_IDLE: the bridge only uses CPU the graph does not want
 
 
@@ -70,8 +71,6 @@ class FoxgloveBridge(Node):
         return ins | {name: cls.inputs[name] for name in ("pose3d", "stats")}, {}
 
     def setup(self) -> None:
-        if len(set(self.params.views)) != len(self.params.views):
-            raise NodeError(f"foxglove: views {self.params.views} name a camera twice")
         self.context = foxglove.Context()
         try:
             self.server = foxglove.start_server(name="easymocap", host=self.params.host, port=self.params.port,

@@ -31,6 +31,7 @@ from body.bvh import BvhWriter
 from body.model import BodyError, load_body
 from body.motion_csv import Motion3dCsvWriter
 from body.rig import Attachments, Rig, RigError, Take3d
+from cameras import CameraNames
 from cameras import RigError as CameraRigError
 from cameras.fake import FAKE_RIG, load_rig
 from graph import Node, NodeError, NodeParams, Port
@@ -42,7 +43,7 @@ LEARN_WAIT_S = 6.0  # of frame sets at `fps`: motion.bvh's bones are those learn
 
 
 class Pose3dParams(NodeParams):
-    views: list[str] = Field(default_factory=lambda: ["cam0", "cam1"], min_length=2)  # camera names, in order
+    views: CameraNames = Field(default_factory=lambda: ["cam0", "cam1"], min_length=2)  # camera names, in order
     cameras: str = FAKE_RIG  # cameras.yaml, or `fake` (the fake rig)
     body: str = "full_body"
     out: str = ""  # folder for motion3d.csv; empty = no file
@@ -72,8 +73,6 @@ class Pose3dNode(Node):
 
     def setup(self) -> None:
         p = self.params
-        if len(set(p.views)) != len(p.views):
-            raise NodeError(f"pose3d: views {p.views} name a camera twice")
         try:
             self.body = load_body(p.body)
             cameras = load_rig(p.cameras, p.views)

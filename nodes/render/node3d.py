@@ -33,7 +33,7 @@ from pydantic import Field
 from body.gltf import SkinData, write_glb
 from body.model import BodyError, load_body
 from body.rig import Attachments, Rig, RigError, Take3d
-from cameras import Camera
+from cameras import Camera, CameraNames
 from cameras import RigError as CameraRigError
 from cameras.fake import FAKE_RIG, load_rig
 from graph import NodeError, NodeParams, Port
@@ -67,7 +67,7 @@ def refit_skin(skin: SkinData, model: Rig, rig: Rig, scales: dict[str, float]) -
 
 
 class Render3dParams(NodeParams):
-    views: list[str] = Field(default_factory=lambda: ["cam0", "cam1"], min_length=1)  # cameras with an overlay
+    views: CameraNames = Field(default_factory=lambda: ["cam0", "cam1"], min_length=1)  # cameras with an overlay
     cameras: str = FAKE_RIG  # cameras.yaml, or `fake` (the fake rig)
     view: str = "cam0"  # the character's virtual camera: a camera of the rig, or orbit
     orbit_deg_per_s: float = 20.0
@@ -96,8 +96,6 @@ class Render3dNode(RenderNode):
 
     def setup(self) -> None:
         p = self.params
-        if len(set(p.views)) != len(p.views):
-            raise NodeError(f"render: views {p.views} name a camera twice")
         try:
             self.body = load_body(p.body)
             wanted = list(p.views) + ([p.view] if p.view != ORBIT and p.view not in p.views else [])
