@@ -90,15 +90,20 @@ def _chain(tmp_path, relay: str):
     """)
 
 
+def _hang_relay(lines: list[str], mark: str) -> None:
+    """Once the chain flows, the relay stopped for good: only the watchdog can end this."""
+    _started(lines)
+    time.sleep(1.5)
+    os.kill(node_pid(mark, "relay"), signal.SIGSTOP)
+
+
 def test_stall_timeout_restarts_a_respawn_node_and_counts_what_it_held(tmp_path):
     f = _chain(tmp_path, "respawn: true, respawn_delay: 0.2, stall_timeout: 2")
     mark = str(tmp_path)
     proc = start_launch(str(f), mark=mark)
     lines = read_lines(proc)
     try:
-        _started(lines)
-        time.sleep(1.5)
-        os.kill(node_pid(mark, "relay"), signal.SIGSTOP)  # never continued: only the watchdog can end this
+        _hang_relay(lines, mark)
         assert wait_for_line(lines, "killed, to be restarted", 30), "".join(lines)[-3000:]
         assert wait_for_line(lines, "respawning relay (1/3)", 30), "".join(lines)[-3000:]
         proc.wait(timeout=90)
@@ -126,9 +131,7 @@ def test_stall_timeout_of_a_required_node_stops_the_graph(tmp_path):
     proc = start_launch(str(f), mark=mark)
     lines = read_lines(proc)
     try:
-        _started(lines)
-        time.sleep(1.5)
-        os.kill(node_pid(mark, "relay"), signal.SIGSTOP)
+        _hang_relay(lines, mark)
         proc.wait(timeout=60)
     finally:
         if proc.poll() is None:
