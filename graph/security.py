@@ -152,11 +152,14 @@ class Guard:
                 if msg["event"] & REFUSED_EVENTS:
                     self.refused += 1
                     self.last_refused = f"{zmq.Event(msg['event']).name} from {msg.get('endpoint', b'')!r}"
-        for mon in known:
-            mon.close(linger=0)
 
     def close(self) -> None:
+        """Every monitor closed once the thread is done with them, those it had yet to pick up too (a node that
+        ends within 0.1 s of its last watch): one left open would hang the context's term() for ever."""
         self._stop.set()
         self._thread.join(timeout=2)
+        with self._lock:
+            for mon in self._monitors:
+                mon.close(linger=0)
         if self._auth is not None:
             self._auth.stop()

@@ -25,8 +25,9 @@ from typing import Any
 
 from graph import shm
 from graph.security import KeyFileError, Security
+from launch.agent import port_problems
 from launch.plan import Plan, plan
-from launch.remote import AgentLink, connect_agents
+from launch.remote import AgentLink, connect_agents, port_line
 from launch.spec import LaunchDescription, LaunchError, parse
 from launch.supervisor import Supervisor
 
@@ -163,7 +164,7 @@ def run_description(desc: LaunchDescription, print_only: bool = False, mermaid: 
             print(graph.mermaid())
             return 0
         try:
-            desc.make_folders()
+            desc.make_folders(graph.folders(""))  # another machine's: its agent makes them
         except LaunchError as exc:
             print(f"error: {exc}", file=sys.stderr)
             return 2
@@ -175,8 +176,8 @@ def run_description(desc: LaunchDescription, print_only: bool = False, mermaid: 
 
 
 def _hosts(desc: LaunchDescription, graph: Plan) -> tuple[Security | None, dict[str, AgentLink]]:
-    """This machine's keys and a checked link to every other machine's agent (LaunchError: one line, and
-    nothing started anywhere)."""
+    """This machine's keys and a checked link to every other machine's agent, which has checked its ports and
+    folders there, and this machine's ports checked free (LaunchError: one line, and nothing started anywhere)."""
     if not graph.hosts:
         return None, {}
     import zmq
@@ -188,7 +189,15 @@ def _hosts(desc: LaunchDescription, graph: Plan) -> tuple[Security | None, dict[
         security = Security(desc.keys, desc.launcher, {m.address: n for n, m in desc.machines.items()}, desc.insecure)
     except KeyFileError as exc:
         raise LaunchError(f"{desc.file}: keys: {exc}") from None
-    links = connect_agents(desc.machines, desc.remote, zmq.Context.instance(), security, desc.launcher)
+    needs = {name: (graph.ports(name), graph.folders(name)) for name in desc.remote}
+    links = connect_agents(desc.machines, desc.remote, zmq.Context.instance(), security, desc.launcher, needs)
+    me = desc.machines[desc.launcher]
+    taken = port_problems(me.address, graph.ports(""))
+    if taken:
+        for link in links.values():
+            link.close()
+        port, why = next(iter(taken.items()))
+        raise LaunchError(port_line(desc.launcher, me, port, why))
     return security, links
 
 

@@ -2,13 +2,18 @@
 
 One agent per extra machine of a graph (the launch file's `machines:` map names its address and port).
 It listens on that one address, as a CURVE server with this machine's key pair (`--name`'s, in
-`--keys`): only launchers whose public key is in the keys folder get past the handshake, and every
-refused attempt is counted (and told to the launcher on each heartbeat, and logged). For its launcher
-it starts nodes, and only nodes: modules of this project's `nodes` package (`nodes.capture`, ...),
-each a process of its own (`python -m graph.run`, as the launcher runs its local ones), dead with the
-agent (PR_SET_PDEATHSIG). It tells the launcher each node's output lines and exit status; the node
-itself reports readiness, stats and heartbeats to the launcher over CURVE. Respawns and `required` are
-the launcher's: it asks again, or stops the graph.
+`--keys`): only machines whose public key is in the keys folder get past the handshake, and every
+refused attempt is counted (and told to the launcher on each heartbeat, and logged). Of those, only the
+launcher's key (`--launcher NAME`; by default the one other machine's key in the folder) may start nodes:
+the other machines of a graph are listed so that their nodes may connect to this machine's, not to run
+graphs here. One launcher at a time: a second is told, by name, whose graph runs. Before any node starts
+the launcher has the agent check what this machine's part of the graph needs (its tcp ports free, its
+output folders made and writable). For its launcher it starts nodes, and only nodes: modules of this
+project's `nodes` package (`nodes.capture`, ...), each a process of its own (`python -m graph.run`, as
+the launcher runs its local ones), dead with the agent (PR_SET_PDEATHSIG). It tells the launcher each
+node's output lines and exit status; the node itself reports readiness, stats and heartbeats to the
+launcher over CURVE. Respawns and `required` are the launcher's: it asks again (the same node, started
+afresh here), or stops the graph.
 
 When the launcher goes quiet (no heartbeat for `LAUNCHER_TIMEOUT_S`: it was killed, or the link went
 down) the agent stops every node of the session (SIGTERM, SIGKILL a second later), removes the
@@ -16,9 +21,11 @@ session's files and shared-memory rings, and waits for the next launcher: nodes 
 graph by more than about 4 s.
 
 Protocol (ROUTER here, DEALER in the launcher: launch/remote.py), one JSON object a message:
-launcher -> agent `hello`, `ping` {t0}, `start` {node, config, nice, scheduling}, `signal` {node, sig},
-`bye`; agent -> launcher `welcome` {name, run_dir}, `busy`, `pong` {t0, t1, refused}, `started`
-{node, pid}, `refused` {node, why}, `log` {node, line}, `exit` {node, code}.
+launcher -> agent `hello` {launcher, pid}, `check` {address, ports, folders}, `ping` {t0}, `start` {node,
+config, nice, scheduling}, `signal` {node, sig}, `bye`; agent -> launcher `welcome` {name, run_dir}, `busy`
+{launcher, pid, since}, `not_launcher` {launchers}, `checked` {ports, folders} (what is wrong with each),
+`pong` {t0, t1, refused}, `started` {node, pid}, `refused` {node, why}, `log` {node, line}, `exit` {node,
+code}.
 """
 
 from __future__ import annotations
@@ -31,6 +38,7 @@ import queue
 import re
 import shutil
 import signal
+import socket
 import subprocess
 import sys
 import tempfile
@@ -65,6 +73,35 @@ def node_module_problem(module: str) -> str:
     return ""
 
 
+def port_problems(address: str, ports: list[int]) -> dict[int, str]:
+    """Why each of `ports` cannot be bound on `address` (empty: all free): checked before any node starts, so
+    that a port another program holds is one line naming it, not a node that dies on its bind."""
+    out: dict[int, str] = {}
+    for port in ports:
+        with socket.socket(socket.AF_INET6 if ":" in address else socket.AF_INET) as s:
+            s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)  # as ZeroMQ binds: TIME_WAIT is no conflict
+            try:
+                s.bind((address, port))
+            except OSError as exc:
+                out[port] = exc.strerror or str(exc)
+    return out
+
+
+def folder_problems(folders: list[str]) -> dict[str, str]:
+    """Why each output folder (relative: to this repository, the nodes' working folder) cannot be made or
+    written here (empty: all fine); made as a side effect, as the launcher makes its own."""
+    out: dict[str, str] = {}
+    for folder in folders:
+        try:
+            path = ROOT / folder
+            path.mkdir(parents=True, exist_ok=True)
+            with tempfile.TemporaryFile(dir=path):
+                pass
+        except OSError as exc:
+            out[folder] = exc.strerror or str(exc)
+    return out
+
+
 @dataclass
 class Running:
     proc: subprocess.Popen
@@ -74,10 +111,10 @@ class Running:
 
 
 class Agent:
-    def __init__(self, listen: str, name: str, keys: Path, insecure: bool) -> None:
+    def __init__(self, listen: str, name: str, keys: Path, insecure: bool, launchers: list[str]) -> None:
         import zmq
 
-        from graph.security import Guard, Security, key_pair
+        from graph.security import Guard, Security, key_pair, public_key
         from launch.supervisor import _child_setup  # loaded now: its imports would stall the loop for seconds
 
         self._child_setup = _child_setup
@@ -88,6 +125,9 @@ class Agent:
         self.ctx = zmq.Context.instance()
         self.security = Security(keys, name, {}, insecure)
         self.guard = Guard(self.ctx, self.security)
+        self.launchers = launchers
+        # CURVE's User-Id (the z85 public key, graph/security.py's ZAP handler) of each key that may launch
+        self._launcher_ids = {public_key(keys, n).decode(): n for n in launchers} if not insecure else {}
         self.sock = self.ctx.socket(zmq.ROUTER)
         self.sock.setsockopt(zmq.LINGER, 0)
         self.sock.setsockopt(zmq.ROUTER_HANDOVER, 1)  # a launcher that reconnects keeps its identity
@@ -104,10 +144,14 @@ class Agent:
                              f"address as the launch file's machines: map names it, and a free port") from None
         self.launcher: bytes | None = None
         self.launcher_name = ""
+        self.launcher_pid = 0
+        self.since = ""
         self.last_seen = 0.0
         self.run_dir: Path | None = None
         self.nodes: dict[str, Running] = {}
         self.refused_starts = 0
+        self.last_request = ""  # the last request refused (the guard names the last connection)
+        self.launcher_user = ""  # its key's User-Id: a peer that took over its routing id gets nowhere
         self._stop = False
         self._said_refused = 0
 
@@ -122,24 +166,39 @@ class Agent:
             except self.zmq.ZMQError:
                 pass  # gone: its timeout ends the session
 
-    def handle(self, ident: bytes, msg: dict[str, Any]) -> None:
+    def reply(self, ident: bytes, msg: dict[str, Any]) -> None:
+        self.sock.send_multipart([ident, json.dumps(msg).encode()], self.zmq.NOBLOCK)
+
+    def handle(self, ident: bytes, msg: dict[str, Any], user: str) -> None:
+        """One message from `ident`, whose CURVE key is `user` (z85; '' with --insecure)."""
         op = msg.get("op")
         if op == "hello":
+            if not self.security.insecure and user not in self._launcher_ids:
+                self.refused_starts += 1  # a listed machine, but not a launcher: it may connect, not run graphs
+                self.last_request = f"hello from key {user[:8]}..., not a launcher's ({', '.join(self.launchers)})"
+                self.reply(ident, {"op": "not_launcher", "launchers": self.launchers})
+                return
             if self.launcher is not None and ident != self.launcher and self._launcher_alive():
-                self.sock.send_multipart([ident, json.dumps({"op": "busy", "launcher": self.launcher_name}).encode()])
+                self.reply(ident, {"op": "busy", "launcher": self.launcher_name, "pid": self.launcher_pid,
+                                   "since": self.since})
                 return
             if self.launcher is not None:
                 self.end_session("a new launcher took over")
             self.launcher, self.launcher_name, self.last_seen = ident, str(msg.get("launcher", "?")), time.monotonic()
+            self.launcher_pid, self.since, self.launcher_user = int(msg.get("pid", 0)), time.strftime("%H:%M:%S"), user
             self.run_dir = Path(tempfile.mkdtemp(prefix=f"emc-{self.name}-"))
             self.say(f"launcher {self.launcher_name} connected")
             self.send({"op": "welcome", "name": self.name, "run_dir": str(self.run_dir), "t1": time.time_ns()})
             return
-        if ident != self.launcher:
+        if ident != self.launcher or user != self.launcher_user:
             return  # an authenticated peer that is not our launcher: nothing to say to it
         self.last_seen = time.monotonic()
         if op == "ping":
             self.send({"op": "pong", "t0": msg.get("t0"), "t1": time.time_ns(), "refused": self.refused()})
+        elif op == "check":
+            ports = port_problems(str(msg.get("address", "")), [int(p) for p in msg.get("ports", [])])
+            folders = folder_problems([str(f) for f in msg.get("folders", [])])
+            self.send({"op": "checked", "ports": ports, "folders": folders})
         elif op == "start":
             self.start(msg)
         elif op == "signal":
@@ -162,6 +221,7 @@ class Agent:
         problem = node_module_problem(module) if module else "no node config"
         if problem or self.run_dir is None:
             self.refused_starts += 1
+            self.last_request = f"start of {name!r}: {problem}"
             self.say(f"refused to start {name!r}: {problem}")
             self.send({"op": "refused", "node": name, "why": problem})
             return
@@ -247,32 +307,36 @@ class Agent:
         signal.signal(signal.SIGINT, on_signal)
         signal.signal(signal.SIGTERM, on_signal)
         mode = "PLAINTEXT (--insecure)" if self.security.insecure else f"CURVE, keys in {self.security.keys}"
-        self.say(f"listening on tcp://{self.listen} ({mode}); runs nodes.* modules for an authenticated launcher")
+        who = "any launcher" if self.security.insecure else f"launcher {', '.join(self.launchers) or '(none listed)'}"
+        self.say(f"listening on tcp://{self.listen} ({mode}); runs nodes.* modules for {who}")
         if self.security.insecure:
             self.say("warning: --insecure: anyone who reaches this address can start nodes here")
+        said_starts = 0
         try:
             while not self._stop:
                 if self.sock.poll(50, self.zmq.POLLIN):
                     while True:
                         try:
-                            ident, raw = self.sock.recv_multipart(self.zmq.NOBLOCK)[:2]
+                            frames = self.sock.recv_multipart(self.zmq.NOBLOCK, copy=False)
                         except self.zmq.Again:
                             break
-                        except ValueError:
+                        if len(frames) < 2:
                             continue
                         try:
-                            msg = json.loads(raw)
+                            msg = json.loads(frames[1].bytes)
                         except ValueError:
                             continue
+                        user = "" if self.security.insecure else str(frames[1].get("User-Id"))
                         if isinstance(msg, dict):
-                            self.handle(ident, msg)
+                            self.handle(frames[0].bytes, msg, user)
                 self.forward()
                 if self.launcher is not None and not self._launcher_alive():
                     self.end_session(f"launcher {self.launcher_name} gone: no heartbeat for {LAUNCHER_TIMEOUT_S:.0f} s")
                 if self.refused() != self._said_refused:
                     self._said_refused = self.refused()
-                    self.say(f"refused {self._said_refused} connection(s) or request(s) so far "
-                             f"({self.guard.last_refused or 'start of a module outside nodes.'})")
+                    self.say(f"refused {self._said_refused} connection(s) or request(s) so far (last: "
+                             f"{self.last_request if self.refused_starts != said_starts else self.guard.last_refused})")
+                    said_starts = self.refused_starts
         finally:
             if self.launcher is not None:
                 self.end_session("the agent stopped")
@@ -296,6 +360,16 @@ def _read_lines(stream: IO[bytes], lines: queue.Queue[str | None]) -> None:
     lines.put(None)
 
 
+def _launchers(keys: Path, me: str) -> list[str]:
+    """The default `--launcher`: the one other machine whose key the folder lists (none: every launcher is
+    refused at the handshake; several: which of them launches cannot be guessed)."""
+    others = sorted(p.stem for p in keys.glob("*.key") if p.stem != me) if keys.is_dir() else []
+    if len(others) > 1:
+        raise AgentError(f"--keys {keys}: the keys of several machines ({', '.join(others)}); pass --launcher NAME, "
+                         f"the machine whose launcher may start nodes here (the others may only connect)")
+    return others
+
+
 def _own_name(keys: Path) -> str:
     pairs = sorted(p.name[: -len(".key_secret")] for p in keys.glob("*.key_secret")) if keys.is_dir() else []
     if len(pairs) != 1:
@@ -310,6 +384,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--listen", required=True, metavar="ADDR:PORT", help="this machine's address in the launch file")
     parser.add_argument("--name", help="this machine's name in the launch file (default: its key pair's, in --keys)")
     parser.add_argument("--keys", type=Path, default=Path("keys"), help="key pair and allowed public keys (./keys)")
+    parser.add_argument("--launcher", action="append", metavar="NAME",
+                        help="the machine (its NAME.key in --keys) whose launcher may start nodes here; repeat for "
+                             "several (default: the folder's one other key)")
     parser.add_argument("--insecure", action="store_true", help="plaintext: no keys (only on a network of your own)")
     ns = parser.parse_args(argv)
     try:
@@ -317,10 +394,11 @@ def main(argv: list[str] | None = None) -> int:
             raise AgentError(f"--listen {ns.listen}: expected ADDR:PORT, e.g. --listen 169.254.17.2:7600")
         keys = ns.keys.resolve()
         name = ns.name or _own_name(keys)
+        launchers = ns.launcher or ([] if ns.insecure else _launchers(keys, name))
         from graph.security import KeyFileError
 
         try:
-            agent = Agent(ns.listen, name, keys, ns.insecure)
+            agent = Agent(ns.listen, name, keys, ns.insecure, launchers)
         except KeyFileError as exc:
             raise AgentError(str(exc)) from None
     except AgentError as exc:

@@ -7,8 +7,10 @@ handlers missing for declared inputs. The result is printable (`--print`).
 Across hosts each node runs on its machine (`machine:`); a link within a host stays ipc (and shared
 memory), and an output read on another host also binds tcp on its own machine's address, at ports
 counted up from that machine's `port` in the plan's order (so `--print` shows the real endpoints and
-nothing listens where the launch file named no address). ipc endpoints of another host's nodes live in
-its agent's run folder (`REMOTE_RUN`, filled in by the agent).
+nothing listens where the launch file named no address). Every output of a node on another host also
+has a `latest/tcp` socket (after those, so the links' ports do not move) for the launcher's machine's
+tools (launch/tools.py) to watch it, CURVE like the rest: ipc endpoints of another host's nodes live in
+its agent's run folder (`REMOTE_RUN`, filled in by the agent), out of the tools' reach.
 """
 
 from __future__ import annotations
@@ -22,6 +24,7 @@ from pydantic import ValidationError
 
 from graph.node import STATS_TOPIC, Node, Port
 from graph.run import node_class
+from graph.security import host_of
 from launch.agent import node_module_problem
 from launch.spec import LaunchDescription, LaunchError, NodeSpec, ResolvedNode
 from messages import NodeStats
@@ -88,8 +91,9 @@ class Plan:
         if self.desc is not None and self.desc.machines:
             out.append("machines:")
             for name, m in self.desc.machines.items():
+                pick = f" --launcher {self.desc.launcher}" if len(self.desc.machines) > 2 else ""  # its folder: 2+ keys
                 role = ("the launcher" if name == self.desc.launcher
-                        else f"agent: python -m launch.agent --listen {m.address}:{m.port}")
+                        else f"agent: python -m launch.agent --listen {m.address}:{m.port}{pick}")
                 runs = [n.name for n in self.nodes if (n.machine or self.desc.launcher) == name]
                 out.append(f"  {name:<10} {m.address}  ({role}): {', '.join(runs) or 'no nodes'}")
             if self.hosts:
@@ -113,11 +117,41 @@ class Plan:
             out.append(f"  {t}  {info['type']}  from {', '.join(info['publishers'])}  to {subs}")
         return "\n".join(out)
 
+    def ports(self, machine: str) -> list[int]:
+        """The tcp ports the graph binds on `machine` ('' = the launcher's: its control and report too), to be
+        checked free before anything starts."""
+        desc = self.desc
+        if desc is None or not self.hosts:
+            return []
+        home = machine or desc.launcher
+        ours = [int(ep.rsplit(":", 1)[1]) for n in self.nodes if n.machine == machine for o in n.outputs.values()
+                for key, ep in o["endpoints"].items() if key.endswith("/tcp") and host_of(ep)]
+        own = [desc.machines[home].port, desc.machines[home].port + 1] if not machine else []
+        return own + ours
+
+    def folders(self, machine: str) -> list[tuple[str, str, str]]:
+        """The `type: folder` arguments (name, folder, where declared) to make and prove writable on `machine`
+        before anything starts: those its nodes write into (a param that is the folder or a path in it); the
+        launcher's ('') also those it writes the summary into, and those no node on another machine uses."""
+        desc = self.desc
+        if desc is None:
+            return []
+        out = []
+        for name, folder, where in desc.folders:
+            users = {n.machine for n in self.nodes if any(_within(v, folder) for v in n.params.values())}
+            if _within(desc.summary, folder):
+                users.add("")
+            if machine in users or (not machine and not users):
+                out.append((name, folder, where))
+        return out
+
     def to_json(self) -> dict[str, Any]:
-        """What introspection tools need to join a running graph."""
-        return {"topics": self.topics,
-                "nodes": {n.name: {"module": n.module, "params": n.params, "inputs": n.inputs, "outputs": n.outputs}
-                          for n in self.nodes}}
+        """What introspection tools need to join a running graph (on another host: its nodes' tcp sockets, and
+        the keys to pass their CURVE)."""
+        security = next((n.security for n in self.nodes if n.security), None)
+        return {"topics": self.topics, **({"security": security} if security else {}),
+                "nodes": {n.name: {"module": n.module, "params": n.params, "inputs": n.inputs, "outputs": n.outputs,
+                                   **({"machine": n.machine} if n.machine else {})} for n in self.nodes}}
 
     def mermaid(self) -> str:
         lines = ["graph LR"]
@@ -128,6 +162,11 @@ class Plan:
                 for s, d in info["subscribers"]:
                     lines.append(f"  {p} -->|{t} {d}| {s}")
         return "\n".join(lines)
+
+
+def _within(value: Any, folder: str) -> bool:
+    """Whether a param's value is `folder` or a path in it."""
+    return isinstance(value, str) and bool(value) and (Path(value) == Path(folder) or Path(folder) in Path(value).parents)
 
 
 def _shown(endpoint: str) -> str:
@@ -242,6 +281,11 @@ def plan(desc: LaunchDescription, run_dir: Path) -> Plan:
                     next_port[home] += 1
             pn.outputs[name] = {"topic": topic, "type": port.type.__name__, "endpoints": endpoints,
                                 "subscribers": {"reliable": 0, "latest": 0}}
+    for pn in planned:  # the tools' way in to another host's outputs
+        for out in pn.outputs.values() if pn.machine else ():
+            if "latest/tcp" not in out["endpoints"]:
+                out["endpoints"]["latest/tcp"] = f"tcp://{desc.machines[pn.machine].address}:{next_port[pn.machine]}"
+                next_port[pn.machine] += 1
     if desc.remote:
         servers = {m.address: name for name, m in desc.machines.items()}
         for pn in planned:

@@ -3,7 +3,9 @@ that the supervisor drives as it drives local ones (`poll`, `send_signal`, `kill
 
 Connecting checks everything before any node starts anywhere, and names what is wrong in one line: no
 agent at the address (unreachable, or not started), an agent whose key is not the one in our keys
-folder, an agent that does not list our key, or one busy with another launcher. The link then pings
+folder, an agent that does not list our key, one that lets another machine's key launch (ours is listed
+only to connect), one busy with another launcher, and then what this machine's part of the graph needs
+there: its tcp ports free and its output folders writable (the agent looks). The link then pings
 twice a second; the replies measure the clock offset between the hosts (the reply with the shortest
 round trip, as NTP does) and carry the agent's count of refused connections. An agent that has not
 answered for `AGENT_TIMEOUT_S` is lost: its machine is named, and its nodes count as dead.
@@ -84,7 +86,7 @@ class AgentLink:
         sock.connect(endpoint)
         self.sock = sock
         t0 = time.time_ns()
-        sock.send(json.dumps({"op": "hello", "launcher": self.launcher, "t0": t0}).encode())
+        sock.send(json.dumps({"op": "hello", "launcher": self.launcher, "pid": os.getpid(), "t0": t0}).encode())
         seen: set[int] = set()
         deadline = time.monotonic() + timeout_s
         reply = None
@@ -112,14 +114,42 @@ class AgentLink:
             raise LaunchError(f"machine {self.name!r}: the agent at {self.address} did not answer within "
                               f"{timeout_s:.0f} s; restart it")
         if reply.get("op") == "busy":
-            raise LaunchError(f"machine {self.name!r}: the agent at {self.address} runs the graph of launcher "
-                              f"{reply.get('launcher')!r}; stop that one first")
+            raise LaunchError(f"machine {self.name!r}: the agent at {self.address} already runs the graph of launcher "
+                              f"{reply.get('launcher')!r} (pid {reply.get('pid')}, since {reply.get('since')}); "
+                              f"wait for it to end or stop it, then launch again")
+        if reply.get("op") == "not_launcher":
+            names = ", ".join(reply.get("launchers", [])) or "none"
+            raise LaunchError(f"machine {self.name!r}: the agent at {self.address} lets only launcher {names} start "
+                              f"nodes (it lists {self.launcher}.key for connections only); launch from {names}, or "
+                              f"restart that agent with --launcher {self.launcher}")
         if reply.get("name") != self.name:
             raise LaunchError(f"machine {self.name!r}: the agent at {self.address} is machine "
                               f"{reply.get('name')!r}; fix the address in machines:")
         self._measure(t0, int(reply["t1"]), time.time_ns())
         self.run_dir = reply.get("run_dir", "")
         self.last_seen = time.monotonic()
+
+    def check(self, ports: list[int], folders: list[tuple[str, str, str]], timeout_s: float = CONNECT_TIMEOUT_S) -> None:
+        """The agent's look at what this machine's part of the graph needs (`folders`: arg name, folder, where
+        declared): LaunchError naming the first port taken or folder it cannot write."""
+        assert self.sock is not None
+        self.sock.send(json.dumps({"op": "check", "address": self.machine.address, "ports": ports,
+                                   "folders": [f for _, f, _ in folders]}).encode())
+        deadline = time.monotonic() + timeout_s
+        reply: dict[str, Any] = {}
+        while time.monotonic() < deadline and reply.get("op") != "checked":
+            if self.sock.poll(50, zmq.POLLIN):
+                reply = json.loads(self.sock.recv())
+        if reply.get("op") != "checked":
+            raise LaunchError(f"machine {self.name!r}: the agent at {self.address} did not answer within "
+                              f"{timeout_s:.0f} s; restart it")
+        if reply["ports"]:
+            port, why = next(iter(reply["ports"].items()))
+            raise LaunchError(port_line(self.name, self.machine, int(port), why))
+        for name, folder, where in folders:
+            if folder in reply["folders"]:
+                raise LaunchError(f"{where}: {name}:={folder}: machine {self.name!r} cannot make or write this folder "
+                                  f"({reply['folders'][folder]}); pass {name}:= a folder its nodes can write there")
 
     def _measure(self, t0: int, t1: int, t2: int) -> None:
         rtt = t2 - t0
@@ -189,16 +219,25 @@ class AgentLink:
             self.sock = None
 
 
+def port_line(name: str, machine: MachineSpec, port: int, why: str) -> str:
+    """A port of the graph's that `name` cannot bind, and what to do."""
+    return (f"machine {name!r}: port {port} on {machine.address} cannot be bound ({why}); stop what holds it "
+            f"(another graph, another program), or move {name}'s ports in machines: ({name}: {{address: "
+            f"{machine.address}, port: N}}: the graph binds N and up)")
+
+
 def connect_agents(machines: dict[str, MachineSpec], names: list[str], ctx: zmq.Context, security: Security | None,
-                   launcher: str) -> dict[str, AgentLink]:
-    """A link to the agent of each machine in `names`, every one checked; LaunchError (and none left open)
-    for the first that fails."""
+                   launcher: str, needs: dict[str, tuple[list[int], list[tuple[str, str, str]]]]) -> dict[str, AgentLink]:
+    """A link to the agent of each machine in `names`, every one checked, with what the machine's part of the
+    graph needs there (`needs`: ports, folders); LaunchError (and none left open) for the first that fails."""
     links: dict[str, AgentLink] = {}
     try:
         for name in names:
             link = AgentLink(name, machines[name], ctx, security, launcher)
             links[name] = link
             link.connect()
+        for name, link in links.items():
+            link.check(*needs[name])
     except LaunchError:
         for link in links.values():
             link.close()

@@ -231,17 +231,19 @@ class LaunchDescription:
     launcher: str = ""  # the launcher's machine ("" when the launch file names none: one host)
     keys: Path = Path("keys")
     insecure: bool = False
+    folders: list[tuple[str, str, str]] = field(default_factory=list)  # `type: folder` args: name, folder, where
 
     @property
     def remote(self) -> list[str]:
         """The machines, other than the launcher's, that run a node."""
         return sorted({n.spec.machine for n in self.nodes if n.spec.machine and n.spec.machine != self.launcher})
 
-    def make_folders(self) -> None:
-        """Every `type: folder` argument's folder, made and writable (the one side effect, run by the CLI)."""
-        for name, arg in self.args.items():
-            if arg.type == "folder":
-                make_folder(name, Path(self.values[name]), self.where[name])
+    def make_folders(self, folders: list[tuple[str, str, str]] | None = None) -> None:
+        """Every `type: folder` argument's folder (of this file and of those it includes), or only `folders`
+        (those of the launcher's machine: launch.plan.Plan.folders), made and writable (the one side effect,
+        run by the CLI)."""
+        for name, folder, where in self.folders if folders is None else folders:
+            make_folder(name, Path(folder), where)
 
 
 # -- YAML with line numbers -------------------------------------------------------
@@ -467,6 +469,8 @@ def _parse_list(items: list[Any], at: tuple, path: Path, lines: dict[tuple, int]
                 raise LaunchError(f"{where}: arg {arg.name!r} is required: pass {arg.name}:=VALUE")
             desc.args.setdefault(arg.name, arg)
             desc.where.setdefault(arg.name, where)
+            if arg.type == "folder":
+                desc.folders.append((arg.name, str(values[arg.name]), where))
             continue
         body = substitute(body, values, where)
         if kind == "node":
@@ -495,6 +499,7 @@ def _parse_list(items: list[Any], at: tuple, path: Path, lines: dict[tuple, int]
                     if any(m.spec.name == n.spec.name for m in desc.nodes):
                         raise LaunchError(f"{n.where}: node name {n.spec.name!r} is used twice")
                 desc.nodes.extend(sub.nodes)
+                desc.folders.extend(sub.folders)
         elif kind == "group":
             grp = _validate(GroupSpec, body, path, lines, body_at, "group")
             if grp.active:

@@ -13,7 +13,9 @@ or stop the graph for a required node.
 A node on another machine (`machine:`) is started by that machine's agent (launch/remote.py is the
 launcher's side): its process is a `RemoteProc`, driven like a local `Popen`, its output lines come
 through the agent, and it reports readiness, beats and stats to this launcher's tcp control and report
-sockets (CURVE). A lost machine counts as the death of each of its nodes, named with the machine.
+sockets (CURVE). A remote node's respawn is the same restart, asked of its agent (its process, its ipc
+and tcp endpoints are made afresh there). A lost machine counts as the death of each of its nodes, named
+with the machine, never respawned (nothing would answer).
 """
 
 from __future__ import annotations

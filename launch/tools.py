@@ -9,7 +9,10 @@
 
 The graph is found in runs/logs/latest/graph.json (written by each launch),
 or give --graph PATH. Tools join on the lossy `latest` sockets, so watching
-never slows the graph down.
+never slows the graph down. On a graph across hosts they run on the
+launcher's machine and reach another host's outputs on their `latest/tcp`
+sockets (launch/plan.py), as CURVE clients with the launcher's keys (named in
+graph.json): secure as the graph is, plaintext only where it is.
 """
 
 from __future__ import annotations
@@ -24,6 +27,7 @@ from typing import Any
 import numpy as np
 import zmq
 
+from graph.security import KeyFileError, Security
 from graph.transport import Subscriber
 from messages import Message
 
@@ -41,14 +45,20 @@ def load_graph(path: Path) -> dict[str, Any]:
 
 
 def endpoints(graph: dict[str, Any], topic: str) -> list[str]:
-    eps = [o["endpoints"]["latest"] for n in graph["nodes"].values() for o in n["outputs"].values() if o["topic"] == topic]
+    """The `latest` socket of each publisher of `topic`: ipc on this machine, tcp on another."""
+    eps = [o["endpoints"]["latest/tcp" if n.get("machine") else "latest"] for n in graph["nodes"].values()
+           for o in n["outputs"].values() if o["topic"] == topic]
     if not eps:
         raise ToolError(f"unknown topic {topic} (topics: {', '.join(sorted(graph['topics']))})")
     return eps
 
 
 def _subscribe(graph: dict[str, Any], topic: str) -> Subscriber:
-    return Subscriber("tool", topic, endpoints(graph, topic), "latest", zmq.Context.instance())
+    try:
+        security = Security.from_config(graph.get("security"))
+    except KeyFileError as exc:
+        raise ToolError(f"{exc} (the tools use the launcher's keys, named in graph.json)") from None
+    return Subscriber("tool", topic, endpoints(graph, topic), "latest", zmq.Context.instance(), security=security)
 
 
 def _samples(sub: Subscriber, duration: float, limit: int = 0):

@@ -11,6 +11,7 @@ import json
 import os
 import shutil
 import signal
+import socket
 import subprocess
 import sys
 import time
@@ -24,7 +25,7 @@ import zmq.auth
 
 from launch.agent import node_module_problem
 from tests import netns
-from tests.conftest import ROOT, graph_processes, launch, read_lines, wait_for_line, write
+from tests.conftest import ROOT, graph_processes, launch, node_pid, read_lines, start_launch, wait_for_line, write
 
 PY = sys.executable
 FULL_BODY = ROOT / "launch" / "full_body.yaml"
@@ -144,7 +145,8 @@ def _no_nodes_left(mark: str, timeout: float) -> list[int]:
     return graph_processes(mark)
 
 
-@pytest.mark.parametrize("case", ["unreachable", "wrong agent key", "launcher key not listed", "outside nodes."])
+@pytest.mark.parametrize("case", ["unreachable", "wrong agent key", "launcher key not listed", "outside nodes.",
+                                  "stage port taken", "stage folder unwritable", "launcher port taken"])
 def test_bad_hosts_input_is_one_line_exit_2_and_nothing_started(tmp_path, case):
     mark = f"{tmp_path}-{case}"
     keys = _keys(tmp_path, "laptop", "stage")
@@ -158,11 +160,16 @@ def test_bad_hosts_input_is_one_line_exit_2_and_nothing_started(tmp_path, case):
     else:
         agent_keys = _keys(tmp_path, "stage", "laptop")
     module = "tests.nodes.ticker" if case == "outside nodes." else "nodes.capture"
-    f = _two_hosts(tmp_path, "127.0.0.1", "127.0.0.2", keys, f"""
-          - node: {{name: capture, module: {module}, machine: stage, params: {{}}}}
+    recorder = """
+          - arg: {name: rec, default: /proc/emc-rec, type: folder}  # made nowhere: the stage's agent says so
+          - node: {name: record, module: nodes.record, machine: stage, params: {path: $(var rec)/session.mcap}}"""
+    f = _two_hosts(tmp_path, "{address: 127.0.0.1, port: 17620}", "127.0.0.2", keys, f"""
+          - node: {{name: capture, module: {module}, machine: stage, params: {{}}}}{recorder if "folder" in case else ""}
     """, port=17600)
     agent = None if case == "unreachable" else _agent(
         [PY, "-m", "launch.agent", "--listen", "127.0.0.2:17600", "--keys", str(agent_keys)], mark)
+    held = socket.create_server(("127.0.0.2" if case == "stage port taken" else "127.0.0.1",
+                                 17601 if case == "stage port taken" else 17621)) if "port" in case else None
     try:
         r = launch(str(f), mark=mark, timeout=60)
         assert r.returncode == 2, r.stdout + r.stderr
@@ -172,14 +179,109 @@ def test_bad_hosts_input_is_one_line_exit_2_and_nothing_started(tmp_path, case):
         expected = {"unreachable": "no agent answers at 127.0.0.2:17600",
                     "wrong agent key": "does not hold the key",
                     "launcher key not listed": "does not list this machine's key",
-                    "outside nodes.": "node 'capture': machine 'stage': an agent runs only this project's nodes"}
+                    "outside nodes.": "node 'capture': machine 'stage': an agent runs only this project's nodes",
+                    "stage port taken": "machine 'stage': port 17601 on 127.0.0.2 cannot be bound (Address already "
+                                        "in use); stop what holds it (another graph, another program), or move "
+                                        "stage's ports in machines: (stage: {address: 127.0.0.2, port: N}",
+                    "stage folder unwritable": "rec:=/proc/emc-rec: machine 'stage' cannot make or write this folder",
+                    "launcher port taken": "machine 'laptop': port 17621 on 127.0.0.1 cannot be bound"}
         assert expected[case] in errors[0], errors
+        assert case != "stage folder unwritable" or errors[0].endswith("); pass rec:= a folder its nodes can write there")
         assert "graph started" not in r.stdout
         assert len(errors) == 1 and r.stderr.count("\n") == 1, r.stderr
         assert not _no_nodes_left(mark, 5)
+        if case.endswith(("taken", "unwritable")):  # the agent's session ended with the refusal: it waits for the next
+            assert wait_for_line(agent.lines, "session of launcher laptop ended", 5), "".join(agent.lines)
     finally:
+        if held is not None:
+            held.close()
         if agent is not None:
             _stop(agent.proc)
+
+
+def test_an_agent_serving_a_launcher_turns_a_second_away_in_one_line_and_the_first_goes_on(tmp_path):
+    mark = f"{tmp_path}-busy"
+    keys = _keys(tmp_path, "laptop", "stage")
+    agent = _agent([PY, "-m", "launch.agent", "--listen", "127.0.0.2:17640", "--keys", str(_keys(tmp_path, "stage",
+                                                                                                 "laptop"))], mark)
+    files = [write(tmp_path / f"g{i}.yaml", f"""
+        summary: {tmp_path}/summary{i}.json
+        machines: {{laptop: {{address: 127.0.0.1, port: {17650 + 10 * i}}}, stage: {{address: 127.0.0.2, port: 17640}}}}
+        keys: {keys}
+        launch:
+          - node: {{name: capture, module: nodes.capture, machine: stage, params: {{frames: 150, realtime: true}}}}  # 5 s
+    """) for i in (1, 2)]
+    first = start_launch(str(files[0]), mark=mark)
+    lines = read_lines(first)
+    try:
+        assert wait_for_line(lines, "graph started", 30), "".join(lines)
+        second = launch(str(files[1]), mark=mark, timeout=30)
+        code = first.wait(timeout=30)
+    finally:
+        _stop(first)
+        _stop(agent.proc)
+    assert second.returncode == 2, second.stdout + second.stderr
+    assert second.stderr.count("\n") == 1 and "Traceback" not in second.stderr, second.stderr
+    assert (f"error: machine 'stage': the agent at 127.0.0.2:17640 already runs the graph of launcher 'laptop' "
+            f"(pid {first.pid}, since ") in second.stderr
+    assert "wait for it to end or stop it, then launch again" in second.stderr
+    assert code == 0, "".join(lines)  # the first ran to its end, undisturbed
+    assert json.loads((tmp_path / "summary1.json").read_text())["nodes"]["capture"]["frames_out"] == 150
+    assert not (tmp_path / "summary2.json").exists()
+
+
+def test_only_the_launchers_key_starts_nodes_through_an_agent_a_peers_key_only_connects(tmp_path):
+    mark = f"{tmp_path}-peer"
+    stage_keys = _keys(tmp_path, "stage", "laptop", "peer")  # peer: another machine of the graph, listed
+    r = subprocess.run([PY, "-m", "launch.agent", "--listen", "127.0.0.2:17670", "--keys", str(stage_keys)], cwd=ROOT,
+                       capture_output=True, text=True, timeout=30)
+    assert r.returncode == 2 and r.stderr.count("\n") == 1 and "Traceback" not in r.stderr, r.stderr
+    assert "the keys of several machines (laptop, peer); pass --launcher NAME" in r.stderr
+    agent = _agent([PY, "-m", "launch.agent", "--listen", "127.0.0.2:17670", "--keys", str(stage_keys),
+                    "--launcher", "laptop"], mark)
+    f = write(tmp_path / "peer.yaml", f"""
+        summary: {tmp_path}/summary.json
+        machines: {{peer: {{address: 127.0.0.1, port: 17680}}, stage: {{address: 127.0.0.2, port: 17670}}}}
+        keys: {_keys(tmp_path, "peer", "stage")}
+        launch:
+          - node: {{name: capture, module: nodes.capture, machine: stage, params: {{frames: 5}}}}
+    """)
+    try:
+        assert any("runs nodes.* modules for launcher laptop" in line for line in agent.lines), agent.lines
+        r = launch(str(f), mark=mark, timeout=30)
+        assert wait_for_line(agent.lines, "refused 1 connection(s) or request(s)", 5), "".join(agent.lines)
+    finally:
+        _stop(agent.proc)
+    assert r.returncode == 2, r.stdout + r.stderr
+    assert r.stderr.count("\n") == 1 and "Traceback" not in r.stderr, r.stderr
+    # past the handshake (its key is listed: its nodes may connect), but not a launcher
+    assert ("error: machine 'stage': the agent at 127.0.0.2:17670 lets only launcher laptop start nodes (it lists "
+            "peer.key for connections only); launch from laptop, or restart that agent with --launcher peer") in r.stderr
+    assert "graph started" not in r.stdout and not _no_nodes_left(mark, 2)
+    assert not any("connected" in line for line in agent.lines), agent.lines
+
+
+def test_a_guard_closed_right_after_its_last_watch_lets_the_process_end():
+    # a node that ends within the guard thread's 0.1 s poll of its last watch left a monitor open: term() hung
+    code = """
+import zmq
+from pathlib import Path
+from graph.security import Guard, Security
+ctx = zmq.Context.instance()
+guard = Guard(ctx, Security(Path("none"), "me", {}, insecure=True))
+socks = [ctx.socket(zmq.XPUB) for _ in range(4)]
+for s in socks:
+    s.bind("tcp://127.0.0.1:*")
+    guard.watch(s)
+for s in socks:
+    s.close(linger=0)
+guard.close()
+ctx.term()
+print("ended")
+"""
+    for _ in range(3):
+        r = subprocess.run([PY, "-c", code], cwd=ROOT, env=_env("guard"), capture_output=True, text=True, timeout=20)
+        assert r.returncode == 0 and r.stdout == "ended\n", r.stderr
 
 
 def test_insecure_is_plaintext_only_when_both_sides_say_so_with_a_warning(tmp_path):
@@ -397,3 +499,81 @@ def test_a_sigkilled_launcher_leaves_no_node_on_any_agent(hosts, tmp_path):
     assert not left, f"still running {time.monotonic() - t0:.1f} s after the launcher died: {left}"
     assert wait_for_line(hosts.agent.lines, "launcher laptop gone: no heartbeat", 2), "".join(hosts.agent.lines)
     assert hosts.agent.proc.poll() is None  # the agent waits for the next launcher
+
+
+@pytest.mark.slow
+def test_a_remote_respawn_node_killed_on_its_machine_comes_back_and_the_graph_goes_on(hosts, tmp_path):
+    proc, lines = _live(hosts, tmp_path, f"""
+          - include: {{file: {FULL_BODY}, args: {{render: false, realtime: true, evaluate: false, frames: 180,
+                       respawn: true, out: {tmp_path}/out, capture_on: stage}}}}
+    """)
+    try:
+        first = node_pid(hosts.mark, "segment")
+        assert b"emc-stage-" in Path(f"/proc/{first}/cmdline").read_bytes()  # the agent's: its run folder
+        os.kill(first, signal.SIGKILL)
+        assert wait_for_line(lines, "respawning segment (1/20)", 10), "".join(lines)
+        code = proc.wait(timeout=60)
+    finally:
+        _stop(proc)
+    out = "".join(lines)
+    assert code == 0, out
+    assert "node 'segment' exited with status -9; respawn in 1 s" in out
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["watchdog"]["restarts"]["segment"] == ["exit status -9"]
+    assert summary["nodes"]["segment"]["frames_in"] > 0  # the respawned one's stats: it took frames
+    assert summary["nodes"]["skeleton"]["frames_in"] > summary["nodes"]["segment"]["frames_in"] // 2
+    assert not _no_nodes_left(hosts.mark, 5)
+
+
+@pytest.mark.slow
+def test_a_link_that_blinks_for_a_second_loses_no_machine_and_messages_flow_again(hosts, tmp_path):
+    proc, lines = _live(hosts, tmp_path, f"""
+          - include: {{file: {FULL_BODY}, args: {{render: false, realtime: true, evaluate: false, frames: 180,
+                       out: {tmp_path}/out, capture_on: stage}}}}
+    """)
+    try:
+        hosts.net.cut("stage")  # a third of the 3 s after which a machine counts as lost
+        time.sleep(1.0)
+        hosts.net.restore("stage")
+        code = proc.wait(timeout=60)
+    finally:
+        _stop(proc)
+    out = "".join(lines)
+    assert code == 0, out
+    assert "lost" not in out and "shutting down" not in out, out
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    components = summary["nodes"]["components"]  # the blink held the label images back: late, or dropped as stale
+    assert components["latency_ms_p99"] > 500 or components["dropped"] >= 10, components
+    rows = (tmp_path / "out" / "motion.csv").read_text().splitlines()
+    assert int(rows[-1].split(",")[0]) >= 170, rows[-1][:40]  # and frames from after it reached the skeleton
+    assert not _no_nodes_left(hosts.mark, 5)
+
+
+@pytest.mark.slow
+def test_tools_on_the_launchers_machine_watch_topics_of_another_host_through_curve(hosts, tmp_path):
+    proc, lines = hosts.start(str(hosts.file(f"""
+          - include: {{file: {FULL_BODY}, args: {{render: false, realtime: true, frames: 900, out: {tmp_path}/out,
+                       capture_on: stage}}}}
+    """)), "--log-dir", str(tmp_path / "logs"))
+    try:
+        assert wait_for_line(lines, "[launch    ] graph started", 90), "".join(lines)
+        graph = str(tmp_path / "logs" / "graph.json")
+        tools = {name: subprocess.Popen(hosts.net.cmd("laptop", PY, "-m", "launch.tools", "--graph", graph, *argv),
+                                        cwd=ROOT, env=_env(hosts.mark), stdout=subprocess.PIPE,
+                                        stderr=subprocess.PIPE, text=True)
+                 for name, argv in {"echo": ["echo", "/camera/truth", "--once", "--field", "header.seq"],
+                                    "hz": ["hz", "/segment/labels", "--window", "1.5"],
+                                    "stats": ["stats", "--once"]}.items()}
+        done = {name: (t.wait(timeout=60), t.stdout.read(), t.stderr.read()) for name, t in tools.items()}
+        proc.send_signal(signal.SIGINT)
+        proc.wait(timeout=60)
+    finally:
+        _stop(proc)
+    for name, (code, stdout, stderr) in done.items():
+        assert code == 0, (name, stdout, stderr)
+    assert int(done["echo"][1]) >= 0  # a truth published by capture on the stage
+    hz = done["hz"][1]
+    assert hz.startswith("/segment/labels: ") and 10 < float(hz.split()[1]) < 60, hz  # ~30 Hz, from the stage
+    rows = {line.split()[0]: line.split() for line in done["stats"][1].splitlines()[1:]}
+    assert rows["capture"][1] != "-" and rows["segment"][1] != "-", done["stats"][1]  # the stage's nodes' /stats
+    assert not _no_nodes_left(hosts.mark, 5)
