@@ -1,5 +1,7 @@
 """Skeleton solver on fake-camera clips (cores only, no processes), and the One Euro filter."""
 
+import dataclasses
+
 import pytest
 
 from body.accuracy import AccuracyTracker
@@ -8,7 +10,7 @@ from nodes.capture.sources import SyntheticSource
 from nodes.capture.synthetic import PRESETS, Realism
 from nodes.components.core import extract_markers
 from nodes.segment.core import LabelLut, load_table
-from nodes.skeleton.core import OneEuro, SkeletonSolver
+from nodes.skeleton.core import BODY_FIT_GOOD, BODY_FIT_POOR, OneEuro, SkeletonSolver
 
 TABLE = load_table("seed")
 LUT = LabelLut(TABLE)
@@ -50,6 +52,27 @@ def test_hard_clip_within_targets(motion):
     assert r["mean_deg"] <= 2.5 and r["p95_deg"] <= 6.0, r
     assert r["identity_swaps"] == 0
     assert r["occluded_max_deg"] is not None and r["occluded_max_deg"] <= 20.0, r
+
+
+def test_no_limb_is_surer_than_the_body_it_hangs_in():
+    """A body fitting badly (a torso taken across, limbs on background blobs) makes every limb of it unsure,
+    however well the limb's own blob fits: the same frame's body, its fit made poorer step by step."""
+    body = load_body("full_body")
+    keep = {c: n + 1 for c, n in body.marker_counts().items()}
+    src = SyntheticSource(body, "wave", 30, 640, 480, PRESETS["plain"], 0)
+    solver = SkeletonSolver(body)
+    for i in range(3):
+        boxes = extract_markers(LUT(src.read().image), TABLE.colours, keep, 40)
+        sol = solver.solve(boxes, int(i * 1e9 / 30))
+    limbs = [n for n in sol.assigned if n != body.root]
+    assert len(limbs) == 8 and min(sol.conf[n] for n in limbs) >= 0.9, sol.conf  # a plain frame: all sure
+    solver._sides, solver._terms = {}, {}
+    h = solver._hypothesis(sol.assigned[body.root], boxes, solver._shortlist(boxes))
+    assert h.cost < BODY_FIT_GOOD and set(h.assigned) == set(sol.assigned)
+    for cost, most in ((BODY_FIT_GOOD, 1.0), (0.5 * (BODY_FIT_GOOD + BODY_FIT_POOR), 0.65), (BODY_FIT_POOR + 1, 0.3)):
+        sure = solver._sureness(dataclasses.replace(h, cost=cost), boxes)
+        assert max(sure[n] for n in limbs) <= most + 1e-9 and sure[body.root] == pytest.approx(most), (cost, sure)
+    assert min(solver._sureness(h, boxes)[n] for n in limbs) >= 0.9
 
 
 def test_spurious_blobs_of_marker_colours_are_rejected():

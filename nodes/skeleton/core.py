@@ -444,16 +444,20 @@ class SkeletonSolver:
         return best
 
     def _sureness(self, h: Hypothesis, boxes: list[MarkerBox]) -> dict[str, float]:
-        """The confidence of each sighting of the chosen body: a limb's by its own blob, the torso's by the
-        whole body's fit (a torso taken across or upside down fits its limbs badly: measured on the corpus,
-        every wrong torso cost over 4, most over 6)."""
+        """The confidence of each sighting of the chosen body: the torso's by the whole body's fit (a torso
+        taken across or upside down fits its limbs badly: measured on the corpus, every wrong torso cost over
+        4, most over 6), a limb's by its own blob and no more than the body's: a limb hung on a body that
+        fits badly is not sure however well its blob fits (measured on the corpus, built-in filters: a third
+        of the sure limbs of bodies costing over 5 were more than 45 deg off, against 1-7 % below)."""
         out = {}
+        body_fit = _fit_conf(h.cost, BODY_FIT_GOOD, BODY_FIT_POOR)
         if h.torso is not None:
-            out[self.body.root] = _fit_conf(h.cost, BODY_FIT_GOOD, BODY_FIT_POOR)
+            out[self.body.root] = body_fit
         for name, idx in h.assigned.items():
             father = self.body.members[name].father
             if father is not None and name in h.joints:
-                out[name] = self._sighting_conf(name, boxes[idx], h.joints[name][0], h.scale, h.abs_now.get(father))
+                sighting = self._sighting_conf(name, boxes[idx], h.joints[name][0], h.scale, h.abs_now.get(father))
+                out[name] = min(sighting, body_fit)
         return out
 
     def _fabric_area(self, name: str, scale: float) -> float:
