@@ -1,6 +1,7 @@
 """3-D member directions on the fake rig (issue 16): each camera's 2-D chain (the nodes' own cores:
 segment's LUT, components' finder, the skeleton solver and its `/body/pose` message) on what that camera of
-the rig films, the 3-D core on the pairs, every member's direction compared with the rig's 3-D truth.
+the rig films, the 3-D core on the pairs (each camera's pose and its components' boxes, as the pose3d node
+gets them), every member's direction compared with the rig's 3-D truth.
 
 Clips: DeepMimic motion capture, plain (`preset: plain`) and realistic (`preset: hard` in each view: a room
 photo behind, marker-coloured things, shop fabrics, room light, webcam noise and JPEG; the filters calibrated
@@ -54,6 +55,7 @@ class Take:
     """A clip filmed by every camera of a rig and solved in 2-D per view: what the 3-D core is given."""
 
     poses: list[list[BodyPose]]  # per frame set, one pose per camera
+    markers: list[list[MarkerSet]]  # per frame set, each camera's candidate blobs (what its pose was solved from)
     truth: list[World]
     note: str  # why a view could not be solved (its filters could not be calibrated), else ""
     chain_s: float  # the 2-D chains' time, all views
@@ -76,6 +78,7 @@ def film(body: BodyModel, cameras: Sequence[Camera], motion: str, preset: str = 
          frames: int = 0) -> Take:
     """Each camera's 2-D chain on the clip, as the graph runs it (one process, in turn)."""
     per_view: list[list[BodyPose]] = []
+    blobs: list[list[MarkerSet]] = []
     truth: list[World] = []
     notes = []
     t0 = time.perf_counter()
@@ -83,6 +86,7 @@ def film(body: BodyModel, cameras: Sequence[Camera], motion: str, preset: str = 
         table, note = view_table(body, cam, preset, seed)
         src = SyntheticSource(body, motion, FPS, cam.width, cam.height, PRESETS[preset], seed, view=cam)
         poses: list[BodyPose] = []
+        sets: list[MarkerSet] = []
         lut = LabelLut(table) if table is not None else None
         find = make_finder(body, table.colours) if table is not None else None
         solver = SkeletonSolver(body)
@@ -92,13 +96,16 @@ def film(body: BodyModel, cameras: Sequence[Camera], motion: str, preset: str = 
             boxes = find(lut(f.image)) if lut is not None and find is not None else []
             markers = MarkerSet(header=header, width=cam.width, height=cam.height, fps=FPS, boxes=boxes)
             poses.append(pose_message(body, markers, solver.solve(boxes, header.stamp_ns)))
+            sets.append(markers)
             if v == 0:
                 assert f.world is not None
                 truth.append(f.world)
             i += 1
         per_view.append(poses)
+        blobs.append(sets)
         notes += [note] if note else []
-    return Take([list(s) for s in zip(*per_view, strict=True)], truth, "; ".join(notes), time.perf_counter() - t0)
+    return Take([list(s) for s in zip(*per_view, strict=True)], [list(s) for s in zip(*blobs, strict=True)], truth,
+                "; ".join(notes), time.perf_counter() - t0)
 
 
 def _unit(j: Sequence[float], e: Sequence[float]) -> np.ndarray:
@@ -114,7 +121,7 @@ def solve_take(body: BodyModel, cameras: Sequence[Camera], take: Take,
     spent = 0.0
     for k, (poses, world) in enumerate(zip(take.poses, take.truth, strict=True)):
         t0 = time.perf_counter()
-        sol = solver.solve(poses)
+        sol = solver.solve(poses, [m.boxes for m in take.markers[k]])
         spent += time.perf_counter() - t0
         truth = {m: _unit(*world[m]) for m in world}
         solved = {m: sol.direction.get(m) for m in truth}
@@ -244,6 +251,9 @@ def bench_graph(rounds: int = ROUNDS) -> None:
 
 def main(argv: list[str] | None = None) -> int:
     """`python -m bench.pose3d [accuracy] [graph]` (default both)."""
+    if argv and argv[0] in ("-h", "--help"):
+        print(f"usage: python -m bench.pose3d [accuracy] [graph]  (default both)\n\n{__doc__}")
+        return 0
     parts = argv or ["accuracy", "graph"]
     unknown = [a for a in parts if a not in ("accuracy", "graph")]
     if unknown:

@@ -1,5 +1,6 @@
 # 3-D motion from two cameras: each camera's own 2-D chain (camera.yaml, under /cam0/ and /cam1/), then the
-# 3-D skeleton pairing their poses by source time -> /body/pose3d, motion3d.csv and a 3-D motion.bvh; the render
+# 3-D skeleton pairing their poses and blobs (/cam0/markers, ...) by source time, telling the blobs apart across the
+# views -> /body/pose3d, motion3d.csv and a 3-D motion.bvh; the render
 # node draws the character in 3-D (view:=cam0|cam1|orbit) and the 3-D skeleton over each camera's frames.
 #
 #   python -m launch two_cameras.yaml                          # the fake rig: two webcams 70 deg apart, 3 m

@@ -19,7 +19,7 @@ from body.rig import Attachments, Rig, Take3d
 from cameras import save_cameras
 from cameras.fake import make_rig
 from graph.join import StampJoin
-from messages import BodyPose, Header, MemberPose
+from messages import BodyPose, Header, MarkerBox, MemberPose
 from nodes.capture.sources import SyntheticSource
 from nodes.capture.synthetic import PRESETS
 from nodes.pose3d.core import Pose3dSolver
@@ -93,7 +93,9 @@ def test_member_directions_from_exact_sightings_match_the_truth():
         truth = _truth(world)
         errors += [angle_deg(sol.direction[m], truth[m]) for m in BODY.members if BODY.members[m].colour]
         assert all(sol.conf[m] >= 0.5 and sol.views[m] == 2 for m in BODY.members if BODY.members[m].colour)
-    assert np.mean(errors) < 0.3 and np.max(errors) < 3.0
+    # (the worst: a forearm punching along the cameras' epipolar plane, where both views' planes are one and its
+    # joint's line and the forecast carry it)
+    assert np.mean(errors) < 0.3 and np.max(errors) < 4.0
     true_len = np.linalg.norm(np.subtract(*world["thigh_left"][::-1]))
     lengths = solver.lengths["thigh_left"]
     assert abs(lengths - true_len) < 0.02  # the actor's own bone, learned (the body model's is 0.36 m)
@@ -193,11 +195,13 @@ def test_a_member_pointing_at_a_camera_and_one_hidden_in_a_view_are_carried():
     truth = _truth(world)
     # (it turned there within one frame: the forecast, still elsewhere, pulls a little)
     assert angle_deg(sol.direction["forearm_right"], at_lens) < 5.0 and sol.conf["forearm_right"] >= 0.5
-    # hidden in camera 1: one view and the forecast carry it, and it says so
-    assert angle_deg(sol.direction["upper_arm_left"], truth["upper_arm_left"]) < 6.0
-    assert sol.views["upper_arm_left"] == 1 and sol.conf["upper_arm_left"] < 0.5
+    # hidden in camera 1: one view and its shoulder's place on the torso carry it, and it says so (sure, less so
+    # than what two views see)
+    assert angle_deg(sol.direction["upper_arm_left"], truth["upper_arm_left"]) < 8.0
+    assert sol.views["upper_arm_left"] == 1 and 0.5 <= sol.conf["upper_arm_left"] < sol.conf["upper_arm_right"]
+    once = sol.conf["upper_arm_left"]
     sol = solver.solve(_exact_poses(world, hide={0: {"upper_arm_left"}, 1: {"upper_arm_left"}}))
-    assert sol.direction["upper_arm_left"] is not None and sol.conf["upper_arm_left"] < 0.25  # seen nowhere
+    assert sol.direction["upper_arm_left"] is not None and sol.conf["upper_arm_left"] <= 0.5 * once  # seen nowhere
 
 
 def test_views_that_disagree_are_not_confident():
@@ -212,19 +216,66 @@ def test_views_that_disagree_are_not_confident():
     assert sol.conf["torso"] >= 0.5 and sol.conf["thigh_left"] >= 0.5
 
 
+def _boxes(pose: BodyPose, clutter: tuple[tuple[str, tuple[float, float]], ...] = ()) -> list[MarkerBox]:
+    """The components' boxes a view's exact fabrics make (each 8 px wide), and scraps of colour elsewhere."""
+    def box(colour: str, a: np.ndarray, b: np.ndarray, rank: int) -> MarkerBox:
+        d = b - a
+        length = max(float(np.linalg.norm(d)), 1.0)
+        return MarkerBox(colour=colour, rank=rank, area=int(8 * length), centroid=tuple((a + b) / 2),
+                         center=tuple((a + b) / 2), size=(length, 8.0), angle_deg=float(np.degrees(np.arctan2(d[1], d[0]))),
+                         axis=tuple(d / length), length=length, width=8.0)
+    out = [box(BODY.members[m.name].colour or "", *np.asarray(m.fabric), 0) for m in pose.members if m.fabric]
+    half = np.array([6.0, 0.0])
+    return out + [box(c, np.asarray(at) - half, np.asarray(at) + half, 2) for c, at in clutter]
+
+
+def _misread(poses: list[BodyPose]) -> None:
+    """Camera 1's 2-D chain, sure of itself, swapped the two red fabrics (the left upper arm's and the right
+    forearm's), read the left thigh's box along its short side, gave the right upper arm a blue scrap and lost
+    the right shin."""
+    m1 = {m.name: m for m in poses[1].members}
+    m1["upper_arm_left"].fabric, m1["forearm_right"].fabric = m1["forearm_right"].fabric, m1["upper_arm_left"].fabric
+    (ax, ay), (bx, by) = m1["thigh_left"].fabric
+    cx, cy, hx, hy = (ax + bx) / 2, (ay + by) / 2, (bx - ax) / 2, (by - ay) / 2
+    m1["thigh_left"].fabric = ((cx + hy, cy - hx), (cx - hy, cy + hx))
+    m1["upper_arm_right"].fabric = ((594.0, 60.0), (606.0, 60.0))
+    m1["shin_right"].fabric = None
+    for m in m1.values():
+        m.conf = 1.0
+
+
+def test_blobs_are_told_apart_by_both_views_not_by_one_views_chain():
+    """What camera 1's chain got wrong (`_misread`) the two views' geometry puts right: each blob taken for the
+    member whose chain and views it fits, every member within a few degrees and sure. (The core that trusted
+    each view's identification, re-pairing only twins across views, had the left thigh 90 deg off, the right
+    upper arm and shin from one view.)"""
+    worlds = _clip_world("mocap:walk", 8)
+    solver = Pose3dSolver(BODY, RIG)
+    for world in worlds[:7]:
+        poses = _exact_poses(world)
+        solver.solve(poses, [_boxes(p) for p in poses])
+    poses = _exact_poses(worlds[7])
+    boxes = [_boxes(p, (("blue", (600.0, 60.0)),)) for p in poses]
+    _misread(poses)
+    sol = solver.solve(poses, boxes)
+    truth = _truth(worlds[7])
+    for m in truth:
+        if BODY.members[m].colour:
+            assert angle_deg(sol.direction[m], truth[m]) < 3.0 and sol.views[m] == 2 and sol.conf[m] >= 0.5, m
+
+
 def test_the_fake_rig_through_each_cameras_2d_chain():
-    """Rendered frames, segment -> components -> skeleton per view, then 3-D (a jump): no member is given
-    confidently with a gross error, no identity swaps, and the legs that both 2-D chains see well are within a
-    few degrees. Measured 7.6 deg mean (thighs 2.3 and 5.2, an arm 17: each view's 2-D solver still takes
-    the torso's lean from a small blob where an arm is in front; 4.4 before the one-camera solver's changes
-    of this session, which are better on the accuracy corpus: 31.9 -> 25.5 deg)."""
-    take = film(BODY, RIG, "mocap:jump", "plain", frames=30)
-    acc, _, _ = solve_take(BODY, RIG, take)
-    r = acc.report()
-    assert r["frames"] == 30 and r["mean_deg"] < 9.0 and r["identity_swaps"] == 0
-    for m in ("thigh_left", "shin_left", "thigh_right"):
-        assert r["members"][m]["mean"] < 6.0, (m, r["members"][m])
-    assert r["confident_gross_pct"] == 0.0
+    """Rendered frames, segment -> components -> skeleton per view, then 3-D from each view's pose and boxes (a
+    jump and a kick, 30 frames each): no member is given confidently with a gross error, no identity swaps,
+    and the kick's members within a few degrees, nearly all of them sure. Measured (2026-12-16): jump 5.9 deg
+    mean, coverage 80 %; kick 4.3 deg, p95 24, coverage 99.6 %. The 3-D core before its identification of
+    the blobs (each view's 2-D chain's own, re-paired across views): jump 7.8 deg, 55 %; kick 10.6 deg, p95
+    88, 74 %."""
+    for motion, mean, p95, coverage in (("mocap:jump", 7.0, 35.0, 0.75), ("mocap:kick", 6.0, 30.0, 0.95)):
+        take = film(BODY, RIG, motion, "plain", frames=30)
+        r = solve_take(BODY, RIG, take)[0].report()
+        assert r["frames"] == 30 and r["identity_swaps"] == 0 and r["confident_gross_pct"] == 0.0, (motion, r)
+        assert r["mean_deg"] < mean and r["p95_deg"] < p95 and r["coverage"] >= coverage, (motion, r)
 
 
 # -- the node, through the launch file ---------------------------------------------------------------------------
@@ -404,10 +455,11 @@ def test_the_3d_render_and_each_cameras_overlay_follow_the_solved_3d_pose(run3d)
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("topics", ["/cam0/body/pose,/cam1/body/pose", "/cam0/camera/image,/cam1/camera/image"])
+@pytest.mark.parametrize("topics", ["/cam0/body/pose,/cam1/body/pose,/cam0/markers,/cam1/markers",
+                                    "/cam0/camera/image,/cam1/camera/image"])
 def test_replaying_a_two_camera_log_gives_identical_motion3d_csv(run3d, tmp_path, topics):
-    """The cameras' recorded poses (pose3d again) or frames (every camera's chain and pose3d again) from the
-    log into the same graph: motion3d.csv and motion.bvh byte for byte."""
+    """The cameras' recorded poses and blobs (pose3d again) or frames (every camera's chain and pose3d again) from
+    the log into the same graph: motion3d.csv and motion.bvh byte for byte."""
     import subprocess
     import sys
 

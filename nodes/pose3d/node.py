@@ -1,4 +1,5 @@
-"""3-D skeleton node: `/NAME/body/pose` of every camera -> `/body/pose3d`, and motion3d.csv and motion.bvh in `out`.
+"""3-D skeleton node: `/NAME/body/pose` and `/NAME/markers` of every camera -> `/body/pose3d`, and motion3d.csv and
+motion.bvh in `out`.
 
     - node:
         name: pose3d
@@ -14,9 +15,12 @@ learned it and the shoulders' and hips' places on the torso as its solved joints
 `LEARN_WAIT_S` have passed, the frames till then held back (their rotations do not depend on the lengths). A member
 never learned keeps the body model's proportion (`actor_height` metres tall) at the learned ones' median scale.
 
-Each camera's pose is paired with the others' by source time (graph.join: within half a frame period;
-unpaired and late poses are counted, never mixed) and the set solved by the core. Its stats show how far
-apart each set's stamps were (`pair_gap_ms_p50`, `_max`): webcams are not synchronised.
+Each camera's pose and candidate blobs (its components' boxes, which the 3-D core identifies across the views:
+its 2-D chain's identification is only a prior there) are paired with the others' by source time (graph.join:
+within half a frame period; unpaired and late ones are counted per camera, never mixed) and the set solved by
+the core. Without `/NAME/markers` in the launch (a replay of the poses alone) the core takes each 2-D chain's
+fabrics as the only candidates. Its stats show how far apart each set's stamps were (`pair_gap_ms_p50`, `_max`):
+webcams are not synchronised.
 """
 
 from __future__ import annotations
@@ -36,7 +40,7 @@ from cameras import RigError as CameraRigError
 from cameras.fake import FAKE_RIG, load_rig
 from graph import Node, NodeError, NodeParams, Port
 from graph.join import StampJoin
-from messages import BodyPose, BodyPose3d, MemberPose3d
+from messages import BodyPose, BodyPose3d, MarkerBox, MarkerSet, MemberPose3d
 from nodes.pose3d.core import Pose3dSolver, Solution3d
 
 LEARN_WAIT_S = 6.0  # of frame sets at `fps`: motion.bvh's bones are those learned by then (a member never seen whole)
@@ -69,7 +73,9 @@ class Pose3dNode(Node):
 
     @classmethod
     def ports(cls, params: Pose3dParams) -> tuple[dict[str, Port], dict[str, Port]]:
-        return {v: Port(f"/{v}/body/pose", BodyPose) for v in params.views}, dict(cls.outputs)
+        poses = {v: Port(f"/{v}/body/pose", BodyPose) for v in params.views}
+        return poses | {f"markers_{v}": Port(f"/{v}/markers", MarkerSet, optional=True) for v in params.views}, \
+            dict(cls.outputs)
 
     def setup(self) -> None:
         p = self.params
@@ -80,8 +86,11 @@ class Pose3dNode(Node):
         except (BodyError, CameraRigError, RigError) as exc:
             raise NodeError(str(exc)) from None
         self.solver = Pose3dSolver(self.body, [cameras[v] for v in p.views], p.learn_frames)
-        self.join: StampJoin[BodyPose] = StampJoin(p.views, round(0.5e9 / p.fps))
-        self.by_topic = {f"/{v}/body/pose": v for v in p.views}
+        connected = self.config.get("inputs", {})
+        self.blobs = all(f"markers_{v}" in connected for v in p.views)  # else each view's 2-D fabrics alone
+        self.streams = [*p.views, *(f"markers_{v}" for v in p.views if self.blobs)]
+        self.join: StampJoin[BodyPose | MarkerSet] = StampJoin(self.streams, round(0.5e9 / p.fps))
+        self.by_topic = {f"/{v}/body/pose": v for v in p.views} | {f"/{v}/markers": f"markers_{v}" for v in p.views}
         self.csv: Motion3dCsvWriter | None = None
         self.bvh: BvhWriter | None = None
         self.take = Take3d(self.model)  # the model's bones until the actor's are learned
@@ -89,12 +98,16 @@ class Pose3dNode(Node):
         self.held: list[tuple[np.ndarray, np.ndarray]] = []  # motion.bvh's frames until the bones are learned
         self.first_stamp = 0
 
-    def on_message(self, msg: BodyPose) -> None:
-        for poses in self.join.push(self.by_topic[self.topic], msg.header.stamp_ns, msg):
-            self._solve(poses)
+    def on_message(self, msg: BodyPose | MarkerSet) -> None:
+        stream = self.by_topic[self.topic]
+        if stream not in self.join.queues:  # blobs, where not every camera's are in the launch: unused
+            return
+        for got in self.join.push(stream, msg.header.stamp_ns, msg):
+            poses = [p for p in got if isinstance(p, BodyPose)]
+            self._solve(poses, [m.boxes for m in got if isinstance(m, MarkerSet)] if self.blobs else None)
 
-    def _solve(self, poses: list[BodyPose]) -> None:
-        sol = self.solver.solve(poses)
+    def _solve(self, poses: list[BodyPose], markers: list[list[MarkerBox]] | None) -> None:
+        sol = self.solver.solve(poses, markers)
         stamps = {v: p.header.stamp_ns for v, p in zip(self.params.views, poses, strict=True)}
         out = pose3d_message(poses[0], sol, stamps)
         self.publish("pose3d", out)
@@ -141,18 +154,20 @@ class Pose3dNode(Node):
             return
         s = self.join.stats
         self.set_stat("pairs", s.sets)
-        for v in self.params.views:
-            self.set_stat(f"unpaired_{v}", s.unpaired[v] + (len(self.join.queues[v]) if self.stopping else 0))
-            self.set_stat(f"late_{v}", s.late[v])
+        for v in self.params.views:  # a camera's pose and its blobs, together
+            mine = [x for x in self.streams if x in (v, f"markers_{v}")]
+            self.set_stat(f"unpaired_{v}", sum(s.unpaired[x] + (len(self.join.queues[x]) if self.stopping else 0)
+                                               for x in mine))
+            self.set_stat(f"late_{v}", sum(s.late[x] for x in mine))
         for key, q in (("p50", 50), ("max", 100)):
             gap = s.spread_ms(q)
             if gap is not None:
                 self.set_stat(f"pair_gap_ms_{key}", round(gap, 3))
 
     def on_end(self) -> None:
-        for v in self.params.views:  # what is still waiting at the end has no partner
-            self.join.stats.unpaired[v] += len(self.join.queues[v])
-            self.join.queues[v].clear()
+        for x in self.streams:  # what is still waiting at the end has no partner
+            self.join.stats.unpaired[x] += len(self.join.queues[x])
+            self.join.queues[x].clear()
         if self.csv is not None and self.bvh is None:  # a take shorter than the learning: its bones so far
             try:
                 self._open_bvh()
