@@ -1,10 +1,17 @@
 """Components: the seed's Union-Find is the reference for the production path."""
 
+import cv2
 import numpy as np
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from nodes.components.core import (
+    BLOCK,
+    MarkerFinder,
+    _block_counts,
+    _coloured_blocks,
+    _group_pixels,
     canonical,
     extract_markers,
     fast_partition,
@@ -74,17 +81,55 @@ def _reference_big(labels: np.ndarray, min_area: int) -> set[tuple[int, frozense
             for i, n in zip(ids, counts, strict=True) if n >= min_area}
 
 
-@settings(max_examples=40, deadline=None)
-@given(st.integers(0, 2**32 - 1), st.integers(2, 40))
-def test_components_of_min_area_equal_the_reference_where_blocks_prune(seed, min_area):
-    """Scattered rectangles, specks and touching colours on a size where the coarse-block pruning runs."""
+def _scattered(seed: int, specks: float) -> np.ndarray:
+    """Rectangles of touching colours and `specks` of single pixels, on a size where the coarse blocks prune."""
     rng = np.random.default_rng(seed)
     labels = np.zeros((72, 96), np.uint8)
     for _ in range(rng.integers(1, 12)):
         y, x = rng.integers(0, 72), rng.integers(0, 96)
         h, w = rng.integers(1, 14, 2)
         labels[y:y + h, x:x + w] = rng.integers(1, 4)
-    labels[rng.random(labels.shape) < 0.01] = rng.integers(1, 4)
+    labels[rng.random(labels.shape) < specks] = rng.integers(1, 4)
+    return labels
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.integers(0, 2**32 - 1), st.integers(2, 40), st.sampled_from([0.0, 0.002, 0.01]))
+def test_components_of_min_area_equal_the_reference_where_blocks_prune(seed, min_area, specks):
+    """Scattered rectangles, specks and touching colours on a size where the coarse-block pruning runs (few
+    specks: small groups counted one by one; many: all groups by their exact block counts)."""
+    labels = _scattered(seed, specks)
     found = {(c.label, frozenset(((np.nonzero(c.mask)[0] + c.y) * 96 + np.nonzero(c.mask)[1] + c.x).tolist()))
              for c in find_components(labels, min_area)}
     assert found == _reference_big(labels, min_area)
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.integers(0, 2**32 - 1), st.integers(2, 40), st.sampled_from([0.0, 0.002, 0.01]))
+def test_block_groups_are_kept_as_their_exact_pixel_counts_say(seed, min_area, specks):
+    """The pre-pass finds coloured blocks without counting them and counts only what it must: every group is
+    kept or dropped as its exact pixel count says, and a small group counted is counted exactly."""
+    labels = _scattered(seed, specks)
+    counts = _block_counts(labels)
+    assert np.array_equal(_coloured_blocks(labels) > 0, counts > 0)
+    n, group, stats, _ = cv2.connectedComponentsWithStats((counts > 0).view(np.uint8), connectivity=8,
+                                                          ltype=cv2.CV_16U)
+    exact = np.bincount(group.ravel(), weights=counts.ravel(), minlength=n)[1:]
+    found = _group_pixels(labels, group, stats[1:].tolist(), min_area)
+    assert [p >= min_area for p in found] == [p >= min_area for p in exact]
+    assert all(p == e for p, e, blocks in zip(found, exact, stats[1:, 4], strict=True) if blocks < min_area)
+    assert int(counts.sum()) == np.count_nonzero(labels) and counts.shape == (72 // BLOCK, 96 // BLOCK)
+
+
+@pytest.mark.parametrize("shape", [(480, 640), (481, 641), (7, 9), (10, 3)])
+def test_the_rooms_mask_at_full_size_repeats_each_cell(shape):
+    """Each cell of the half-resolution mask covers its step x step pixels; a last odd row or column, with no
+    cell, is not still."""
+    height, width = shape
+    static = np.where(np.random.default_rng(1).random((height // 2, width // 2)) < 0.5, 255, 0).astype(np.uint8)
+    step = width // static.shape[1]
+    ys, xs = np.mgrid[0:height, 0:width]
+    inside = (ys // step < static.shape[0]) & (xs // step < static.shape[1])
+    ref = np.zeros(shape, np.uint8)
+    ref[inside] = static[ys[inside] // step, xs[inside] // step]
+    assert np.array_equal(MarkerFinder._room_at(static, shape), ref)

@@ -13,7 +13,7 @@ from body.accuracy import AccuracyTracker
 from body.model import load_body, wrap
 from nodes.capture.sources import SyntheticSource
 from nodes.capture.synthetic import PRESETS
-from nodes.components.core import open_labels
+from nodes.components.core import MarkerFinder, open_labels
 from nodes.components.node import make_finder
 from nodes.segment.core import LabelLut, RoomModel, load_table
 from nodes.skeleton.core import SkeletonSolver
@@ -62,6 +62,21 @@ def test_a_green_sofa_bigger_than_the_torso_does_not_take_its_place():
         sol = solver.solve(find(LUT(img), room.update(img)), int(i * 1e9 / 30))
         assert sol.abs_deg["torso"] is not None and abs(wrap(sol.abs_deg["torso"] - f.truth.abs_deg["torso"])) < 5
         assert abs(sol.root[0] - f.truth.root[0]) < 15 and abs(sol.root[1] - f.truth.root[1]) < 15
+
+
+def test_a_fabric_held_still_stays_a_candidate_among_flickering_specks_once_the_room_is_learned():
+    """Legs still while the arms wave: the thigh's fabric is as still as the room, so ranked by moving area it
+    would lose its place to any speck that flickers in the room's shadows; the biggest by whole area stay."""
+    labels = np.zeros((240, 320), np.uint8)
+    for k in range(10):  # moving specks of the thigh's colour, each bigger than the fabric's moving area
+        labels[10 + 20 * k:10 + 20 * k + 6, 250:260] = 1
+    labels[100:140, 40:52] = 1  # the still fabric: 480 px
+    still = np.zeros((120, 160), np.uint8)
+    still[50:70, 20:26] = 255  # the room model (half resolution): the fabric's pixels unchanged for seconds
+    boxes = MarkerFinder(["yellow"], {"yellow": 8}, 40, open_px=0)(labels, still)
+    fabric = [b for b in boxes if _near(b, (45.5, 119.5), 3)]
+    assert len(fabric) == 1 and fabric[0].static == 1.0 and fabric[0].area == 480, boxes
+    assert len(boxes) == 9  # the 8 by moving area (specks and all), and the fabric by its whole area
 
 
 def test_still_marker_coloured_things_are_learned_and_moving_fabric_is_not():

@@ -12,6 +12,7 @@ from nodes.segment.core import (
     ColourTable,
     Filter,
     LabelLut,
+    RoomModel,
     TableError,
     load_table,
     method1,
@@ -58,6 +59,16 @@ def test_methods_agree_on_random_images(seed, table_name):
     a = method1(img, table)
     assert np.array_equal(a, method2(img, table))
     assert np.array_equal(a, LabelLut(table)(img))
+
+
+@settings(max_examples=10, deadline=None)
+@given(st.integers(0, 2**32 - 1), st.integers(1, 300), st.integers(1, 700))
+def test_lut_bands_cover_any_size_and_layout(seed, height, width):
+    """LabelLut gathers a band of rows at a time: any size (a last short band, a band of one row) and a
+    non-contiguous view label as method 2 does."""
+    img = np.random.default_rng(seed).integers(0, 256, (height, width + 1, 3), dtype=np.uint8)
+    view = img[:, 1:]
+    assert np.array_equal(LUT(view), method2(np.ascontiguousarray(view), SEED))
 
 
 @settings(max_examples=200, deadline=None)
@@ -143,3 +154,32 @@ def test_calibration_on_a_synthetic_frame(preset):
     for a in ref:  # the learnt table finds each fabric where the seed table does
         b = min((m for m in mine if m.colour == a.colour), key=lambda m: np.hypot(*np.subtract(m.centroid, a.centroid)))
         assert np.hypot(*np.subtract(b.centroid, a.centroid)) < 2.0 and abs(b.area - a.area) < 0.2 * a.area  # edge pixels differ
+
+
+def _room_reference(frames: list[np.ndarray], settle: int, tolerance: int) -> list[np.ndarray]:
+    """RoomModel's rule written out per pixel: count up by one while every channel is within the tolerance of the
+    background, down by two when not; at zero the background is taken anew; still = unchanged and counted."""
+    out, background, count = [], None, None
+    for f in frames:
+        small = cv2.resize(f, (f.shape[1] // 2, f.shape[0] // 2), interpolation=cv2.INTER_AREA).astype(np.int32)
+        if background is None:
+            background, count = small.copy(), np.zeros(small.shape[:2], np.int32)
+        off = (np.abs(small - background) > tolerance).any(axis=2)
+        count = np.where(off, np.maximum(count - 2, 0), np.minimum(count + 1, 255))
+        background[count == 0] = small[count == 0]
+        out.append(np.where(~off & (count >= settle), 255, 0).astype(np.uint8))
+    return out
+
+
+@pytest.mark.parametrize(("settle", "tolerance"), [(1, 0), (3, 28), (60, 28), (255, 254), (5, 255)])
+def test_room_model_follows_its_rule(settle, tolerance):
+    rng = np.random.default_rng(settle)
+    room = rng.integers(0, 256, (30, 44, 3)).astype(np.int32)
+    frames = []
+    for i in range(70):  # noise, a blob passing, a light change, saturated pixels
+        f = room + rng.integers(-40, 41, room.shape) * (rng.random(room.shape[:2]) < 0.2)[..., None]
+        f[5:15, i % 40:i % 40 + 6] = (200, 30, 60)
+        frames.append(np.clip(f + (30 if i > 50 else 0), 0, 255).astype(np.uint8))
+    model = RoomModel(settle, tolerance)
+    for mine, ref in zip([model.update(f) for f in frames], _room_reference(frames, settle, tolerance), strict=True):
+        assert np.array_equal(mine, ref)

@@ -13,7 +13,9 @@ the per-colour partition, at the cost of about one labelling instead of five.
 
 from __future__ import annotations
 
+import functools
 import math
+from collections.abc import Iterator
 from dataclasses import dataclass
 
 import cv2
@@ -87,16 +89,25 @@ class Component:
 
 
 def _label_image(labels: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """8-connected components with stats; 16-bit ids when they cannot overflow (measured 0.1 ms cheaper per VGA frame)."""
-    ltype = cv2.CV_16U if labels.size < 65535 or cv2.countNonZero(labels) < 65535 else cv2.CV_32S
+    """8-connected components with stats; 16-bit ids when they cannot overflow (measured 0.1 ms cheaper per VGA
+    frame): an image of fewer than 65535 2x2 blocks holds fewer components (and provisional labels)."""
+    height, width = labels.shape
+    small = ((height + 1) // 2) * ((width + 1) // 2) < 65535
+    ltype = cv2.CV_16U if small or cv2.countNonZero(labels) < 65535 else cv2.CV_32S
     _n, cc, stats, _ = cv2.connectedComponentsWithStatsWithAlgorithm(labels, 8, ltype, cv2.CCL_GRANA)
     return cc, stats
 
 
-def _components_of(cc: np.ndarray, stats: np.ndarray, min_area: int):
-    """(x, y, area, mask over the bounding box) of each labelled component of `min_area` pixels or more."""
-    for k in np.nonzero(stats[1:, cv2.CC_STAT_AREA] >= min_area)[0] + 1:
-        x, y, w, h, area = (int(v) for v in stats[k])
+def _components_of(cc: np.ndarray, stats: np.ndarray, min_area: int) -> Iterator[tuple[int, int, int, np.ndarray]]:
+    """(x, y, area, mask over the bounding box) of each labelled component of `min_area` pixels or more. A few
+    labels (the usual region or piece) are filtered as plain ints, where numpy's per-call cost was half the
+    work; many (speckled grain) by numpy."""
+    if len(stats) <= 64:
+        rows = [(k, row) for k, row in enumerate(stats.tolist()) if k and row[cv2.CC_STAT_AREA] >= min_area]
+    else:
+        ids = np.flatnonzero(stats[1:, cv2.CC_STAT_AREA] >= min_area) + 1
+        rows = list(zip(ids.tolist(), stats[ids].tolist(), strict=True))
+    for k, (x, y, w, h, area) in rows:
         yield x, y, area, (cc[y:y + h, x:x + w] == k).view(np.uint8)
 
 
@@ -106,11 +117,41 @@ _BYTE_SUM = np.uint64(0x0101010101010101)  # times a word of 0/1 bytes: their su
 
 def _block_counts(labels: np.ndarray) -> np.ndarray:
     """Coloured pixels in each BLOCK x BLOCK block, exactly: each row's 8 pixels of a block read as one
-    uint64 of 0/1 bytes (2.5x quicker than an area resize, which also only bounded the count)."""
+    uint64 of 0/1 bytes; the 8 rows' words added (each byte stays <= 8: no carries), then the bytes of each
+    sum summed by one multiply (partial sums <= 64: none there either). 2.5x quicker than an area resize,
+    which also only bounded the count; adding before multiplying does an eighth of the multiplies."""
     height, width = labels.shape
     ones = cv2.threshold(labels, 0, 1, cv2.THRESH_BINARY)[1]  # a new contiguous array
-    per_row = (ones.view(np.uint64) * _BYTE_SUM) >> np.uint64(56)
-    return per_row.reshape(height // BLOCK, BLOCK, width // BLOCK).sum(axis=1)
+    rows = ones.view(np.uint64).reshape(height // BLOCK, BLOCK, width // BLOCK).sum(axis=1, dtype=np.uint64)
+    return (rows * _BYTE_SUM) >> np.uint64(56)
+
+
+def _coloured_blocks(labels: np.ndarray) -> np.ndarray:
+    """uint8, nonzero where a BLOCK x BLOCK block holds a coloured pixel: each row's 8 pixels of a block read as
+    one uint64, the block's 8 words OR-ed (no thresholding pass over the frame, no counting)."""
+    height, width = labels.shape
+    words = np.ascontiguousarray(labels).view(np.uint64).reshape(height // BLOCK, BLOCK, width // BLOCK)
+    return (np.bitwise_or.reduce(words, axis=1) != 0).view(np.uint8)
+
+
+SMALL_GROUPS = 8  # at most this many groups of fewer blocks than min_area are counted one by one
+
+
+def _group_pixels(labels: np.ndarray, group: np.ndarray, boxes: list[list[int]], min_area: int) -> list[float]:
+    """Coloured pixels per group of blocks, or its block count where that is already `min_area` or more (each
+    block holds a pixel, so such a group is kept uncounted). The few smaller groups (a hand, a speck) that lie
+    alone in their box are counted there; otherwise every group exactly, by `_block_counts`."""
+    pixels = [blocks for *_, blocks in boxes]
+    small = [j for j, p in enumerate(pixels) if p < min_area]
+    if len(small) <= SMALL_GROUPS:
+        for j in small:
+            bx, by, bw, bh, blocks = boxes[j]
+            if cv2.countNonZero(group[by:by + bh, bx:bx + bw]) != blocks:  # another group in its box
+                break
+            pixels[j] = cv2.countNonZero(labels[by * BLOCK:(by + bh) * BLOCK, bx * BLOCK:(bx + bw) * BLOCK])
+        else:
+            return pixels
+    return np.bincount(group.ravel(), weights=_block_counts(labels).ravel(), minlength=len(boxes) + 1)[1:].tolist()
 
 
 def _regions(labels: np.ndarray, min_area: int) -> list[tuple[int, int, np.ndarray]]:
@@ -126,24 +167,30 @@ def _regions(labels: np.ndarray, min_area: int) -> list[tuple[int, int, np.ndarr
     whole = [(0, 0, labels)]
     if min_area <= 1 or height % BLOCK or width % BLOCK or labels.size < 64 * BLOCK * BLOCK:
         return whole
-    counts = _block_counts(labels)
-    n, group, stats, _ = cv2.connectedComponentsWithStats((counts > 0).view(np.uint8), connectivity=8)
-    pixels = np.bincount(group.ravel(), weights=counts.ravel(), minlength=n)  # coloured pixels per group
-    keep = np.nonzero(pixels[1:] >= min_area)[0] + 1
-    if stats[keep, cv2.CC_STAT_AREA].sum() * BLOCK**2 > labels.size // 2:
+    # 16-bit ids (fewer blocks than 65535): the same labelling at half the cost of 32-bit ones
+    _n, group, stats, _ = cv2.connectedComponentsWithStats(_coloured_blocks(labels), connectivity=8,
+                                                           ltype=cv2.CV_16U)
+    boxes = stats[1:].tolist()
+    pixels = _group_pixels(labels, group, boxes, min_area)
+    keep = [(j, box) for j, (box, p) in enumerate(zip(boxes, pixels, strict=True), start=1) if p >= min_area]
+    if sum(box[4] for _, box in keep) * BLOCK**2 > labels.size // 2:
         return whole
     out = []
-    for j in keep:
-        bx, by, bw, bh = (int(v) for v in stats[j, :4])
+    for j, (bx, by, bw, bh, blocks) in keep:
         x, y = bx * BLOCK, by * BLOCK
         part = labels[y:y + bh * BLOCK, x:x + bw * BLOCK]
         groups = group[by:by + bh, bx:bx + bw]
-        if cv2.countNonZero(groups) == stats[j, cv2.CC_STAT_AREA]:  # no other group in the box: no mask needed
+        if cv2.countNonZero(groups) == blocks:  # no other group in the box: no mask needed
             out.append((x, y, part))
             continue
-        inside = cv2.resize((groups == j).view(np.uint8), (bw * BLOCK, bh * BLOCK), interpolation=cv2.INTER_NEAREST)
-        out.append((x, y, cv2.multiply(part, inside)))
+        # the other groups' blocks cleared in a copy: less than half the cost of a full-size mask to multiply by
+        part = part.copy()
+        part.reshape(bh, BLOCK, bw, BLOCK).transpose(0, 2, 1, 3)[(groups != j) & (groups != 0)] = 0
+        out.append((x, y, part))
     return out
+
+
+PROBE_FILL = 0.35  # a colour's pixels filling this share of their box are probed for being one piece first
 
 
 def find_components(labels: np.ndarray, min_area: int = 1, open_px: int = 0) -> list[Component]:
@@ -160,16 +207,18 @@ def find_components(labels: np.ndarray, min_area: int = 1, open_px: int = 0) -> 
                 continue
             # fabrics touch: split by colour (only colours with enough pixels to matter)
             counts = cv2.calcHist([roi], [0], mask, [int(hi) + 1], [0, int(hi) + 1]).ravel()
-            for c in np.nonzero(counts >= min_area)[0]:
-                sub = cv2.bitwise_and(cv2.inRange(roi, int(c), int(c)), mask)
+            for c in np.flatnonzero(counts >= min_area).tolist():
+                sub = cv2.bitwise_and(cv2.inRange(roi, c, c), mask)
                 sx, sy, sw, sh = cv2.boundingRect(sub)
                 sub = sub[sy:sy + sh, sx:sx + sw]
-                # usually still one piece: the labelling without stats says so at a third of the cost
-                n, _cc = cv2.connectedComponentsWithAlgorithm(sub, 8, cv2.CV_32S, cv2.CCL_GRANA)
-                if n == 2:
-                    out.append(Component(int(c), int(counts[c]), ox + x + sx, oy + y + sy, sub))
-                    continue
-                out.extend(Component(int(c), a, ox + x + sx + px, oy + y + sy + py, m)
+                # filling its box, usually still one piece: the labelling without stats says so at a third of
+                # the cost; sparse (speckled grain, measured: 1 in 4 or fewer) it is labelled with stats at once
+                if counts[c] >= PROBE_FILL * sw * sh:
+                    n, _cc = cv2.connectedComponentsWithAlgorithm(sub, 8, cv2.CV_32S, cv2.CCL_GRANA)
+                    if n == 2:
+                        out.append(Component(c, int(counts[c]), ox + x + sx, oy + y + sy, sub))
+                        continue
+                out.extend(Component(c, a, ox + x + sx + px, oy + y + sy + py, m)
                            for px, py, a, m in _components_of(*_label_image(sub), min_area))
     return out
 
@@ -183,16 +232,22 @@ def fast_partition(labels: np.ndarray) -> np.ndarray:
     return out
 
 
-def biggest(components: list[Component], keep: dict[int, int]) -> list[tuple[int, Component]]:
+def biggest(components: list[Component], keep: dict[int, int], still_too: int = 0) -> list[tuple[int, Component]]:
     """The `keep[label]` biggest components of each colour, with their rank; by moving area, so a big
-    still poster does not push a fabric out."""
+    still poster does not push a fabric out; and the `still_too` biggest by their whole area besides, so a
+    fabric held still (legs while the arms wave), as still as the room once it is learned, is not pushed
+    out by the specks that flicker in a room's shadows."""
     by_label: dict[int, list[Component]] = {}
     for c in components:
         by_label.setdefault(c.label, []).append(c)
     out = []
     for label, comps in sorted(by_label.items()):
         comps.sort(key=lambda c: (-c.area * (1 - 0.9 * c.static), c.y, c.x))
-        out.extend((rank, c) for rank, c in enumerate(comps[: keep.get(label, 0)]))
+        chosen = comps[: keep.get(label, 0)]
+        if still_too and len(comps) > len(chosen):
+            ids = {id(c) for c in chosen}
+            chosen += [c for c in sorted(comps, key=lambda c: (-c.area, c.y, c.x))[:still_too] if id(c) not in ids]
+        out.extend(enumerate(chosen))
     return out
 
 
@@ -205,9 +260,10 @@ def oriented_box(comp: Component, colour: str, rank: int) -> MarkerBox:
     mx, my = m["m10"] / m["m00"], m["m01"] / m["m00"]
     theta = 0.5 * math.atan2(2 * m["mu11"], m["mu20"] - m["mu02"])
     ax, ay = math.cos(theta), math.sin(theta)
-    pts = hull.reshape(-1, 2)
-    along, across = pts[:, 0] * ax + pts[:, 1] * ay, pts[:, 1] * ax - pts[:, 0] * ay
-    extent = (float(along.max() - along.min()), float(across.max() - across.min()))
+    # in plain floats, the same IEEE operations numpy does on the hull's few points, without its per-call cost
+    pts = hull.reshape(-1, 2).tolist()
+    along, across = [x * ax + y * ay for x, y in pts], [y * ax - x * ay for x, y in pts]
+    extent = (max(along) - min(along), max(across) - min(across))
     return MarkerBox(
         colour=colour, rank=rank, area=comp.area,
         centroid=(comp.x + mx, comp.y + my),
@@ -225,18 +281,24 @@ def extract_markers(labels: np.ndarray, colours: list[str], keep: dict[str, int]
 
 
 # -- markers in a real room --------------------------------------------------------
+@functools.cache
+def _ellipse(size: int) -> np.ndarray:
+    """The opening's kernel, made once per size (it was made per region and frame)."""
+    return cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (size, size))
+
+
 def open_labels(labels: np.ndarray, size: int) -> np.ndarray:
     """Labels less the specks and threads thinner than `size` pixels: a textured background (fur, wood, a
     print) speckles in marker colours, and its specks would merge with a fabric that touches them."""
     if size <= 1:
         return labels
-    kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (size, size))
     # beyond the edge is background (not OpenCV's default for erosion), so a crop opens as the whole image does
-    solid = cv2.morphologyEx(cv2.compare(labels, 0, cv2.CMP_GT), cv2.MORPH_OPEN, kernel,
+    solid = cv2.morphologyEx(cv2.compare(labels, 0, cv2.CMP_GT), cv2.MORPH_OPEN, _ellipse(size),
                              borderType=cv2.BORDER_CONSTANT, borderValue=0)
     return cv2.bitwise_and(labels, solid)
 
 
+STILL_KEEP = 4  # per colour, the biggest blobs by whole area kept as well as those by moving area (biggest)
 RAGGED_FILL = 0.35  # a component filling less of its bounding box than this is searched for a solid core
 _CORE_KERNEL = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (9, 9))
 _SLIVER_KERNEL = cv2.getStructuringElement(cv2.MORPH_RECT, (3, 3))
@@ -258,26 +320,28 @@ class MarkerFinder:
         self.open_px = open_px
 
     @staticmethod
-    def _still(static: np.ndarray, step: int, part: Component) -> np.ndarray:
-        """The part's pixels whose cell of the room's mask (`step` pixels a side) is still (uint8 0/255 over its
-        bounding box)."""
-        h, w = part.mask.shape
-        s = step
-        y0, x0 = part.y // s, part.x // s
-        cells = static[y0:(part.y + h + s - 1) // s, x0:(part.x + w + s - 1) // s]
-        full = cv2.resize(cells, (cells.shape[1] * s, cells.shape[0] * s), interpolation=cv2.INTER_NEAREST)
-        dy, dx = part.y - y0 * s, part.x - x0 * s
-        short_y, short_x = dy + h - full.shape[0], dx + w - full.shape[1]
-        if short_y > 0 or short_x > 0:  # an odd frame size: its last row or column has no cell
-            full = cv2.copyMakeBorder(full, 0, max(0, short_y), 0, max(0, short_x), cv2.BORDER_CONSTANT, value=0)
-        return cv2.bitwise_and(full[dy:dy + h, dx:dx + w], part.mask)
+    def _room_at(static: np.ndarray, shape: tuple[int, ...]) -> np.ndarray:
+        """The room's mask at the labels' size, each cell repeated (0 where an odd size leaves a last row or
+        column without a cell), made once a frame: a part's still pixels are then a crop of it, not a resize
+        of its own. Repeated by a merge (columns) and a broadcast (rows): a fifth of the cost of OpenCV's
+        nearest-neighbour resize, which gives the same pixels."""
+        height, width = shape[:2]
+        rows, cols = static.shape
+        step = width // cols  # the RoomModel's: half resolution
+        full = np.empty((rows, step, cols * step), np.uint8)
+        full[:] = cv2.merge([static] * step).reshape(rows, 1, cols * step)
+        full = full.reshape(rows * step, cols * step)
+        if full.shape != (height, width):
+            full = cv2.copyMakeBorder(full[:height, :width], 0, max(0, height - full.shape[0]), 0,
+                                      max(0, width - full.shape[1]), cv2.BORDER_CONSTANT, value=0)
+        return full
 
     def __call__(self, labels: np.ndarray, still: np.ndarray | None = None) -> list[MarkerBox]:
         """`still`: the segment's RoomModel mask (half resolution, 255 = the room's colour, unchanged)."""
-        static = still if still is not None and still.any() else None
-        step = labels.shape[1] // static.shape[1] if static is not None else 0  # the RoomModel's: half resolution
+        comps = find_components(labels, self.min_area, self.open_px)
+        room_at = self._room_at(still, labels.shape) if comps and still is not None and still.any() else None
         scored: list[Component] = []
-        for comp in find_components(labels, self.min_area, self.open_px):
+        for comp in comps:
             parts = [comp]
             h, w = comp.mask.shape
             if comp.area < RAGGED_FILL * w * h and comp.area >= 3 * self.min_area:
@@ -286,8 +350,9 @@ class MarkerFinder:
                 parts += [Component(comp.label, a, comp.x + x, comp.y + y, m)
                           for x, y, a, m in _components_of(*_label_image(solid), self.min_area)]
             for part in parts:
-                if static is not None:
-                    room = self._still(static, step, part)
+                if room_at is not None:
+                    h, w = part.mask.shape
+                    room = cv2.bitwise_and(room_at[part.y:part.y + h, part.x:part.x + w], part.mask)
                     still_px = cv2.countNonZero(room)
                     part.static = still_px / part.area
                     # a fabric against a still thing of its colour: its moving part too (none on a still actor)
@@ -298,4 +363,4 @@ class MarkerFinder:
                         scored.extend(Component(part.label, a, part.x + x, part.y + y, m)
                                       for x, y, a, m in _components_of(*_label_image(moving), self.min_area))
                 scored.append(part)
-        return [oriented_box(c, self.colours[c.label - 1], rank) for rank, c in biggest(scored, self.keep)]
+        return [oriented_box(c, self.colours[c.label - 1], rank) for rank, c in biggest(scored, self.keep, STILL_KEEP)]

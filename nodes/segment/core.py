@@ -190,6 +190,9 @@ def method2(bgr: np.ndarray, table: ColourTable) -> np.ndarray:
 
 
 # -- production: one 2^24-entry lookup -------------------------------------------
+LUT_BAND_PX = 1 << 16  # pixels per band of rows that LabelLut indexes at a time: its buffers (0.75 MiB) stay in L2
+
+
 class LabelLut:
     """Label of every 24-bit colour, by the method-2 rule (highest draw value wins)."""
 
@@ -215,7 +218,8 @@ class LabelLut:
                 except OSError:
                     pass
         self.lut = lut
-        self._buf: np.ndarray | None = None
+        self._bgra = np.empty(0, np.uint8)  # per band of rows: the BGRA pixels, the int64 index
+        self._index = np.empty(0, np.int64)
 
     @staticmethod
     def _build(table: ColourTable) -> np.ndarray:
@@ -230,13 +234,22 @@ class LabelLut:
         return lut
 
     def __call__(self, bgr: np.ndarray) -> np.ndarray:
-        shape = bgr.shape[:2]
-        if self._buf is None or self._buf.shape[:2] != shape:
-            # 8 bytes per pixel, upper five always 0: read as int64 it is the index B|G<<8|R<<16
-            # directly, which np.take uses without a conversion pass (measured 0.1 ms per VGA frame)
-            self._buf = np.zeros((*shape, 8), np.uint8)
-        cv2.mixChannels([bgr], [self._buf], [0, 0, 1, 1, 2, 2])
-        return np.take(self.lut, self._buf.view(np.int64).reshape(shape))
+        """The label image: per band of rows, the BGRA pixel read as little-endian uint32 is A<<24 | the
+        index B|G<<8|R<<16; masked into int64 (which np.take uses without a conversion pass) and gathered.
+        cvtColor's copy is vectorised, mixChannels' (into 8 bytes a pixel) is not; bands of LUT_BAND_PX
+        pixels keep both buffers in L2: 0.1-0.2 ms per VGA frame less."""
+        height, width = bgr.shape[:2]
+        rows = max(1, LUT_BAND_PX // max(width, 1))
+        if self._index.shape != (rows, width):
+            self._bgra = np.empty((rows, width, 4), np.uint8)
+            self._index = np.empty((rows, width), np.int64)
+        out = np.empty((height, width), np.uint8)
+        for y in range(0, height, rows):
+            n = min(rows, height - y)
+            bgra = cv2.cvtColor(bgr[y:y + n], cv2.COLOR_BGR2BGRA, dst=self._bgra[:n])
+            index = np.bitwise_and(bgra.view(np.uint32)[..., 0], 0xFFFFFF, out=self._index[:n])
+            np.take(self.lut, index, out=out[y:y + n])
+        return out
 
 
 def label_counts(labels: np.ndarray, table: ColourTable) -> dict[str, int]:
@@ -246,6 +259,12 @@ def label_counts(labels: np.ndarray, table: ColourTable) -> dict[str, int]:
 
 # -- the room, learned ------------------------------------------------------------------
 STILL_STEP = 2  # the room is learned at half resolution: a quarter of the work, and 2x2 averaging calms noise
+
+
+# two seconds at 30 fps. 30 was measured better on the corpus with the built-in filters (30.5 -> 26.2 deg) and
+# worse calibrated (22.8 -> 24.9), and it breaks the fake `hard` preset: an actor waving with still legs has
+# their fabric fragments learned as the room, and the components' moving-area ranking then drops them
+SETTLE_FRAMES = 60
 
 
 class RoomModel:
@@ -258,9 +277,9 @@ class RoomModel:
     background is taken anew from the frame, so a changed light is learned again within `settle` frames.
     """
 
-    def __init__(self, settle: int = 60, tolerance: int = 28) -> None:
+    def __init__(self, settle: int = SETTLE_FRAMES, tolerance: int = 28) -> None:
         self.settle = min(settle, 255)
-        self.tolerance = (tolerance, tolerance, tolerance)
+        self.tolerance = tolerance
         self.background: np.ndarray | None = None
         self.count: np.ndarray | None = None
 
@@ -274,9 +293,10 @@ class RoomModel:
         if self.background is None or self.background.shape[:2] != (h, w):
             self.background = small
             self.count = np.zeros((h, w), np.uint8)
-        # a channel off by more than the tolerance: grey of the 3-channel verdict is nonzero
-        off = cv2.cvtColor(cv2.compare(cv2.absdiff(small, self.background), self.tolerance, cv2.CMP_GT),
-                           cv2.COLOR_BGR2GRAY)
+        # a channel off by more than the tolerance: grey of the 3-channel verdict is nonzero (a threshold
+        # gives compare's verdict at a third of its cost on 3 channels)
+        off = cv2.cvtColor(cv2.threshold(cv2.absdiff(small, self.background), self.tolerance, 255,
+                                         cv2.THRESH_BINARY)[1], cv2.COLOR_BGR2GRAY)
         same = cv2.compare(off, 0, cv2.CMP_EQ)
         cv2.add(self.count, 1, dst=self.count, mask=same)
         cv2.subtract(self.count, 2, dst=self.count, mask=off)

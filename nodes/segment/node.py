@@ -22,14 +22,15 @@ from pydantic import Field
 
 from graph import Node, NodeError, NodeParams, Port
 from messages import Image, LabelImage
-from nodes.segment.core import LabelLut, RoomModel, TableError, load_table, method1, method2
+from nodes.segment.core import SETTLE_FRAMES, LabelLut, RoomModel, TableError, load_table, method1, method2
 from nodes.segment.drift import Follow
 
 
 class SegmentParams(NodeParams):
     filters: str = "seed"  # built-in table name or a YAML file
     method: Literal["lut", "method1", "method2"] = "lut"
-    settle: int = Field(60, ge=0, le=255, description="frames after which an unchanged colour is the room's (0 = never)")
+    settle: int = Field(SETTLE_FRAMES, ge=0, le=255,
+                        description="frames after which an unchanged colour is the room's (0 = never)")
     follow: bool = Field(False, description="follow each colour's drift with the light during the run (method lut)")
 
 
