@@ -261,9 +261,8 @@ def label_counts(labels: np.ndarray, table: ColourTable) -> dict[str, int]:
 STILL_STEP = 2  # the room is learned at half resolution: a quarter of the work, and 2x2 averaging calms noise
 
 
-# two seconds at 30 fps. 30 was measured better on the corpus with the built-in filters (30.5 -> 26.2 deg) and
-# worse calibrated (22.8 -> 24.9), and it breaks the fake `hard` preset: an actor waving with still legs has
-# their fabric fragments learned as the room, and the components' moving-area ranking then drops them
+# two seconds at 30 fps. 30 was measured on the corpus: better with the built-in filters (30.5 -> 26.2 deg), worse
+# calibrated (22.8 -> 25.0), about even over every member-frame of both: not taken
 SETTLE_FRAMES = 60
 
 
