@@ -93,6 +93,8 @@ class Pose3dSolver:
         self.samples: dict[str, list[float]] = {k: [] for k in self.marked}
         self.lengths = dict(self.model_length)
         self.twin = body_twins(body)
+        self._origins = np.stack([cam.centre for cam in self.cameras])[:, None, None, :]  # (V, 1, 1, 3)
+        self._median: dict[str, float] = {}  # each member's samples' median, as they last changed
 
     @property
     def learned(self) -> bool:
@@ -131,7 +133,7 @@ class Pose3dSolver:
         hidden = (views == 0) & known
         conf = np.where(hidden, 0.5 * self.conf, conf)
         conf = np.where(known, conf, 0.0)
-        self._learn(views, *self._extents(found.ends, d, centre))
+        self._learn(views, found.ends, d, centre)
         self._remember(d, centre, conf, views)
         return self._chain(d, conf, views, centre)
 
@@ -164,51 +166,60 @@ class Pose3dSolver:
             return
         r = self.layout.father[kids[0]]
         axis = d[r]
-        off = {int(k): centre[k] - 0.5 * L[k] * d[k] - (centre[r] + share[k] * L[r] * axis) for k in kids}
-        turned = sum((side_of(o, axis, self.local[k]) for k, o in off.items() if np.isfinite(self.local[k]).all()),
-                     np.zeros(3))
+        rows = centre[kids] - (0.5 * L[kids])[:, None] * d[kids] - (centre[r] + (share[kids] * L[r])[:, None] * axis)
+        off = {int(k): o for k, o in zip(kids, rows, strict=True)}
+        known = np.isfinite(self.local[kids]).all(-1)
+        turned = sum(side_of(rows[known], axis, self.local[kids[known]]), np.zeros(3))
         if np.linalg.norm(turned) < 0.5:
             pairs = [(k, int(self.layout.twin[k])) for k in off if self.layout.lateral[k] > 0]
             turned = sum((_unit(off[a] - off[b]) for a, b in pairs if b in off), np.zeros(3))
         if np.linalg.norm(turned) < 0.5:
             return
-        self.side = _unit(turned - (turned @ axis) * axis)
+        self.side = s = _unit(turned - (turned @ axis) * axis)
+        forward = cross3(axis, s)
         for k, o in off.items():
-            s = self.side
-            here = np.array([o @ axis, o @ s, o @ cross3(axis, s)])
+            here = np.array([o @ axis, o @ s, o @ forward])
             self.local[k] = here if not np.isfinite(self.local[k]).all() else 0.5 * (self.local[k] + here)
 
     def _extents(self, ends: np.ndarray, d: np.ndarray, centre: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Where each view's blob ends fall on the member's axis: the views' stretches' IoU (M,) and the longest
         stretch (M,, metres), from the views whose rays meet the axis steeply (NaN: fewer than two)."""
-        c = np.stack([cam.centre for cam in self.cameras])[:, None, None, :]  # (V, 1, 1, 3)
         rays = np.moveaxis(ends, 1, 0)  # (V, M, 2, 3)
         a = np.einsum("vmei,mi->vme", rays, d)
-        rel = c - centre[None, :, None, :]
+        rel = self._origins - centre[None, :, None, :]
         b = np.einsum("vmei,mi->vme", np.broadcast_to(rel, rays.shape), d)
         e = np.einsum("vmei,vmei->vme", np.broadcast_to(rel, rays.shape), rays)
         with np.errstate(invalid="ignore", divide="ignore"):
             t = (b - a * e) / (1 - a * a)
             steep = np.degrees(np.arccos(np.clip(np.abs(a), 0, 1))).min(axis=-1) >= CONDITIONED_DEG
-        ok = np.isfinite(t).all(-1) & steep
-        lo, hi = t.min(axis=-1), t.max(axis=-1)
-        two = ok.sum(axis=0) >= 2
-        inter = np.where(ok, hi, np.inf).min(axis=0) - np.where(ok, lo, -np.inf).max(axis=0)
-        union = np.where(ok, hi, -np.inf).max(axis=0) - np.where(ok, lo, np.inf).min(axis=0)
-        with np.errstate(invalid="ignore", divide="ignore"):
+            ok = np.isfinite(t).all(-1) & steep
+            lo, hi = t.min(axis=-1), t.max(axis=-1)
+            two = ok.sum(axis=0) >= 2
+            inter = np.where(ok, hi, np.inf).min(axis=0) - np.where(ok, lo, -np.inf).max(axis=0)
+            union = np.where(ok, hi, -np.inf).max(axis=0) - np.where(ok, lo, np.inf).min(axis=0)
             iou = np.where(two, np.clip(inter, 0, None) / union, np.nan)
         extent = np.where(two, np.where(ok, hi - lo, -np.inf).max(axis=0), np.nan)
         return iou, extent
 
-    def _learn(self, views: np.ndarray, iou: np.ndarray, extent: np.ndarray) -> None:
+    def _learn(self, views: np.ndarray, ends: np.ndarray, d: np.ndarray, centre: np.ndarray) -> None:
         """Samples of each member's length from whole sightings; a member not sighted whole yet takes its twin's
-        (the other forearm's), else the body model's at the learned members' median scale."""
+        (the other forearm's), else the body model's at the learned members' median scale. Nothing to sample
+        (no member two views see still short of samples), or nothing sampled: the lengths stay as they are."""
         share = MARKER_SPAN[1] - MARKER_SPAN[0]
+        two = (views >= 2).tolist()
+        if not any(two[i] and len(self.samples[n]) < self.learn_frames for n, i in self.index.items()):
+            return
+        iou, extent = self._extents(ends, d, centre)
+        added = False
         for name, i in self.index.items():
             s = self.samples[name]
-            if len(s) < self.learn_frames and views[i] >= 2 and iou[i] >= WHOLE_IOU and np.isfinite(extent[i]):
+            if len(s) < self.learn_frames and two[i] and iou[i] >= WHOLE_IOU and np.isfinite(extent[i]):
                 s.append(float(extent[i]) / share)
-        own = {n: float(statistics.median(s)) for n, s in self.samples.items() if s}
+                self._median[name] = float(statistics.median(s))
+                added = True
+        if not added:
+            return
+        own = {n: self._median[n] for n, s in self.samples.items() if s}
         scale = statistics.median(own[n] / self.model_length[n] for n in own) if own else 1.0
         for n in self.body.members:
             twin = self.twin.get(n, "")

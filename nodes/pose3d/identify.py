@@ -23,10 +23,11 @@ Arrays in, arrays out: `search` knows no messages (`view_blobs` turns a view's b
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
-from functools import lru_cache
-from itertools import pairwise
+from functools import cached_property, lru_cache
+from itertools import accumulate, pairwise, product
 from typing import NamedTuple
 
 import numpy as np
@@ -60,6 +61,8 @@ TOP = 4  # each member's options kept in each partial body, to combine with its 
 OPTIONS = 16  # a member's options searched: the likeliest on their own (views missed, disagreement, priors)
 BEAM = 24  # partial bodies kept from one level to the next
 _EYE = np.eye(3)
+_YZX, _ZXY = np.array([1, 2, 0]), np.array([2, 0, 1])  # the components a cross product pairs
+_DEG = np.radians(1.0)
 
 
 @dataclass(frozen=True)
@@ -119,6 +122,36 @@ class Layout:
                              for n, x, s in zip(names, m, share, strict=True)]),
                    np.stack([rest_direction(rest[n]) for n in names]).reshape(-1, 3), _levels(body, names))
 
+    @cached_property
+    def hangs(self) -> list[_Hang]:
+        """Each level's members as `search` hangs them: what no frame changes, worked out once."""
+        out = []
+        for k, group in enumerate(self.levels):
+            ms = np.asarray(group, dtype=int)
+            fs = self.father[ms]
+            share = self.share[ms]
+            colours = self.colour[ms].tolist()
+            later = [m for g in self.levels[k + 1:] for m in g]
+            out.append(_Hang(ms, fs, fs >= 0, np.nonzero((fs >= 0) & np.isfinite(share))[0],
+                             np.where(np.isfinite(share), share, 0.5), len(set(colours)) == len(colours),
+                             bool(set(colours) & set(self.colour[later].tolist())),
+                             bool(np.isfinite(self.share[later]).any()), not later))
+        return out
+
+
+class _Hang(NamedTuple):
+    """A level's members (`Layout.levels`) and how each hangs."""
+
+    members: np.ndarray  # (G,) int
+    fathers: np.ndarray  # (G,) int, -1: none placed (the root)
+    hung: np.ndarray  # (G,) bool: it has a father
+    rooted: np.ndarray  # (G',) int: which of them are root children (placed in the root's frame)
+    along: np.ndarray  # (G,) where on the father its joint is, in father lengths from its centre (0.5: its end)
+    apart: bool  # no two of them share a colour: no blob can be given to two of them
+    shared: bool  # a later level's member has one of their colours: the blobs they took are taken
+    turns: bool  # a later level has root children: how these turned the body is wanted
+    last: bool  # the last level: only the best body is wanted of it
+
 
 def _levels(body: BodyModel, names: list[str]) -> list[list[int]]:
     """The root; its children hung at one place on it, place by place from its base; then each generation."""
@@ -157,15 +190,14 @@ class Found:
 
 
 def _unit(v: np.ndarray) -> np.ndarray:
-    with np.errstate(invalid="ignore", divide="ignore"):
-        return v / np.sqrt((v * v).sum(-1, keepdims=True))
+    """NaN for a zero vector: under `search`'s np.errstate (its own, three microseconds a call, was not free)."""
+    return v / np.sqrt((v * v).sum(-1, keepdims=True))
 
 
 def cross3(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """np.cross of 3-vectors without its axis plumbing (which cost a third of a search, called as often as here)."""
-    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
-    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
-    return np.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], axis=-1)
+    """np.cross of 3-vectors without its axis plumbing (which cost a third of a search, called as often as here),
+    the components gathered at once (on strided component views each product cost three times as much)."""
+    return a.take(_YZX, axis=-1) * b.take(_ZXY, axis=-1) - a.take(_ZXY, axis=-1) * b.take(_YZX, axis=-1)
 
 
 def _empty_blobs() -> Blobs:
@@ -180,12 +212,11 @@ def view_blobs(layout: Layout, pose: BodyPose | None, boxes: Sequence[MarkerBox]
     long side, its short side unless it is clearly long (a short side costs more the longer the box) and the
     chain's fabric where the chain used that box (its own axis: free, the sides then cost `CHAIN_SIDE`)."""
     index = {n: i for i, n in enumerate(layout.names)}
-    fabrics: dict[tuple[float, float], tuple[int, float, np.ndarray]] = {}
+    fabrics: dict[tuple[float, float], tuple[int, float, tuple[tuple[float, float], tuple[float, float]]]] = {}
     for mp in pose.members if pose is not None else ():
         if mp.fabric is not None and mp.name in index and mp.conf >= MIN_CONF_2D:
-            f = np.array(mp.fabric)
-            mid = 0.5 * (f[0] + f[1])
-            fabrics[(round(float(mid[0]), 2), round(float(mid[1]), 2))] = (index[mp.name], mp.conf, f)
+            (x0, y0), (x1, y1) = mp.fabric
+            fabrics[(round(0.5 * (x0 + x1), 2), round(0.5 * (y0 + y1), 2))] = (index[mp.name], mp.conf, mp.fabric)
     if boxes is None:
         if not fabrics:
             return _empty_blobs()
@@ -194,15 +225,14 @@ def view_blobs(layout: Layout, pose: BodyPose | None, boxes: Sequence[MarkerBox]
         return Blobs(np.arange(len(m)), layout.colour[m], np.concatenate([f.mean(1, keepdims=True), f], axis=1),
                      np.minimum(1.0, length / FULL_PX) ** 2 * (0.3 + 0.7 * q), np.zeros(len(m)), m, q)
     colour_ix = {c: i for i, c in enumerate(layout.colours)}
-    rows: list[tuple[int, int, np.ndarray, np.ndarray, float, float, int, float]] = []
-    for k, b in enumerate(boxes):
-        c = colour_ix.get(b.colour)
-        if c is None:
-            continue
+    kept = [(k, colour_ix[b.colour], b) for k, b in enumerate(boxes) if b.colour in colour_ix]
+    a = np.radians([b.angle_deg for _, _, b in kept])  # minAreaRect: its width runs along angle_deg
+    # plain floats from here: numpy calls on 2-vectors, a dozen a box, were most of this function's time
+    rows: list[tuple[int, int, float, float, float, float, float, float, int, float]] = []
+    for (k, c, b), ca, sa in zip(kept, np.cos(a).tolist(), np.sin(a).tolist(), strict=True):
         got = fabrics.get((round(b.center[0], 2), round(b.center[1], 2)))
         m, q = (got[0], got[1]) if got is not None else (-1, 0.0)
-        a = np.radians(b.angle_deg)  # minAreaRect: its width runs along angle_deg
-        sides = [(np.array([np.cos(a), np.sin(a)]), b.size[0]), (np.array([-np.sin(a), np.cos(a)]), b.size[1])]
+        sides = [((ca, sa), b.size[0]), ((-sa, ca), b.size[1])]
         if sides[1][1] > sides[0][1]:
             sides.reverse()
         elong = sides[0][1] / max(sides[1][1], 1e-6)
@@ -210,48 +240,63 @@ def view_blobs(layout: Layout, pose: BodyPose | None, boxes: Sequence[MarkerBox]
         if elong < SHORT_MAX:
             axes.append((sides[1][0], sides[1][1], SIDE_COST * (elong - 1) / (SHORT_MAX - 1)))
         if got is not None:
-            f = got[2]
-            n = float(np.linalg.norm(f[1] - f[0]))
-            chain = (f[1] - f[0]) / max(n, 1e-9)
-            axes = [(chain, n, 0.0)] + [(u, s, x + CHAIN_SIDE) for u, s, x in axes if abs(u @ chain) < ALIKE]
-        centre = np.array(b.center)
-        for u, length, cost in axes:
-            rows.append((k, c, centre, 0.5 * length * u, min(1.0, length / FULL_PX) ** 2, cost, m, q))
+            (x0, y0), (x1, y1) = got[2]
+            dx, dy = x1 - x0, y1 - y0
+            n = math.sqrt(dx * dx + dy * dy)
+            chain = (dx / max(n, 1e-9), dy / max(n, 1e-9))
+            axes = [(chain, n, 0.0)] + [(u, s, x + CHAIN_SIDE) for u, s, x in axes
+                                        if abs(u[0] * chain[0] + u[1] * chain[1]) < ALIKE]
+        for (ux, uy), length, cost in axes:
+            h = 0.5 * length
+            rows.append((k, c, *b.center, h * ux, h * uy, min(1.0, length / FULL_PX) ** 2, cost, m, q))
     if not rows:
         return _empty_blobs()
-    k, c, centre, half, w, cost, m, q = (np.array(x) for x in zip(*rows, strict=True))
+    k, c, x, y, hx, hy, w, cost, m, q = (np.array(v) for v in zip(*rows, strict=True))
+    centre, half = np.stack([x, y], axis=1), np.stack([hx, hy], axis=1)
     return Blobs(k, c, np.stack([centre, centre - half, centre + half], axis=1), w, cost, m, q)
+
+
+# the columns of a view's packed rows (`_View.floats`): one gather per view gives an option all its measures
+_XY, _RAYS, _NORMAL = slice(0, 6), slice(6, 15), slice(15, 18)
+_WEIGHT, _COST, _CONF = 18, 19, 20
 
 
 @dataclass
 class _View:
-    """A view's blobs as rays: what the search measures with (one undistortion per view and frame)."""
+    """A view's blobs as rays: what the search measures with (one undistortion per view and frame), packed in
+    rows that an option gathers at once (tiny numpy calls per field and view were most of a search's time)."""
 
     blobs: Blobs
-    xy: np.ndarray  # (K, 3, 2) ideal normalised centre and axis ends
-    rays: np.ndarray  # (K, 3, 3) their world unit rays
-    normal: np.ndarray  # (K, 3) unit normal of the blob axis's plane with the camera centre
-    weight: np.ndarray  # (K,) the plane's weight (0 where the axis is a point)
-    offset: int  # this view's first blob in the search's flat numbering
+    rays: np.ndarray  # (K, 3, 3) world unit rays of the ideal normalised centre and axis ends
+    floats: np.ndarray  # (K + 1, 21): xy (3, 2), rays (3, 3), the unit normal of the axis's plane with the camera
+    # centre (3), the plane's weight (0 where the axis is a point), the reading's cost, its 2-D chain's conf; the
+    # last row is what an option the view does not see gets: row 0's measures (no weight, cost or conf)
+    ints: np.ndarray  # (K + 1, 2): the blob in the search's flat numbering, its 2-D chain's member; last: none
 
 
-def _views(cameras: Sequence[Camera], blobs: Sequence[Blobs]) -> list[_View]:
-    out, offset = [], 0
+def _views(cameras: Sequence[Camera], blobs: Sequence[Blobs]) -> tuple[list[_View], int]:
+    """Each view's rows, and the number of blobs of all views (the flat numbering's "none")."""
+    measured, offset = [], 0
     for cam, b in zip(cameras, blobs, strict=True):
         xy = cam.normalise(b.uv)
         rays = cam.rays_normalised(xy)
         n = cross3(rays[:, 1], rays[:, 2])
         size = np.sqrt((n * n).sum(-1))
-        out.append(_View(b, xy, rays, n / np.maximum(size, 1e-12)[:, None], np.where(size > 1e-9, b.weight, 0.0),
-                         offset))
-        offset += int(b.blob.max()) + 1 if len(b.blob) else 0
-    return out
-
-
-@lru_cache(maxsize=256)
-def _grid(counts: tuple[int, ...]) -> np.ndarray:
-    """(prod(counts), len(counts)): every combination of one position out of each count."""
-    return np.stack(np.meshgrid(*[np.arange(k) for k in counts], indexing="ij"), -1).reshape(-1, len(counts))
+        K = len(b.blob)
+        rows = np.zeros((K + 1, _CONF + 1))  # filled in place: cheaper than concatenating the pieces
+        rows[:K, _XY], rows[:K, _RAYS] = xy.reshape(K, 6), rays.reshape(K, 9)
+        rows[:K, _NORMAL] = n / np.maximum(size, 1e-12)[:, None]
+        rows[:K, _WEIGHT], rows[:K, _COST], rows[:K, _CONF] = np.where(size > 1e-9, b.weight, 0.0), b.cost, b.conf
+        if K:
+            rows[K, :_WEIGHT] = rows[0, :_WEIGHT]
+        measured.append((b, rays, rows, offset))
+        offset += int(b.blob.max()) + 1 if K else 0
+    out = []
+    for b, rays, rows, first in measured:
+        ints = np.empty((len(rows), 2), dtype=int)
+        ints[:-1, 0], ints[:-1, 1], ints[-1] = b.blob + first, b.member, (offset, -1)
+        out.append(_View(b, rays, rows, ints))
+    return out, offset
 
 
 def _meet(origin: np.ndarray, ray: np.ndarray, seen: np.ndarray) -> np.ndarray:
@@ -272,26 +317,25 @@ def _essential(a: Camera, b: Camera) -> np.ndarray:
     return np.array([[0.0, -t[2], t[1]], [t[2], 0.0, -t[0]], [-t[1], t[0], 0.0]]) @ R
 
 
-def _off_line(E: np.ndarray, centre: np.ndarray, seg: np.ndarray, f: float) -> np.ndarray:
-    """How far (pixels of focal length `f`) blob segments (..., 2 ends, 2) pass from the epipolar lines of other
-    views' blob centres (..., 2): 0 where a segment crosses its line."""
-    line = centre @ E[:, :2].T + E[:, 2]  # (..., 3)
+def _off_line(E: np.ndarray, centre: np.ndarray, seg: np.ndarray, f: np.ndarray) -> np.ndarray:
+    """How far (pixels of focal length `f` (P,)) blob segments (P, O, 2 ends, 2) pass from the epipolar lines
+    (`E` (P, 3, 3): each pair of views') of other views' blob centres (P, O, 2): 0 where a segment crosses its
+    line. All pairs of views in one batch."""
+    line = np.matmul(centre, E[:, :, :2].transpose(0, 2, 1)) + E[:, None, :, 2]  # (P, O, 3)
     line = line / np.maximum(np.sqrt(line[..., :1] ** 2 + line[..., 1:2] ** 2), 1e-12)
     ends = np.einsum("...ei,...i->...e", seg, line[..., :2]) + line[..., 2:3]  # signed, both ends
-    return f * np.where(ends[..., 0] * ends[..., 1] <= 0, 0.0, np.abs(ends).min(axis=-1))
+    return f[:, None] * np.where(ends[..., 0] * ends[..., 1] <= 0, 0.0, np.abs(ends).min(axis=-1))
 
 
 class _Options(NamedTuple):
-    """Every combination of one colour's blobs across the views (each view's row, or none); one seen once is
-    there twice, its fabric nearer and further along its ray."""
+    """Combinations of one colour's blobs across the views (each view's row, or none); one seen once is there
+    twice, its fabric nearer and further along its ray."""
 
     pick: np.ndarray  # (O, V) int: the row of each view's `Blobs`, -1 none
     flat: np.ndarray  # (O, V) int: the blob in the search's flat numbering (the last number: none)
     n: np.ndarray  # (O,) views seen in
     centre: np.ndarray  # (O, 3) triangulated where seen twice or more, else NaN
     base: np.ndarray  # (O,) views missed, the views' disagreement, the readings' costs (inf: not one fabric)
-    normal: np.ndarray  # (O, V, 3)
-    weight: np.ndarray  # (O, V), 0 where unseen
     planes: np.ndarray  # (O, 3, 3) sum of weight n n^T: the planes' part of the direction's eigenproblem
     axis: np.ndarray  # (O, 3) the planes' own direction where they fix it (two planes well apart), else NaN
     origin: np.ndarray  # (O, 3) the camera of an option seen once
@@ -302,70 +346,194 @@ class _Options(NamedTuple):
     chord: np.ndarray  # (O, V, 3) each view's blob axis, joint side to free end where a chain gave it, as rays
 
 
-def _options(cameras: Sequence[Camera], views: list[_View], colours: Sequence[int], total: int
-             ) -> tuple[_Options, dict[int, np.ndarray]]:
-    """The options of every colour, measured in one batch, and which of them are each colour's."""
-    V = len(views)
-    picks, depths, spans = [], [], {}
-    for c in colours:
-        cands = [np.concatenate([[-1], np.nonzero(v.blobs.colour == c)[0]]) for v in views]
-        grid = _grid(tuple(len(x) for x in cands))
-        p = np.stack([x[grid[:, v]] for v, x in enumerate(cands)], axis=1)
-        once = (p >= 0).sum(axis=1) == 1
-        spans[c] = (sum(len(x) for x in picks), len(p) + int(once.sum()))
-        picks += [p, p[once]]
-        depths += [-once.astype(int), np.ones(int(once.sum()), dtype=int)]
-    pick, depth = np.concatenate(picks), np.concatenate(depths)
+def _combinations(views: list[_View], colours: int) -> tuple[np.ndarray, np.ndarray, list[np.ndarray]]:
+    """Every combination of each colour's rows across the views (pick (O, V), -1: unseen; the first view's row
+    varying slowest), one seen once twice (depth (O,): -1 nearer, 1 further, 0 seen twice or more or never),
+    colour after colour (each one's grid, then its ones seen once again), and which of them are each colour's.
+    In plain Python: a few hundred small tuples, where numpy's calls cost more than the work."""
+    rows: list[list[list[int]]] = [[[-1] for _ in range(colours)] for _ in views]
+    for v, view in enumerate(views):
+        for i, c in enumerate(view.blobs.colour.tolist()):
+            rows[v][c].append(i)
+    picks: list[tuple[int, ...]] = []
+    depths: list[int] = []
+    spans = []
+    for c in range(colours):
+        grid = list(product(*(r[c] for r in rows)))
+        seen = [len(g) - g.count(-1) for g in grid]
+        once = [g for g, n in zip(grid, seen, strict=True) if n == 1]
+        spans.append(np.arange(len(picks), len(picks) + len(grid) + len(once)))
+        picks += grid + once
+        depths += [-1 if n == 1 else 0 for n in seen] + [1] * len(once)
+    return np.array(picks, dtype=int).reshape(-1, len(views)), np.array(depths, dtype=int), spans
+
+
+def _options(cameras: Sequence[Camera], views: list[_View], layout: Layout, order: Sequence[int]
+             ) -> tuple[_Options, list[int]]:
+    """Each member's options (`order`: the members, level by level), one after the other, and how many each
+    has: its colour's combinations, at most `OPTIONS` of them, the likeliest on their own (views missed,
+    disagreement, priors; the one seen nowhere always among them). Which those are no partial body changes, so
+    they are chosen, and only they measured (triangulated, their planes solved), once a frame, in one batch."""
+    V, M = len(views), len(layout.names)
+    pick, depth, of_colour = _combinations(views, len(layout.colours))
     seen = pick >= 0
     n = seen.sum(axis=1)
-    k = np.maximum(pick, 0)
-
-    def take(a: Sequence[np.ndarray]) -> np.ndarray:  # (O, V, ...) of per-view arrays, rows picked
-        return np.stack([x[k[:, v]] if len(x) else np.zeros((len(pick), *x.shape[1:])) for v, x in enumerate(a)],
-                        axis=1)
-
-    normal = take([v.normal for v in views])
-    weight = np.where(seen, take([v.weight for v in views]), 0.0)
-    xy = take([v.xy for v in views])  # (O, V, 3, 2)
-    centre = _meet(np.stack([c.centre for c in cameras]), take([v.rays[:, 0] for v in views]), seen)
-    off = np.zeros(len(pick))
-    for a in range(V):
-        for b in range(V):
-            if a != b:
-                d = _off_line(_essential(cameras[a], cameras[b]), xy[:, a, 0], xy[:, b, 1:], cameras[b].K[0, 0])
-                off += np.where(seen[:, a] & seen[:, b], d, 0.0)
-    base = MISS * (V - n) + np.minimum((off / EPI_PX) ** 2, EPI_CAP) + np.where(seen, take([v.blobs.cost for v in views]),
-                                                                             0.0).sum(axis=1)
+    rows = np.stack([v.floats.take(pick[:, i], axis=0) for i, v in enumerate(views)], axis=1)  # (O, V, 21)
+    ints = np.stack([v.ints.take(pick[:, i], axis=0) for i, v in enumerate(views)], axis=1)  # (O, V, 2)
+    xy = rows[..., _XY].reshape(*pick.shape, 3, 2)
+    pairs = [(a, b) for a in range(V) for b in range(V) if a != b]
+    ia, ib = [a for a, _ in pairs], [b for _, b in pairs]
+    d = _off_line(np.stack([_essential(cameras[a], cameras[b]) for a, b in pairs]), xy[:, ia, 0].transpose(1, 0, 2),
+                  xy[:, ib, 1:].transpose(1, 0, 2, 3), np.array([cameras[b].K[0, 0] for b in ib]))
+    off = np.where((seen[:, ia] & seen[:, ib]).T, d, 0.0).sum(axis=0)  # pair by pair, in order
+    base = MISS * (V - n) + np.minimum((off / EPI_PX) ** 2, EPI_CAP) + rows[..., _COST].sum(axis=1)
     base = np.where(off > EPI_MAX, np.inf, base)
+    member, conf = ints[..., 1], rows[..., _CONF]
+    colour = layout.colour.tolist()
+    ranked = None
+    chosen = []
+    for m in order:
+        idx = of_colour[colour[m]]
+        if len(idx) > OPTIONS:
+            if ranked is None:  # (M, O) each option's cost on its own, were it each member's
+                conf_of = np.where(member[:, :, None] == np.arange(M), conf[:, :, None], 0.0).sum(axis=1)
+                ranked = np.ascontiguousarray(np.where((n == 0)[:, None], -np.inf, base[:, None] - BONUS * conf_of).T)
+            idx = idx.take(np.argpartition(ranked[m].take(idx), OPTIONS)[:OPTIONS])
+        chosen.append(idx)
+    k = np.concatenate(chosen)
+    seen, rows, n = seen.take(k, axis=0), rows.take(k, axis=0), n.take(k)
+    rays = rows[..., _RAYS].reshape(len(k), V, 3, 3)
     one = n == 1
     first = np.argmax(seen, axis=1)
-    rays = take([v.rays[:, 0] for v in views])
-    rows = np.arange(len(pick))
-    origin = np.where(one[:, None], np.stack([c.centre for c in cameras])[first], np.nan)
-    ray = np.where(one[:, None], rays[rows, first], np.nan)
-    flat = np.where(seen, take([v.blobs.blob for v in views]) + np.array([v.offset for v in views]), total)
-    member = np.where(seen, take([v.blobs.member for v in views]), -1)
-    conf = np.where(seen, take([v.blobs.conf for v in views]), 0.0)
-    chord = take([v.rays[:, 2] - v.rays[:, 1] for v in views])
-    planes = np.einsum("ov,ovi,ovj->oij", weight, normal, normal)
-    lam, vec = np.linalg.eigh(planes)
-    axis = np.where((lam[:, 1] > FIXED)[:, None], vec[..., 0], np.nan)
-    whole = _Options(pick, flat, n, centre, base, normal, weight, planes, axis, origin, ray, depth, member, conf,
-                     chord)
-    return whole, {c: np.arange(a, a + size) for c, (a, size) in spans.items()}
+    origins = np.stack([c.centre for c in cameras])
+    # triangulated where two views or more see them (their planes' own direction: `_prior`)
+    two = np.nonzero(n >= 2)[0]
+    centre = np.full((len(k), 3), np.nan)
+    planes = np.einsum("ov,ovi,ovj->oij", rows[..., _WEIGHT], rows[..., _NORMAL], rows[..., _NORMAL])
+    if len(two):
+        centre[two] = _meet(origins, rays[:, :, 0].take(two, axis=0), seen.take(two, axis=0))
+    ints = ints.take(k, axis=0)
+    return _Options(pick.take(k, axis=0), ints[..., 0], n, centre, base.take(k), planes, np.full((len(k), 3), np.nan),
+                    np.where(one[:, None], origins.take(first, axis=0), np.nan),
+                    np.where(one[:, None], rays[np.arange(len(k)), first, 0], np.nan), depth.take(k), ints[..., 1],
+                    conf.take(k, axis=0), rays[:, :, 2] - rays[:, :, 1]), [len(i) for i in chosen]
 
 
-def _direction(planes: np.ndarray, lines: Sequence[tuple[np.ndarray, np.ndarray]]) -> np.ndarray:
-    """(K, 3): the unit vector least inclined to the weighted planes ((K, 3, 3): sum of w n n^T) and closest to
-    each weighted line ((K, 3) unit or NaN, (K,) weight); NaN where nothing fixes it."""
-    A = planes.copy()
-    for u, w in lines:
-        ok = np.isfinite(u[:, 0])
-        p = np.where(ok[:, None], u, 0.0)
-        w = np.where(ok, w, 0.0)
-        A += w[:, None, None] * (_EYE - p[:, :, None] * p[:, None, :])
+class _Prior(NamedTuple):
+    """What an option is, whatever the partial body it is scored in (one row per option of `_options`): worked
+    out once a frame, not once per level and body (numpy calls on small arrays were a search's whole cost)."""
+
+    slot: np.ndarray  # (O,) its member's place in its level
+    mine: np.ndarray  # (O, V) the confidence of each view whose 2-D chain gave its blob to this member, else 0
+    alone: np.ndarray  # (O,) its cost on its own: `base` less those chains' bonus
+    h: np.ndarray  # (O,) half its member's bone
+    hh: np.ndarray  # (O,) ... squared
+    h15: np.ndarray  # (O,) ... times 0.15: the chain's tolerance of the centre's distance, before the joint's doubt
+    reach: np.ndarray  # (O,) ... at least 1 mm: what the joint's doubt is an angle of
+    f: np.ndarray  # (O, 3) the member's forecast direction (NaN: none)
+    f0: np.ndarray  # (O, 3) ... 0 where none
+    ref: np.ndarray  # (O, 3) ... the rest pose's where none
+    pull: np.ndarray  # (O, 3, 3) ... its faint pull on a direction (`_pull`)
+    bare: np.ndarray  # (O, 3) a free member's direction from its planes and that pull (NaN for the others)
+    g0: np.ndarray  # (O, 3) its fabric's forecast centre, 0 where none
+    has_f: np.ndarray  # (O,) bool
+    has_g: np.ndarray  # (O,) bool
+    free: np.ndarray  # (O,) bool: its member hangs from nothing placed (the root): its turn is its planes' own
+    loose: np.ndarray  # (O,) ... that turn (0 for the others)
+    unknown: np.ndarray  # (O,) what its chain costs where its joint is unknown (0 for a free member)
+    seen: np.ndarray  # (O,) bool: a view sees it
+    unseen: np.ndarray  # (O,) bool: none does
+    once: np.ndarray  # (O,) bool: one view does: its centre is on that view's ray
+    nearer: np.ndarray  # (O,) bool: ... the nearer of the two points half a bone from its joint
+    depth: np.ndarray  # (O,) ... -1 the nearer, 1 the further (`_Options.depth`, as floats)
+    near: np.ndarray  # (O,) ... without a joint, how far along its ray it passes nearest its forecast centre (NaN:
+    # no forecast, or the further)
+    fixed: np.ndarray  # (O, 3) its centre where no joint moves it: triangulated; where unseen, the forecast
+    trust0: np.ndarray  # (O,) how much its member holds to its forecast direction
+    trust1: np.ndarray  # (O,) ... and place
+    doubt: np.ndarray  # (O,) how far off its free end may be: what its children's joints inherit
+
+
+def _prior(layout: Layout, opt: _Options, sizes: Sequence[int], order: Sequence[int], lengths: np.ndarray,
+           forecast: np.ndarray, centre: np.ndarray, trust: np.ndarray) -> tuple[_Options, _Prior]:
+    """The options with their planes' own axes, and what each option is whatever the partial body."""
+    mem = np.repeat(np.asarray(order, dtype=int), sizes)
+    mine = np.where(opt.member == mem[:, None], opt.conf, 0.0)
+    h, f, g, free = 0.5 * lengths[mem], forecast[mem], centre[mem], layout.father[mem] < 0
+    has_f, has_g = np.isfinite(f[:, 0]), np.isfinite(g[:, 0])
+    ref = np.where(has_f[:, None], f, layout.rest[mem])
+    pull = _pull(f, np.full(len(mem), PRIOR))
+    n, nearer = opt.n, opt.depth < 0
+    # one batch of eigenproblems: the options' own axes where two views or more see them (the planes of one view
+    # fix no direction: their second eigenvalue is 0, to rounding); for the root, its unsigned axis (its planes
+    # and the forecast, else the rest pose: how far it turned), and its direction where its planes leave it
+    # loose (with the forecast only: it hangs from no joint, whatever the partial body)
+    two, at = (n >= 2).nonzero()[0], free.nonzero()[0]
+    axis, loose, bare = np.full((len(mem), 3), np.nan), np.zeros(len(mem)), np.full((len(mem), 3), np.nan)
+    planes = opt.planes.take(at, axis=0)
+    A = np.concatenate([opt.planes.take(two, axis=0), planes + _pull(ref.take(at, axis=0), np.full(len(at), PRIOR)),
+                        (planes + 0.0) + pull.take(at, axis=0)])
+    if len(A):
+        lam, vec = np.linalg.eigh(A)
+        axis[two] = np.where((lam[:len(two), 1] > FIXED)[:, None], vec[:len(two), :, 0], np.nan)
+        d = np.where((A[len(two):].trace(axis1=1, axis2=2) > 1e-9)[:, None], vec[len(two):, :, 0], np.nan)
+        alike = np.abs(np.where(np.isfinite(d[:len(at), 0]), np.einsum("oi,oi->o", d[:len(at)], ref[at]), 1.0))
+        loose[at] = 2 * (1 - alike) * np.where(has_f[at], 1.0, 0.25)
+        bare[at] = d[len(at):]
+    slot = np.repeat([j for group in layout.levels for j in range(len(group))], sizes)
+    return opt._replace(axis=axis), _Prior(
+        slot, mine, opt.base - BONUS * mine.sum(axis=1), h, h * h, 0.15 * h, np.maximum(h, 1e-3), f,
+        np.where(has_f[:, None], f, 0.0), ref, pull, bare, np.where(has_g[:, None], g, 0.0), has_f, has_g, free, loose,
+        np.where(free, 0.0, CHAIN_UNKNOWN), n > 0, n == 0, n == 1, nearer, opt.depth.astype(float),
+        np.where(nearer, np.einsum("oi,oi->o", g - opt.origin, opt.ray), np.nan),
+        np.where((n == 0)[:, None], g, opt.centre), trust[mem, 0], trust[mem, 1],
+        np.where(n >= 2, JOINT_M, np.where(n == 1, ONE_M, HIDDEN_M)))
+
+
+def _pull(u: np.ndarray, w: np.ndarray) -> np.ndarray:
+    """(K, 3, 3): weighted lines' part of a direction's eigenproblem (`_direction`): w (I - u u^T), `u` (K, 3)
+    unit (NaN: no line), `w` (K,)."""
+    ok = np.isfinite(u[:, 0])
+    p = np.where(ok[:, None], u, 0.0)
+    return np.where(ok, w, 0.0)[:, None, None] * (_EYE - p[:, :, None] * p[:, None, :])
+
+
+def _direction(A: np.ndarray) -> np.ndarray:
+    """(K, 3): the unit vector least inclined to weighted planes and closest to weighted lines, `A` (K, 3, 3)
+    their eigenproblem (the planes' sum of w n n^T, plus the lines' `_pull`s); NaN where nothing fixes it."""
     d = np.linalg.eigh(A)[1][..., 0]
-    return np.where((np.trace(A, axis1=1, axis2=2) > 1e-9)[:, None], d, np.nan)
+    return np.where((A.trace(axis1=1, axis2=2) > 1e-9)[:, None], d, np.nan)
+
+
+def _distinct(J: np.ndarray, sj: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+    """Each member's distinct joints in the partial bodies ((S, G, 3) and their doubts (S, G), bit for bit):
+    (U, G) a body with each one (the last repeated for a member with fewer than U), (S, G) which one each body
+    has; None where every body has its own. Bodies that hang a member alike score its options alike, and they
+    are many (24 bodies, 3 to 11 elbows in them): a member's options are scored once per joint."""
+    S, G = sj.shape
+    if S <= 4:  # few bodies (the root's children's level): finding those alike costs more than it saves
+        return None
+    raw = np.concatenate([J, sj[..., None]], axis=-1).tobytes()
+    w = 4 * J.itemsize
+    keys = [raw[i:i + w] for i in range(0, len(raw), w)]  # body by body, member by member
+    firsts, which = [], []
+    for j in range(G):
+        col = keys[j::G]
+        ids = {k: i for i, k in enumerate(dict.fromkeys(col))}
+        which.append([ids[k] for k in col])
+        firsts.append([col.index(k) for k in ids])
+    if all(len(x) == S for x in firsts):
+        return None
+    U = max(len(x) for x in firsts)
+    return np.array([x + x[-1:] * (U - len(x)) for x in firsts]).T, np.array(which).T
+
+
+@lru_cache(maxsize=256)
+def _columns(counts: tuple[int, ...]) -> np.ndarray:
+    """(prod(counts), len(counts)): every combination of one column of each member's, the members' columns side
+    by side (the j-th member's `counts[j]` after those before it)."""
+    grid = np.stack(np.meshgrid(*[np.arange(k) for k in counts], indexing="ij"), -1).reshape(-1, len(counts))
+    return grid + np.cumsum([0, *counts[:-1]], dtype=int)
 
 
 def search(cameras: Sequence[Camera], blobs: Sequence[Blobs], layout: Layout, lengths: np.ndarray,
@@ -376,12 +544,23 @@ def search(cameras: Sequence[Camera], blobs: Sequence[Blobs], layout: Layout, le
     where each root child's joint sits in the root's frame (`placed`; NaN: not known yet) and `side` (3,) the
     root frame's side axis a moment ago (NaN: unknown). The members of a level (`Layout.levels`: the hips,
     the shoulders, the forearms and shins) hang from members placed before, so they are scored together:
-    each one's `TOP` likeliest options in each partial body, every combination of those."""
-    views = _views(cameras, blobs)
+    each one's `TOP` likeliest options in each partial body, every combination of those. What an option is
+    alone is worked out once a frame (`_prior`), and its score once per joint its member has in the partial
+    bodies (`_distinct`), not once per body: the search's cost is its numpy calls, not their sizes."""
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return _search(cameras, blobs, layout, lengths, forecast, centre, trust, local, side)
+
+
+def _search(cameras: Sequence[Camera], blobs: Sequence[Blobs], layout: Layout, lengths: np.ndarray,
+            forecast: np.ndarray, centre: np.ndarray, trust: np.ndarray, local: np.ndarray, side: np.ndarray) -> Found:
+    views, total = _views(cameras, blobs)
     V, M = len(views), len(layout.names)
-    total = sum(int(v.blobs.blob.max()) + 1 if len(v.blobs.blob) else 0 for v in views)
-    every, of_colour = _options(cameras, views, sorted(set(layout.colour.tolist())), total)
-    conf_of = np.where(every.member[:, :, None] == np.arange(M), every.conf[:, :, None], 0.0).sum(axis=1)  # (O, M)
+    order = [m for group in layout.levels for m in group]
+    every, sizes = _options(cameras, views, layout, order)
+    every, prior = _prior(layout, every, sizes, order, lengths, forecast, centre, trust)
+    # where each root child's joint sits in the root's frame: its own place, or its twin's mirrored (NaN: unknown)
+    known = np.isfinite(local).all(-1)
+    own = np.where((known | (layout.twin < 0))[:, None], local, local.take(layout.twin, axis=0) * [1.0, -1.0, 1.0])
     # the beam: S partial bodies, each with what it made of the members so far
     cost = np.zeros(1)
     used = np.zeros((1, total + 1), dtype=bool)  # blobs taken; the last column is "none", never taken
@@ -389,107 +568,77 @@ def search(cameras: Sequence[Camera], blobs: Sequence[Blobs], layout: Layout, le
     cen, dirn, joint = (np.full((1, M, 3), np.nan) for _ in range(3))
     fit, doubt = np.zeros((1, M)), np.zeros((1, M))  # each member's cost; how far off its free end may be
     turned = np.zeros((1, 3))  # the root frame's side axis as the root children two views placed say (a sum)
-    for group in layout.levels:
-        chosen, Js, sjs = [], [], []
-        for m in group:
-            idx = of_colour[int(layout.colour[m])]
-            alone = every.base[idx] - BONUS * conf_of[idx, m]
-            if len(idx) > OPTIONS:  # the likeliest on their own (the one seen nowhere is always among them)
-                idx = idx[np.argpartition(np.where(every.n[idx] == 0, -np.inf, alone), OPTIONS)[:OPTIONS]]
-            chosen.append(idx)
-            J, sj = _joint_of(layout, m, lengths, cen, dirn, doubt, turned, local, side)
-            Js.append(J)
-            sjs.append(sj)
-        sizes = [len(i) for i in chosen]
-        idx = np.concatenate(chosen)
-        opt = _Options(*(x[idx] for x in every))
-        who = np.repeat(np.arange(len(group)), sizes)  # each option's member, in the group
-        mem = np.asarray(group)[who]
-        mine = np.where(opt.member == mem[:, None], opt.conf, 0.0)  # (O, V): the views whose 2-D chain agrees
-        alone = opt.base - BONUS * mine.sum(axis=1)
-        h, f, g, free = 0.5 * lengths[mem], forecast[mem], centre[mem], layout.father[mem] < 0
-        has_f, has_g = np.isfinite(f[:, 0]), np.isfinite(g[:, 0])
-        J, sj = np.stack(Js, axis=1)[:, who], np.stack(sjs, axis=1)[:, who]  # (S, O, 3), (S, O)
-        c = _centres(opt, J, h, g)
-        rel = c - J
-        dist = np.sqrt(np.einsum("soi,soi->so", rel, rel))
-        with np.errstate(invalid="ignore", divide="ignore"):
-            u = rel / dist[..., None]
-        ok = np.isfinite(dist)
-        u0 = np.where(ok[..., None], u, 0.0)
-        # the chain: the centre half a bone from the joint, the joint on the axis in every view's plane
-        sigma_h = 0.15 * h + sj + 0.01
-        tol2 = np.sin(PLANE_RAD + np.arctan(sj / np.maximum(h, 1e-3))) ** 2
-        plane = np.einsum("soi,oij,soj->so", u0, opt.planes, u0)
-        chain = np.where(ok, np.minimum(((dist - h) / sigma_h) ** 2 + plane / tol2, CHAIN_CAP), 0.0)
-        chain = np.where(np.isfinite(J[..., 0]), chain, np.where(free, 0.0, CHAIN_UNKNOWN)) * (opt.n > 0)
-        # the motion: near the forecast (a member without a joint, the root, by its unsigned axis: upright at
-        # first, where it has no forecast)
-        f0 = np.where(has_f[:, None], f, 0.0)
-        turn = np.where(ok & has_f, 2 * (1 - np.einsum("soi,oi->so", u0, f0)), 0.0)
-        if free.any():
-            ref = np.where(has_f[:, None], f, layout.rest[mem])
-            d0 = _direction(opt.planes, [(ref, np.full(len(mem), PRIOR))])
-            alike = np.abs(np.where(np.isfinite(d0[:, 0]), np.einsum("oi,oi->o", d0, ref), 1.0))
-            turn = np.where(free, 2 * (1 - alike) * np.where(has_f, 1.0, 0.25), turn)
-        dc = c - np.where(has_g[:, None], g, 0.0)
-        move = np.where((ok | (opt.n == 0)) & has_g, np.einsum("soi,soi->so", dc, dc), 0.0) / MOVE_M ** 2
-        fit_m = trust[mem, 0] * np.minimum(turn / TURN_RAD ** 2, MOTION_CAP) + trust[mem, 1] * np.minimum(
-            move, MOTION_CAP) + chain
-        score = np.where((~np.isfinite(c[..., 0]) & (opt.n > 0)) | used[:, opt.flat].any(-1), np.inf, alone + fit_m)
+    lo, first = 0, 0
+    for group, hang in zip(layout.levels, layout.hangs, strict=True):
+        G = len(group)
+        counts = sizes[first:first + G]
+        first, hi = first + G, lo + sum(counts)
+        opt, p = _Options._make([x[lo:hi] for x in every]), _Prior._make([x[lo:hi] for x in prior])
+        width, lo = hi - lo, hi
+        who = p.slot  # each option's member, in the group
+        Js, sjs = _joints(hang, lengths, cen, dirn, doubt, turned, own, side)  # (S, G, 3), (S, G)
+        alike = _distinct(Js, sjs)
+        if alike is None:
+            J, sj = Js.take(who, axis=1), sjs.take(who, axis=1)  # (U = S, O, ...)
+        else:
+            at = alike[0].take(who, axis=1)
+            J, sj = Js[at, who], sjs[at, who]  # (U, O, ...)
+        c, u, u0, dist, ok, fit_m, alone = _score(opt, p, J, sj)
+        score = alone if alike is None else alone[alike[1].take(who, axis=1), np.arange(width)]
+        score = np.where(used.take(opt.flat, axis=1).any(-1), np.inf, score)  # (S, O): each body's
         # each member's likeliest options in each body, and every combination of those
-        ends = np.cumsum([0, *sizes])
-        top = TOP if len(group) <= 2 else 2
-        tops = [a + np.argsort(score[:, a:b], axis=1)[:, :top] for a, b in pairwise(ends)]
-        grid = _grid(tuple(t.shape[1] for t in tops))
-        combo = np.stack([t[:, grid[:, j]] for j, t in enumerate(tops)], axis=-1)  # (S, C, G) options
+        top = TOP if G <= 2 else 2
+        tops = [a + score[:, a:b].argsort(axis=1)[:, :top] for a, b in pairwise(accumulate(counts, initial=0))]
+        combo = np.concatenate(tops, axis=1).take(_columns(tuple(t.shape[1] for t in tops)), axis=1)  # (S, C, G)
         S, C = combo.shape[:2]
-        taken = np.zeros((S, C), dtype=bool)
-        if len(group) > 1:  # two members of a level taking one blob
-            ordered = np.sort(opt.flat[combo].reshape(S, C, -1), axis=-1)
+        total_cost = (cost[:, None] + score.ravel().take(combo + (np.arange(S) * width)[:, None, None]).sum(-1)).ravel()
+        if not hang.apart:  # two members of a level taking one blob
+            ordered = np.sort(opt.flat.take(combo.reshape(S * C, G), axis=0).reshape(S * C, -1), axis=-1)
             taken = ((ordered[..., 1:] == ordered[..., :-1]) & (ordered[..., 1:] != total)).any(-1)
-        total_cost = cost[:, None] + np.take_along_axis(score, combo.reshape(S, -1), axis=1).reshape(S, C, -1).sum(-1)
-        total_cost = np.where(taken, np.inf, total_cost)
-        keep = np.argsort(total_cost, axis=None)[:BEAM]
-        keep = keep[np.isfinite(total_cost.ravel()[keep])]  # the options seen nowhere are always there
-        s, k = np.unravel_index(keep, total_cost.shape)
-        cost = total_cost[s, k]
+            total_cost = np.where(taken, np.inf, total_cost)
+        keep = total_cost.argsort()[:1 if hang.last else BEAM]
+        keep = keep[np.isfinite(total_cost.take(keep))]  # the options seen nowhere are always there
+        s, cost = keep // C, total_cost.take(keep)
         # the kept bodies: each member's direction from its planes, its joint's line and the forecast, pointing
         # away from its joint (without one: as the 2-D chains had it, and the forecast or the rest pose)
-        o = combo[s, k].ravel()  # (B G,)
-        sb = np.repeat(s, len(group))
-        cs, us, Jb = c[sb, o], u[sb, o], J[sb, o]
-        d = opt.axis[o]
-        weak = np.nonzero(np.isnan(d[:, 0]))[0]
-        if len(weak):
-            sw, ow = sb[weak], o[weak]
-            w_line = np.where(ok[sw, ow], (np.radians(1.0) * dist[sw, ow] / (0.25 * sj[sw, ow] + 0.005)) ** 2, 0.0)
-            d[weak] = _direction(opt.planes[ow], [(us[weak], w_line), (f[ow], np.full(len(ow), PRIOR))])
+        o = combo.reshape(S * C, G).take(keep, axis=0).ravel()  # (B G,)
+        sb = s.repeat(G)
+        at = (sb if alike is None else alike[1][sb, who.take(o)]) * width + o  # its row of the (U, O) arrays
+        cs, Jb, seen = c.reshape(-1, 3).take(at, axis=0), J.reshape(-1, 3).take(at, axis=0), ok.ravel().take(at)
+        d = opt.axis.take(o, axis=0)
+        weak = np.isnan(d[:, 0]).nonzero()[0]
+        if len(weak) and not hang.hung.any():  # hanging from nothing: from its planes and the forecast (`_prior`)
+            d[weak] = p.bare.take(o.take(weak), axis=0)
+        elif len(weak):  # once per distinct joint and option (the bodies share many)
+            keys = at.take(weak).tolist()
+            index = {k: i for i, k in enumerate(dict.fromkeys(keys))}
+            aw, back = np.array(list(index)), np.array([index[k] for k in keys])
+            ow = aw % width
+            w_line = np.where(ok.ravel().take(aw), (_DEG * dist.ravel().take(aw) / (0.25 * sj.ravel().take(aw) + 0.005))
+                              ** 2, 0.0)
+            d[weak] = _direction(opt.planes.take(ow, axis=0) + _pull(u.reshape(-1, 3).take(aw, axis=0), w_line) +
+                                 p.pull.take(ow, axis=0)).take(back, axis=0)
         d0 = np.where(np.isfinite(d), d, 0.0)
-        vote = np.einsum("kv,kvi,ki->k", mine[o], opt.chord[o], d0)
-        ref = np.where(has_f[o, None], f[o], layout.rest[mem[o]])
-        way = np.where(ok[sb, o], np.einsum("ki,ki->k", d0, np.where(ok[sb, o, None], us, 0.0)),
-                       vote + 0.5 * np.einsum("ki,ki->k", d0, ref))
-        n = opt.n[o]
-        d = np.where((n == 0)[:, None], f[o], d * np.where(way < 0, -1.0, 1.0)[:, None])
-        cs = np.where(((n == 0) & ~np.isfinite(cs[:, 0]))[:, None], Jb + h[o, None] * d, cs)
-        used, pick, cen, dirn, joint, fit, doubt, turned = (x[s] for x in (used, pick, cen, dirn, joint, fit, doubt,
-                                                                          turned))
-        B, G = len(s), len(group)
-        used[np.repeat(np.arange(B), G * V), opt.flat[o].ravel()] = True
-        used[:, total] = False
-        at = (slice(None), np.asarray(group))
-        pick[at] = opt.pick[o].reshape(B, G, V)
-        cen[at], dirn[at], joint[at] = cs.reshape(B, G, 3), d.reshape(B, G, 3), Jb.reshape(B, G, 3)
-        fit[at] = fit_m[sb, o].reshape(B, G)
-        doubt[at] = np.where(n >= 2, JOINT_M, np.where(n == 1, ONE_M, HIDDEN_M)).reshape(B, G)
-        for j, m in enumerate(group):  # a shoulder two views place: how the body has turned
-            if np.isfinite(layout.share[m]) and np.isfinite(local[m]).all():
-                r = int(layout.father[m])
-                off = joint_end(cen[:, m], dirn[:, m], lengths[m]) - (cen[:, r] + layout.share[m] * lengths[r]
-                                                                      * dirn[:, r])
-                vote = side_of(off, dirn[:, r], local[m])
-                turned += np.where((n.reshape(B, G)[:, j] >= 2)[:, None] & np.isfinite(vote), vote, 0.0)
+        vote = np.einsum("kv,kvi,ki->k", p.mine.take(o, axis=0), opt.chord.take(o, axis=0), d0)
+        way = np.where(seen, np.einsum("ki,ki->k", d0, u0.reshape(-1, 3).take(at, axis=0)),
+                       vote + 0.5 * np.einsum("ki,ki->k", d0, p.ref.take(o, axis=0)))
+        unseen = p.unseen.take(o)
+        d = np.where(unseen[:, None], p.f.take(o, axis=0), d * np.where(way < 0, -1.0, 1.0)[:, None])
+        cs = np.where((unseen & ~np.isfinite(cs[:, 0]))[:, None], Jb + p.h.take(o)[:, None] * d, cs)
+        pick, cen, dirn, joint, fit, doubt = (x.take(s, axis=0) for x in (pick, cen, dirn, joint, fit, doubt))
+        B = len(s)
+        ms = (slice(None), hang.members)
+        pick[ms] = opt.pick.take(o, axis=0).reshape(B, G, V)
+        cen[ms], dirn[ms], joint[ms] = cs.reshape(B, G, 3), d.reshape(B, G, 3), Jb.reshape(B, G, 3)
+        fit[ms] = fit_m.ravel().take(at).reshape(B, G)
+        doubt[ms] = p.doubt.take(o).reshape(B, G)
+        used = used.take(s, axis=0)
+        if hang.shared:
+            used[np.arange(B)[:, None], opt.flat.take(o, axis=0).reshape(B, G * V)] = True
+            used[:, total] = False
+        if hang.turns:
+            turned = _turned(layout, hang, lengths, local, known.tolist(), cen, dirn, opt.n.take(o).reshape(B, G),
+                             turned.take(s, axis=0))
     rows, blob = pick[0], np.full((M, V), -1)
     ends_ = np.full((M, V, 2, 3), np.nan)
     for v, view in enumerate(views):
@@ -499,14 +648,51 @@ def search(cameras: Sequence[Camera], blobs: Sequence[Blobs], layout: Layout, le
     return Found(blob, cen[0], dirn[0], joint[0], fit[0], ends_)
 
 
-def joint_end(centre: np.ndarray, direction: np.ndarray, length: float) -> np.ndarray:
+def _score(opt: _Options, p: _Prior, J: np.ndarray, sj: np.ndarray) -> tuple[np.ndarray, ...]:
+    """Each option scored at each of its joints `J` (U, O, 3) (NaN: unknown), `sj` (U, O) how far off that may
+    be: its fabric's centre (U, O, 3), the unit line from the joint to it (NaN where none) and that 0 where
+    none (U, O, 3), its length and whether there is one (U, O), its fit (the chain and the motion) and its
+    whole score (U, O; inf: it cannot be)."""
+    known = np.isfinite(J[..., 0])
+    somewhere = bool(known.any())
+    c = _centres(opt, p, J, known if somewhere else None)
+    if somewhere:
+        rel = c - J
+        dist = np.sqrt(np.einsum("soi,soi->so", rel, rel))
+        u = rel / dist[..., None]
+        ok = np.isfinite(dist)
+        u0 = np.where(ok[..., None], u, 0.0)
+        # the chain: the centre half a bone from the joint, the joint on the axis in every view's plane
+        sigma_h = p.h15 + sj + 0.01
+        tol2 = np.sin(PLANE_RAD + np.arctan(sj / p.reach)) ** 2
+        plane = np.einsum("soi,oij,soj->so", u0, opt.planes, u0)
+        chain = np.where(ok, np.minimum(((dist - p.h) / sigma_h) ** 2 + plane / tol2, CHAIN_CAP), 0.0)
+        chain = np.where(known, chain, p.unknown) * p.seen
+        # the motion: near the forecast (a member without a joint, the root, by its unsigned axis: `_prior`)
+        turn = np.where(ok & p.has_f, 2 * (1 - np.einsum("soi,oi->so", u0, p.f0)), 0.0)
+    else:  # no body knows where these hang (the root's level): no line from a joint, and what that costs; the
+        # same numbers as above, where every joint is NaN (only fewer numpy calls)
+        dist, u = np.full(known.shape, np.nan), np.full(J.shape, np.nan)
+        ok, u0 = np.zeros(known.shape, dtype=bool), np.zeros(J.shape)
+        chain = np.where(known, 0.0, p.unknown) * p.seen
+        turn = np.zeros(known.shape)
+    if p.free.any():
+        turn = np.where(p.free, p.loose, turn)
+    dc = c - p.g0
+    move = np.where((ok | p.unseen) & p.has_g, np.einsum("soi,soi->so", dc, dc), 0.0) / MOVE_M ** 2
+    fit_m = p.trust0 * np.minimum(turn / TURN_RAD ** 2, MOTION_CAP) + p.trust1 * np.minimum(move, MOTION_CAP) + chain
+    return c, u, u0, dist, ok, fit_m, np.where(np.isfinite(c[..., 0]) | p.unseen, p.alone + fit_m, np.inf)
+
+
+def joint_end(centre: np.ndarray, direction: np.ndarray, length: float | np.ndarray) -> np.ndarray:
     """A member's joint from its fabric's centre (half way along it): half a bone back."""
     return centre - 0.5 * length * direction
 
 
 def placed(axis: np.ndarray, side: np.ndarray, local: np.ndarray) -> np.ndarray:
     """(..., 3): a point's offset in the world from its place `local` (along the root's axis, along its side
-    axis, forward: axis x side) in the root's frame (`side` made square to `axis`)."""
+    axis, forward: axis x side) in the root's frame (`side` made square to `axis`). NaN where `side` is
+    parallel to `axis` (the caller ignores the warning: `search` does)."""
     s = _unit(side - (side * axis).sum(-1, keepdims=True) * axis)
     return local[..., :1] * axis + local[..., 1:2] * s + local[..., 2:3] * cross3(axis, s)
 
@@ -514,51 +700,67 @@ def placed(axis: np.ndarray, side: np.ndarray, local: np.ndarray) -> np.ndarray:
 def side_of(off: np.ndarray, axis: np.ndarray, local: np.ndarray) -> np.ndarray:
     """(..., 3): the root frame's side axis that puts a point at `off` (from its point on the root's axis) where
     its `local` place says: one shoulder placed tells how the body has turned about its spine."""
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return _side_of(off, axis, local)
+
+
+def _side_of(off: np.ndarray, axis: np.ndarray, local: np.ndarray) -> np.ndarray:
     p = off - (off * axis).sum(-1, keepdims=True) * axis
     return _unit(local[..., 1:2] * p - local[..., 2:3] * cross3(axis, p))
 
 
-def _joint_of(layout: Layout, m: int, lengths: np.ndarray, cen: np.ndarray, dirn: np.ndarray, doubt: np.ndarray,
-              turned: np.ndarray, local: np.ndarray, side: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Where member `m` hangs in each partial body (S, 3) (NaN: unknown) and how far off that may be (S,): at
-    its father's free end, or for a root child where its place in the root's frame puts it (or its twin's on
-    the other side, the shoulders being alike), the frame turned as the root children two views placed in this
-    body say (`turned`; else as a moment ago); without any of that, on the root's axis."""
-    S, f = len(cen), int(layout.father[m])
-    if f < 0:
-        return np.full((S, 3), np.nan), np.zeros(S)
-    if not np.isfinite(layout.share[m]):
-        return cen[:, f] + 0.5 * lengths[f] * dirn[:, f], doubt[:, f]
-    axis = dirn[:, f]
-    at = cen[:, f] + layout.share[m] * lengths[f] * axis
-    k = int(layout.twin[m])
-    own = local[m] if np.isfinite(local[m]).all() or k < 0 else local[k] * [1.0, -1.0, 1.0]
-    if not np.isfinite(own).all():
-        return at, np.full(S, ATTACH_M[1])
-    s = np.where(np.einsum("si,si->s", turned, turned)[:, None] > 0.25, turned, side)
-    J = at + placed(axis, s, own)
-    known = np.isfinite(J[:, 0])
-    return np.where(known[:, None], J, at), np.where(known, ATTACH_M[0], ATTACH_M[1])
+def _joints(hang: _Hang, lengths: np.ndarray, cen: np.ndarray, dirn: np.ndarray, doubt: np.ndarray,
+            turned: np.ndarray, own: np.ndarray, side: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Where each member of a level hangs in each partial body (S, G, 3) (NaN: unknown) and how far off that may
+    be (S, G): at its father's free end, or for a root child where its place in the root's frame puts it (`own`
+    (M, 3): or its twin's on the other side, the shoulders being alike; NaN: not known yet), the frame turned as
+    the root children two views placed in this body say (`turned`; else as a moment ago); without any of that,
+    on the root's axis."""
+    S, G, fs, rooted = len(cen), len(hang.members), hang.fathers, hang.rooted
+    if not hang.hung.any():
+        return np.full((S, G, 3), np.nan), np.zeros((S, G))
+    at = cen.take(fs, axis=1) + (hang.along * lengths.take(fs))[:, None] * dirn.take(fs, axis=1)
+    J = np.where(hang.hung[:, None], at, np.nan)
+    sj = np.where(hang.hung, doubt.take(fs, axis=1), 0.0)
+    if len(rooted):
+        s = np.where(np.einsum("si,si->s", turned, turned)[:, None] > 0.25, turned, side)
+        there = at.take(rooted, axis=1) + placed(dirn.take(fs[rooted], axis=1), s[:, None],
+                                                 own.take(hang.members[rooted], axis=0))
+        known = np.isfinite(there[..., 0])
+        J[:, rooted] = np.where(known[..., None], there, at.take(rooted, axis=1))
+        sj[:, rooted] = np.where(known, ATTACH_M[0], ATTACH_M[1])
+    return J, sj
 
 
-def _centres(opt: _Options, J: np.ndarray, h: np.ndarray, g: np.ndarray) -> np.ndarray:
-    """Each option's fabric centre in each partial body (S, O, 3), `J` (S, O, 3) its joint there, `h` (O,) half
-    its bone, `g` (O, 3) its forecast centre (NaN: none). Seen twice or more: triangulated. Once: on its ray,
-    half a bone from the joint, nearer or further (which, the member's children and the forecast decide: one
-    view cannot), or where the ray passes closest where it passes further than that (a member whose joint is
-    unknown, the root: nearest the forecast). Never: the forecast."""
-    S = len(J)
-    c = np.repeat(opt.centre[None], S, axis=0)
-    one = np.nonzero(opt.n == 1)[0]
-    if len(one):
-        o, r, side, h1, g1 = opt.origin[one], opt.ray[one], opt.depth[one], h[one], g[one]  # (K, ...)
-        rel = J[:, one] - o  # (S, K, 3)
-        b = np.einsum("ski,ki->sk", rel, r)
-        disc = h1 * h1 - np.maximum(np.einsum("ski,ski->sk", rel, rel) - b * b, 0.0)
-        t = np.where(disc > 0, b + side * np.sqrt(np.maximum(disc, 0.0)), np.where(side < 0, b, np.nan))
-        near = np.where(side < 0, np.einsum("ki,ki->k", g1 - o, r), np.nan)  # NaN without a forecast
-        t = np.where(np.isfinite(J[:, one, 0]), t, near)
-        c[:, one] = o + np.where(t > 0, t, np.nan)[..., None] * r
-    zero = opt.n == 0
-    c[:, zero] = g[zero]
-    return c
+def _turned(layout: Layout, hang: _Hang, lengths: np.ndarray, local: np.ndarray, known: Sequence[bool], cen: np.ndarray,
+            dirn: np.ndarray, n: np.ndarray, turned: np.ndarray) -> np.ndarray:
+    """`turned` (B, 3) and the votes of the level's root children whose place is `known` and that two views
+    placed (`n` (B, G) views), added in the level's order: how the body has turned about its spine."""
+    js = [j for j in hang.rooted.tolist() if known[hang.members[j]]]
+    if not js:
+        return turned
+    ms = hang.members.take(js)
+    rs = hang.fathers.take(js)
+    off = joint_end(cen.take(ms, axis=1), dirn.take(ms, axis=1), lengths.take(ms)[:, None]) - (
+        cen.take(rs, axis=1) + (layout.share.take(ms) * lengths.take(rs))[:, None] * dirn.take(rs, axis=1))
+    vote = _side_of(off, dirn.take(rs, axis=1), local.take(ms, axis=0))  # (B, G', 3)
+    for i, j in enumerate(js):
+        turned = turned + np.where((n[:, j] >= 2)[:, None] & np.isfinite(vote[:, i]), vote[:, i], 0.0)
+    return turned
+
+
+def _centres(opt: _Options, p: _Prior, J: np.ndarray, known: np.ndarray | None) -> np.ndarray:
+    """Each option's fabric centre at each of its joints (U, O, 3), `J` (U, O, 3) that joint (`known`: not
+    NaN; None: none is). Seen twice or more: triangulated. Once: on its ray, half a bone from the joint, nearer
+    or further (which, the member's children and the forecast decide: one view cannot), or where the ray passes
+    closest where it passes further than that (a member whose joint is unknown, the root: nearest the
+    forecast). Never: the forecast."""
+    if known is None:
+        t = np.broadcast_to(p.near, J.shape[:2])
+    else:
+        rel = J - opt.origin  # NaN but for the options seen once
+        b = np.einsum("soi,oi->so", rel, opt.ray)
+        disc = p.hh - np.maximum(np.einsum("soi,soi->so", rel, rel) - b * b, 0.0)
+        t = np.where(disc > 0, b + p.depth * np.sqrt(np.maximum(disc, 0.0)), np.where(p.nearer, b, np.nan))
+        t = np.where(known, t, p.near)
+    return np.where(p.once[:, None], opt.origin + np.where(t > 0, t, np.nan)[..., None] * opt.ray, p.fixed)
