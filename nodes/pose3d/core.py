@@ -41,7 +41,7 @@ from body.model import MARKER_SPAN, BodyModel
 from body.rig import stature
 from cameras import Camera
 from messages import BodyPose, MarkerBox
-from nodes.pose3d.identify import Layout, body_twins, cross3, search, side_of, view_blobs
+from nodes.pose3d.identify import Layout, body_twins, cross3, search, side_of, unit, view_blobs
 
 CONDITIONED_DEG = 20.0  # a view's rays meet the axis at least this steeply: where its ends fall on it is known
 STRONG = 0.2  # a blob's plane weight from which its ends tell the fabric's extent
@@ -62,8 +62,9 @@ class Solution3d:
 
 
 def _unit(v: np.ndarray) -> np.ndarray:
+    """identify's unit vector, NaN for a zero vector without the warning (outside `search`'s np.errstate)."""
     with np.errstate(invalid="ignore", divide="ignore"):
-        return v / np.linalg.norm(v, axis=-1, keepdims=True)
+        return unit(v)
 
 
 class Pose3dSolver:

@@ -189,7 +189,7 @@ class Found:
     ends: np.ndarray  # (M, V, 2, 3) the world rays through the ends of each view's blob's axis (NaN: none)
 
 
-def _unit(v: np.ndarray) -> np.ndarray:
+def unit(v: np.ndarray) -> np.ndarray:
     """NaN for a zero vector: under `search`'s np.errstate (its own, three microseconds a call, was not free)."""
     return v / np.sqrt((v * v).sum(-1, keepdims=True))
 
@@ -693,7 +693,7 @@ def placed(axis: np.ndarray, side: np.ndarray, local: np.ndarray) -> np.ndarray:
     """(..., 3): a point's offset in the world from its place `local` (along the root's axis, along its side
     axis, forward: axis x side) in the root's frame (`side` made square to `axis`). NaN where `side` is
     parallel to `axis` (the caller ignores the warning: `search` does)."""
-    s = _unit(side - (side * axis).sum(-1, keepdims=True) * axis)
+    s = unit(side - (side * axis).sum(-1, keepdims=True) * axis)
     return local[..., :1] * axis + local[..., 1:2] * s + local[..., 2:3] * cross3(axis, s)
 
 
@@ -706,7 +706,7 @@ def side_of(off: np.ndarray, axis: np.ndarray, local: np.ndarray) -> np.ndarray:
 
 def _side_of(off: np.ndarray, axis: np.ndarray, local: np.ndarray) -> np.ndarray:
     p = off - (off * axis).sum(-1, keepdims=True) * axis
-    return _unit(local[..., 1:2] * p - local[..., 2:3] * cross3(axis, p))
+    return unit(local[..., 1:2] * p - local[..., 2:3] * cross3(axis, p))
 
 
 def _joints(hang: _Hang, lengths: np.ndarray, cen: np.ndarray, dirn: np.ndarray, doubt: np.ndarray,
