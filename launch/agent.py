@@ -48,6 +48,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Any
 
+from launch.spec import unwritable
+
 ROOT = Path(__file__).resolve().parent.parent
 NODES = ROOT / "nodes"
 LAUNCHER_TIMEOUT_S = 3.0  # the launcher pings every 0.5 s
@@ -90,16 +92,8 @@ def port_problems(address: str, ports: list[int]) -> dict[int, str]:
 def folder_problems(folders: list[str]) -> dict[str, str]:
     """Why each output folder (relative: to this repository, the nodes' working folder) cannot be made or
     written here (empty: all fine); made as a side effect, as the launcher makes its own."""
-    out: dict[str, str] = {}
-    for folder in folders:
-        try:
-            path = ROOT / folder
-            path.mkdir(parents=True, exist_ok=True)
-            with tempfile.TemporaryFile(dir=path):
-                pass
-        except OSError as exc:
-            out[folder] = exc.strerror or str(exc)
-    return out
+    why = {folder: unwritable(ROOT / folder) for folder in folders}
+    return {folder: w for folder, w in why.items() if w is not None}
 
 
 @dataclass

@@ -127,16 +127,25 @@ def _check_folder(name: str, folder: Path, where: str) -> None:
             return
 
 
-def make_folder(name: str, folder: Path, where: str) -> None:
-    """Make a `folder` argument's folder and prove it writable, before any node starts (so a run that
-    cannot write its outputs stops at once and leaves nothing behind)."""
+def unwritable(folder: Path) -> str | None:
+    """Why `folder` cannot be made or written into (None: it can), made as a side effect: on the launcher's
+    machine and, by its agent, on another's."""
     try:
         folder.mkdir(parents=True, exist_ok=True)
         with tempfile.TemporaryFile(dir=folder):
             pass
     except OSError as exc:
-        raise LaunchError(f"{where}: {name}:={folder}: cannot make or write this folder ({exc.strerror}); "
-                          f"pass {name}:= a folder you can write") from None
+        return exc.strerror or str(exc)
+    return None
+
+
+def make_folder(name: str, folder: Path, where: str) -> None:
+    """Make a `folder` argument's folder and prove it writable, before any node starts (so a run that
+    cannot write its outputs stops at once and leaves nothing behind)."""
+    why = unwritable(folder)
+    if why is not None:
+        raise LaunchError(f"{where}: {name}:={folder}: cannot make or write this folder ({why}); "
+                          f"pass {name}:= a folder you can write")
 
 
 class Conditional(Strict):
