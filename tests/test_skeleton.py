@@ -73,6 +73,10 @@ def test_no_limb_is_surer_than_the_body_it_hangs_in():
         sure = solver._sureness(dataclasses.replace(h, cost=cost), boxes)
         assert max(sure[n] for n in limbs) <= most + 1e-9 and sure[body.root] == pytest.approx(most), (cost, sure)
     assert min(solver._sureness(h, boxes)[n] for n in limbs) >= 0.9
+    # a torso mostly hidden, its angle only the lean of a small blob of it, is no surer than the body either
+    # (it read as sure, 1.0, whatever the fit: on the corpus a third of the confidently wrong torsos)
+    leaning = dataclasses.replace(h, torso=None, partial=True, cost=BODY_FIT_POOR + 1)
+    assert solver._sureness(leaning, boxes)[body.root] == pytest.approx(0.3)
 
 
 def test_spurious_blobs_of_marker_colours_are_rejected():

@@ -451,7 +451,7 @@ class SkeletonSolver:
         of the sure limbs of bodies costing over 5 were more than 45 deg off, against 1-7 % below)."""
         out = {}
         body_fit = _fit_conf(h.cost, BODY_FIT_GOOD, BODY_FIT_POOR)
-        if h.torso is not None:
+        if h.raw.get(self.body.root) is not None:  # its own blob, or a small one giving only its lean
             out[self.body.root] = body_fit
         for name, idx in h.assigned.items():
             father = self.body.members[name].father
