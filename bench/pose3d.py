@@ -3,6 +3,9 @@ segment's LUT, components' finder, the skeleton solver and its `/body/pose` mess
 the rig films, the 3-D core on the pairs (each camera's pose and its components' boxes, as the pose3d node
 gets them), every member's direction compared with the rig's 3-D truth.
 
+`prior`: the same takes solved with each view's 2-D solution withheld (what the per-camera 2-D skeleton is
+worth to the 3-D identification).
+
 Clips: DeepMimic motion capture, plain (`preset: plain`) and realistic (`preset: hard` in each view: a room
 photo behind, marker-coloured things, shop fabrics, room light, webcam noise and JPEG; the filters calibrated
 per camera as the README says, on a frame of the actor standing in that room), including an actor turning
@@ -138,6 +141,35 @@ def solve_take(body: BodyModel, cameras: Sequence[Camera], take: Take,
     return acc, pointing, spent
 
 
+def without_prior(take: Take) -> Take:
+    """The take with every view's 2-D solution withheld (each pose's members dropped): the 3-D core then tells
+    the blobs apart from the views' geometry alone, as the graph without the per-camera skeleton nodes does."""
+    poses = [[BodyPose(header=p.header, root=p.root, members=[]) for p in s] for s in take.poses]
+    return Take(poses, take.markers, take.truth, take.note, take.chain_s)
+
+
+def bench_prior(plain: Sequence[str] = PLAIN, hard: Sequence[str] = HARD) -> None:
+    """What each view's 2-D solution is worth as the identification's prior: the same filmed takes solved with
+    it and without it, pooled per preset."""
+    body = load_body("full_body")
+    cameras = make_rig(2)
+    pooled: dict[tuple[str, str], AccuracyTracker] = {}
+    spent: dict[str, float] = {}
+    sets = 0
+    for preset, clips in (("plain", plain), ("hard", hard)):
+        for motion in clips:
+            take = film(body, cameras, motion, preset)
+            sets += len(take.poses)
+            for prior, t in (("with the 2-D prior", take), ("without it", without_prior(take))):
+                acc, _, s = solve_take(body, cameras, t)
+                pooled.setdefault((preset, prior), AccuracyTracker(body)).merge(acc)
+                spent[prior] = spent.get(prior, 0.0) + s
+    _table("3-D member directions with and without each view's 2-D solution as the prior (pooled; deg)",
+           ["preset", "identification", "frame sets", "mean", "p95", "max", "coverage %", "swaps", "core ms a set"],
+           [[preset, prior, *_row(preset, prior, acc)[2:8], f"{1e3 * spent[prior] / sets:.2f}"]
+            for (preset, prior), acc in pooled.items()])
+
+
 def _f(x: float | None, digits: int = 2) -> str:
     return "-" if x is None else f"{x:.{digits}f}"
 
@@ -250,17 +282,19 @@ def bench_graph(rounds: int = ROUNDS) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """`python -m bench.pose3d [accuracy] [graph]` (default both)."""
+    """`python -m bench.pose3d [accuracy] [prior] [graph]` (default accuracy and graph)."""
     if argv and argv[0] in ("-h", "--help"):
-        print(f"usage: python -m bench.pose3d [accuracy] [graph]  (default both)\n\n{__doc__}")
+        print(f"usage: python -m bench.pose3d [accuracy] [prior] [graph]  (default accuracy and graph)\n\n{__doc__}")
         return 0
     parts = argv or ["accuracy", "graph"]
-    unknown = [a for a in parts if a not in ("accuracy", "graph")]
+    unknown = [a for a in parts if a not in ("accuracy", "prior", "graph")]
     if unknown:
-        print(f"error: unknown part {unknown[0]!r} (accuracy, graph)", file=sys.stderr)
+        print(f"error: unknown part {unknown[0]!r} (accuracy, prior, graph)", file=sys.stderr)
         return 2
     if "accuracy" in parts:
         bench_pose3d()
+    if "prior" in parts:
+        bench_prior()
     if "graph" in parts:
         bench_graph()
     return 0

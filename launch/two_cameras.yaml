@@ -23,6 +23,8 @@ launch:
   - arg: {name: out, default: "runs/3d-$(now)", type: folder, description: output folder}
   - arg: {name: realtime, default: false, type: bool, description: "true: pace at the source rate, keep only the latest frame; false: lossless, as fast as possible"}
   - arg: {name: frames, default: 0, type: int, min: 0, description: "stop after N frames (0 = whole source; the fake rig: the whole clip)"}
+  - arg: {name: frames0, default: $(var frames), type: int, min: 0, description: "cam0's frames (default: frames)"}
+  - arg: {name: frames1, default: $(var frames), type: int, min: 0, description: "cam1's frames (default: frames; fewer than cam0's: a camera that stops)"}
   - arg: {name: record, default: false, type: bool, description: "record every topic to session.mcap"}
   - arg: {name: evaluate, default: true, type: bool, description: "compare the 3-D pose with the fake rig's truth in summary.json"}
   - arg: {name: motion, default: "mocap:dance_a", description: "the fake rig's 3-D motion: mocap:NAME[@YAW] (DeepMimic clips: walk, dance_a, spin, punch, ...; YAW turns the actor to its own left) or a .bvh file"}
@@ -40,12 +42,12 @@ launch:
   - include:
       file: camera.yaml
       namespace: cam0
-      args: {view: cam0, source: $(var cam0), cameras: $(var cameras), realtime: $(var realtime), frames: $(var frames),
+      args: {view: cam0, source: $(var cam0), cameras: $(var cameras), realtime: $(var realtime), frames: $(var frames0),
              motion: $(var motion), preset: $(var preset), filters: $(var filters0), body: $(var body)}
   - include:
       file: camera.yaml
       namespace: cam1
-      args: {view: cam1, source: $(var cam1), cameras: $(var cameras), realtime: $(var realtime), frames: $(var frames),
+      args: {view: cam1, source: $(var cam1), cameras: $(var cameras), realtime: $(var realtime), frames: $(var frames1),
              motion: $(var motion), preset: $(var preset), filters: $(var filters1), body: $(var body)}
   - node:
       name: pose3d
