@@ -32,6 +32,7 @@ from __future__ import annotations
 import math
 from collections import deque
 from dataclasses import dataclass, field
+from operator import itemgetter
 
 import cv2
 import numpy as np
@@ -68,6 +69,7 @@ SEEN_SHORTEST, SEEN_LONGEST = 0.4, 1.3  # of the model's length: the range a mem
 TORSO_TURN_COST = 1.0  # for turning the torso 90 degrees or more within a frame
 TURN_ROUND_COST = 0.5  # for the actor turning its back (or front) to the camera
 FACING_RETRY_COST = 2.5  # a body costing more is tried turned round
+_first = itemgetter(0)  # a (cost, ...) tuple's cost
 
 
 def side_angles(box: MarkerBox) -> list[float]:
@@ -168,15 +170,16 @@ def _to_segment(p: tuple[float, float], a: tuple[float, float], b: tuple[float, 
     return math.hypot(p[0] - a[0] - t * ax, p[1] - a[1] - t * ay)
 
 
-def _seen_end(box: MarkerBox, angle: float, joint: tuple[float, float], length: float
+def _seen_end(box: MarkerBox, way: tuple[float, float], joint: tuple[float, float], length: float
               ) -> tuple[float, float] | None:
     """Where a member's free end is, by its fabric: the fabric covers MARKER_SPAN of the member, so its far
     end lies beyond the fabric's. Where the member is turned towards the camera, or the joint it hangs from
     was placed a little off, this puts the next joint where it is, not a model length along. None (the
-    model's length will do) for a square stub, a blob merged with something, a fabric across the member."""
+    model's length will do) for a square stub, a blob merged with something, a fabric across the member.
+    `way`: the member's direction (`direction` of its angle)."""
     if box.length < SEEN_ELONGATED * box.width:
         return None
-    dx, dy = direction(angle)
+    dx, dy = way
     if abs(dx * box.axis[1] - dy * box.axis[0]) > _SEEN_ALONG_SIN:  # not along the fabric's axis, either way
         return None
     half = 0.5 * box.length / (MARKER_SPAN[1] - MARKER_SPAN[0])
@@ -215,8 +218,10 @@ class SkeletonSolver:
     _challenge: tuple[int, tuple[float, float] | None] = (0, None)  # frames a body elsewhere fitted better, where
     facing: float = 1.0  # the actor's front (1) or back (-1) to the camera: which side its left limbs hang from
     _facing: float = 1.0  # the facing of the hypothesis being solved
-    _sides: dict[int, list[tuple[float, float, float]]] = field(default_factory=dict)  # (angle, its direction)
+    _sides: dict[int, tuple[list[float], list[tuple[float, float, float]]]] = field(default_factory=dict)  # `_sides_of`
     _terms: dict[tuple, tuple] = field(default_factory=dict)  # each (member, box, scale)'s joint-free cost terms
+    _sightings: dict[tuple, tuple] = field(default_factory=dict)  # this frame's `_member` results of a blob
+    _predicted: dict[tuple, float | None] = field(default_factory=dict)  # this frame's `_predict`s (no commit)
 
     def __post_init__(self) -> None:
         for n in self.body.members:
@@ -287,43 +292,42 @@ class SkeletonSolver:
             return history[-1]  # a blob of another size than the torso so far: judged at its own scale
         return kept
 
-    @staticmethod
-    def _root_angle(box: MarkerBox, prior: float | None) -> float:
+    def _sides_of(self, box: MarkerBox) -> tuple[list[float], list[tuple[float, float, float]]]:
+        """`side_angles(box)`, and each with its direction: worked out once a frame for all its hypotheses."""
+        got = self._sides.get(id(box))
+        if got is None:
+            angles = side_angles(box)
+            got = self._sides[id(box)] = (angles, [(a, *direction(a)) for a in angles])
+        return got
+
+    def _root_angle(self, box: MarkerBox, prior: float | None) -> float:
         """The torso: the side nearest its previous angle (it never turns 90 degrees in a frame, and arms in
         front cut its blob into any shape); at first, the long side that points up."""
-        sides = side_angles(box)
+        sides = self._sides_of(box)[0]
         if prior is not None:
             return _closest(sides, prior)
         return _closest(sides[:2] if box.length / max(1.0, box.width) >= ELONGATED else sides, 0.0)
 
-    def _member_cost(self, name: str, box: MarkerBox, joint: tuple[float, float], scale: float,
-                     father_now: float | None) -> tuple[float, float, float, float]:
-        """Cost, angle and direction of `box` as member `name` hanging from `joint`: its cheapest."""
-        best = None
-        for c in self._direction_costs(name, box, joint, scale, father_now):
-            if best is None or c[0] < best[0]:
-                best = c
-        return best
-
     def _direction_costs(self, name: str, box: MarkerBox, joint: tuple[float, float], scale: float,
-                         father_now: float | None) -> list[tuple[float, float, float, float]]:
+                         predicted: float | None) -> list[tuple[float, float, float, float]]:
         """(cost, angle, its direction) of every direction `box` allows as member `name` hanging from `joint`.
 
         The directions: its long sides, its short sides for a marker wider than long (the visible stub
         of a mostly hidden one, or one seen end-on), the joint-to-centroid line for a square one. Each
         is scored by how well the blob then lies along the member from its joint, by the box's shape,
-        and by continuity with the predicted angle. So a near-square stub takes the side that agrees
-        with the chain and the motion, not the one nearest a joint estimate that may be off by a few
+        and by continuity with the `predicted` angle (`_prior`). So a near-square stub takes the side that
+        agrees with the chain and the motion, not the one nearest a joint estimate that may be off by a few
         pixels; and how far apart the best and the opposite direction score says how sure it is.
         """
         length = self.body.members[name].length * scale
-        vx, vy = box.centroid[0] - joint[0], box.centroid[1] - joint[1]
+        cx, cy = box.centroid
+        vx, vy = cx - joint[0], cy - joint[1]
         expected = 0.5 * length
         terms_key = (name, id(box), scale)
         terms = self._terms.get(terms_key)
         if terms is None:  # what does not depend on the joint: the same for every hypothesis of the frame
             ratio = box.length / max(1.0, box.width)
-            sides = self._sides.get(id(box)) or self._sides.setdefault(id(box), [(a, *direction(a)) for a in side_angles(box)])
+            sides = self._sides_of(box)[1]
             short_cost = SHORT_SIDE_COST * min(1.0, max(0.0, (ratio - 1.0) / 0.5))
             area_ratio = box.area / max(1.0, self._fabric_area(name, scale))
             stub = area_ratio < 0.6  # most of the marker hidden: its sides still follow the member, its centroid
@@ -336,27 +340,67 @@ class SkeletonSolver:
         if aim and math.hypot(vx, vy) > 1e-6:  # a square blob sits too near the joint to aim by
             toward = abs_angle(vx, vy)
             candidates = [*candidates, (toward, *direction(toward), 0.0)]
-        predicted = self._predict(name, father_now) if self.states[name].missing < 5 and not self._fresh else None
         out = []
         far, near = REACH * expected, 0.15 * expected
         for angle, dx, dy, cost in candidates:  # the hot loop of the solver: plain arithmetic, no calls
             along = vx * dx + vy * dy
             cost += abs(vx * dy - vy * dx) / length
-            over, short = along - far, near - along
-            cost += (over / length if over > 0.0 else 0.0) + (short / length if short > 0.0 else 0.0)
+            over, short = along - far, near - along  # at most one of them positive (near < far)
+            if over > 0.0:
+                cost += over / length
+            elif short > 0.0:
+                cost += short / length
             if predicted is not None:
                 turn = angle - predicted
                 if not -180.0 < turn <= 180.0:
                     turn = wrap(turn)
-                cost += continuity * min(1.0, (turn / 60) ** 2)
+                turn = (turn / 60) ** 2
+                cost += continuity * (turn if turn < 1.0 else 1.0)
             out.append((cost + shared, angle, dx, dy))
         return out
+
+    def _prior(self, name: str, father_now: float | None) -> float | None:
+        """The angle a sighting of `name` is judged continuing: none for a member long unseen, or for a body
+        found afresh (its motion so far belongs to what was tracked)."""
+        if self._fresh or self.states[name].missing >= 5:
+            return None
+        return self._predict(name, father_now)
+
+    def _member(self, name: str, idx: int | None, boxes: list[MarkerBox], joint: tuple[float, float] | None,
+                scale: float, father_now: float | None) -> tuple[float, float | None, tuple | None, bool]:
+        """Cost, angle, (joint, end) and seen-ness of member `name` as blob `idx` (None: unseen) hanging from
+        `joint`, its father at `father_now`.
+
+        The hypotheses of a frame often hang the same blob at the same joint (measured on the corpus and
+        the fake camera's clips: a seventh to a third of the sightings costed), so a sighting is costed once
+        a frame, kept on all it depends on; its continuity prior (`_prior`) stands for the father's angle
+        and `_fresh`.
+        """
+        if idx is None or joint is None:
+            angle = self._predict(name, father_now)
+            ends = None
+            if joint is not None and angle is not None:
+                length = self.body.members[name].length * scale
+                dx, dy = direction(angle)
+                ends = (joint, (joint[0] + dx * length, joint[1] + dy * length))
+            return (MISSING_COST if idx is None else 2.0), angle, ends, False
+        predicted = self._prior(name, father_now)
+        key = (name, idx, joint, scale, predicted)
+        got = self._sightings.get(key)
+        if got is None:
+            box = boxes[idx]
+            cost, angle, dx, dy = min(self._direction_costs(name, box, joint, scale, predicted), key=_first)
+            length = self.body.members[name].length * scale
+            end = _seen_end(box, (dx, dy), joint, length)
+            got = self._sightings[key] = (cost, angle, (joint, end or (joint[0] + dx * length, joint[1] + dy * length)),
+                                          True)
+        return got
 
     def _sighting_conf(self, name: str, box: MarkerBox, joint: tuple[float, float], scale: float,
                        father_now: float | None) -> float:
         """How sure a sighting is: below 0.5 where the opposite direction scores nearly as well (a folded
         limb, a blob end-on) or the blob fits the member poorly; a wrong answer must not read as sure."""
-        costs = self._direction_costs(name, box, joint, scale, father_now)
+        costs = self._direction_costs(name, box, joint, scale, self._prior(name, father_now))
         best_cost, best_angle = min(costs, key=lambda c: c[0])[:2]
         opposite = min((c[0] for c in costs if abs(wrap(c[1] - best_angle)) > 90), default=math.inf)
         sure_way = 0.3 + 0.7 * min(1.0, (opposite - best_cost) / FLIP_MARGIN)
@@ -366,8 +410,7 @@ class SkeletonSolver:
     def solve(self, boxes: list[MarkerBox], stamp_ns: int) -> Solution:
         dt = (stamp_ns - self.last_stamp) / 1e9 if self.last_stamp is not None else 0.0
         self.last_stamp = stamp_ns
-        self._sides = {}  # each box's side angles and their directions, worked out once per frame
-        self._terms = {}
+        self._new_frame()
         by_colour = self._shortlist(boxes)
         torso_colour = self.body.members[self.body.root].colour
         candidates: list[int | None] = []
@@ -392,7 +435,7 @@ class SkeletonSolver:
             for h in tried[:2]:
                 if h.torso is None:
                     continue
-                for side in side_angles(boxes[h.torso]):
+                for side in self._sides_of(boxes[h.torso])[0]:
                     if abs(wrap(side - h.raw[self.body.root])) > 1:
                         other = self._hypothesis(h.torso, boxes, by_colour, side, h.trusted)
                         best = other if other.cost < best.cost else best
@@ -405,7 +448,7 @@ class SkeletonSolver:
             # Not in a room full of the markers' colours, where a body found afresh is mostly found wrong
             # (measured on the corpus: built-in filters over photos keep 30-39 candidates a frame)
             tried += [self._hypothesis(best.candidate, boxes, by_colour, side, best.trusted, afresh=True)
-                      for side in side_angles(boxes[best.torso])]
+                      for side in self._sides_of(boxes[best.torso])[0]]
         best = self._challenged(best, tried)
         self.facing = self._facing = best.facing  # the frame's joints (_finish) hang as the chosen body's do
         if best.torso is not None:
@@ -419,8 +462,13 @@ class SkeletonSolver:
         if best.assigned:  # an actor standing still is as static as the room: only more static than it is suspect
             seen = [boxes[i].static for i in best.assigned.values()]
             self.actor_static = 0.5 * self.actor_static + 0.5 * sum(seen) / len(seen)
-        return self._finish(best.raw, self._sureness(best, boxes), best.assigned, best.joints, best.hips, best.scale,
-                            dt)
+        sure = self._sureness(best, boxes)
+        self._new_frame()  # what was kept holds for the state so far, which _finish moves on
+        return self._finish(best.raw, sure, best.assigned, best.joints, best.hips, best.scale, dt)
+
+    def _new_frame(self) -> None:
+        """Forget what was worked out once per frame (keyed on the frame's boxes and the solver's state)."""
+        self._sides, self._terms, self._sightings, self._predicted = {}, {}, {}, {}
 
     def _challenged(self, best: Hypothesis, tried: list[Hypothesis]) -> Hypothesis:
         """The tracked body, unless a body found elsewhere has fitted better (but for the price of being found
@@ -532,7 +580,7 @@ class SkeletonSolver:
             raw[root] = self._root_angle(use_box, prior) if side is None else side
             ratio = use_box.length / max(1.0, use_box.width)
             whole = ratio >= 1.3 and use_box.area >= 0.8 * area_ref  # a clean torso: its long axis holds
-            across = min(abs(wrap(raw[root] - a)) for a in side_angles(use_box)[:2]) > 45
+            across = min(abs(wrap(raw[root] - a)) for a in self._sides_of(use_box)[0][:2]) > 45
             if side is not None and not (whole and not across):  # a turn, or at the start not pointing up,
                 turn = wrap(side - prior) if prior is not None else wrap(side)  # costs: the limbs must show it
                 cost += TORSO_TURN_COST * min(1.0, (turn / 90) ** 2)
@@ -554,7 +602,7 @@ class SkeletonSolver:
         if torso_box is not None and torso_angle is not None and not (half_hidden and self.last_hips):
             dx, dy = direction(torso_angle)
             mid = 0.5 * (MARKER_SPAN[0] + MARKER_SPAN[1]) * torso_len
-            if use_box is not None and (seen := _seen_end(use_box, torso_angle, use_box.centroid, mid)):
+            if use_box is not None and (seen := _seen_end(use_box, (dx, dy), use_box.centroid, mid)):
                 mid = math.dist(use_box.centroid, seen)  # bent towards the camera: shorter on screen
                 torso_end = seen
             hips = (torso_box.centroid[0] - dx * mid, torso_box.centroid[1] - dy * mid)
@@ -612,13 +660,12 @@ class SkeletonSolver:
                      ) -> tuple[dict[str, tuple[int | None, float | None]], float]:
         """Every assignment of blobs to the chain's members, each blob used once; the cheapest wins.
 
-        A member's cost, angle and joints depend only on its own blob and its ancestors' blobs, so each
-        is worked out once per frame (memo). The chain's limbs are independent but for sharing blobs: each
-        limb's assignments are costed on their own, then combined best-first, each blob used once.
+        A member's cost, angle and joints depend only on its own blob and the joint it hangs from, so each
+        is worked out once per frame (`_member`). The chain's limbs are independent but for sharing blobs:
+        each limb's assignments are costed on their own, then combined best-first, each blob used once.
         """
         members = self.body.members
         pos, ancestors, limbs = layout
-        memo: dict[tuple, tuple[float, float | None, tuple | None, bool]] = {}
 
         def hang(i: int, father_result: tuple | None) -> tuple[tuple[float, float] | None, float | None]:
             """Where chain position `i` joins its father, and the father's angle, given the father's result
@@ -630,96 +677,82 @@ class SkeletonSolver:
             father = members[name].father
             return self._joint_of(name, abs_now, joints, scale), (abs_now.get(father) if father else None)
 
-        def member(i: int, idx: int | None, joint: tuple[float, float] | None, f_angle: float | None
-                   ) -> tuple[float, float | None, tuple | None, bool]:
-            """Cost, angle, (joint, end) and seen-ness of chain position `i` as blob `idx` hanging from `joint`."""
-            name = chain[i]
-            dx = dy = None
-            if idx is None or joint is None:
-                cost, angle = (MISSING_COST if idx is None else 2.0), self._predict(name, f_angle)
-            else:
-                cost, angle, dx, dy = self._member_cost(name, boxes[idx], joint, scale, f_angle)
-            ends = None
-            if joint is not None and angle is not None:
-                length = members[name].length * scale
-                if dx is None:
-                    dx, dy = direction(angle)
-                end = _seen_end(boxes[idx], angle, joint, length) if idx is not None else None
-                ends = (joint, end or (joint[0] + dx * length, joint[1] + dy * length))
-            return cost, angle, ends, idx is not None and joint is not None
+        def limb_choices(limb: list[int]) -> list[tuple[float, tuple, set, tuple]]:
+            """Every assignment of blobs to the limb (each blob once) worth having, with its cost and its
+            members' results, cheapest first. Walked depth-first from the limb's top.
 
-        def limb_choices(limb: list[int]) -> list[tuple[float, tuple, set]]:
-            """Every assignment of blobs to the limb (each blob once) worth having, with its cost, cheapest
-            first. Walked depth-first from the limb's top, so a member is costed once per pick of its
-            ancestors (memo). A member with nothing hanging from it in the limb (a forearm) costs at most
-            MISSING_COST unseen, whatever else is picked: an assignment giving it a blob that costs more can
-            never win (leaving it unseen is cheaper and uses fewer blobs), so it is dropped, and a blob too
-            far from its joint for any direction to cost less is not costed at all."""
+            The first assignment walked leaves the whole limb unseen: it uses no blob, so it goes with any
+            other limbs' assignments, and one costing more can never win (the unseen limb, sorted before it,
+            is cheaper with the same others), so it is dropped, and so is a branch of the walk already
+            costing more (costs are never negative). A member with nothing hanging from it in the limb (a
+            forearm) costs at most MISSING_COST unseen, whatever else is picked: an assignment giving it a
+            blob that costs more can never win (leaving it unseen is cheaper and uses fewer blobs), so it is
+            dropped, and a blob too far from its joint for any direction to cost less is not costed at all."""
             options = [[None, *by_colour.get(members[chain[i]].colour, [])] for i in limb]
             at = {i: k for k, i in enumerate(limb)}
             father_at = [at.get(pos.get(members[chain[i]].father, -1), -1) for i in limb]
-            ancestors_at = [[at[a] for a in ancestors[i]] for i in limb]
             leaf = [not any(i in ancestors[j] for j in limb) for i in limb]
             picks: list[int | None] = [None] * len(limb)
             results: list[tuple | None] = [None] * len(limb)
-            scored: list[tuple[float, tuple, set]] = []
+            scored: list[tuple[float, tuple, set, tuple]] = []
+            unseen = math.inf  # the limb's cost left unseen, once walked
 
             def walk(k: int, total: float) -> None:
+                nonlocal unseen
                 if k == len(limb):
-                    scored.append((total, tuple(picks), {b for b in picks if b is not None}))
+                    if not scored:
+                        unseen = total
+                    scored.append((total, tuple(picks), {b for b in picks if b is not None}, tuple(results)))
                     return
                 i = limb[k]
+                name, is_leaf, taken = chain[i], leaf[k], picks[:k]
                 joint, f_angle = hang(i, results[father_at[k]] if father_at[k] >= 0 else None)
-                # along + off the member's line >= distance - REACH x half its length, for any direction
-                reach = (MISSING_COST + 0.5 * REACH) * members[chain[i]].length * scale if leaf[k] else 0.0
+                length = members[name].length * scale
                 for b in options[k]:
-                    if b is not None and b in picks[:k]:
-                        continue
-                    key = (i, b, *[picks[a] for a in ancestors_at[k]])
-                    r = memo.get(key)
-                    if r is None:
-                        if leaf[k] and b is not None and (joint is None or math.dist(boxes[b].centroid, joint) > reach + 1e-6):
+                    if b is not None:
+                        if b in taken or (is_leaf and joint is None):
                             continue
-                        r = memo[key] = member(i, b, joint, f_angle)
-                    if leaf[k] and b is not None and r[0] > MISSING_COST:
+                        # along + off the member's line >= distance - REACH x half its length, for any
+                        # direction: a blob this far from its joint costs more than `budget` (a leaf's
+                        # MISSING_COST, or what the limb may still cost before its unseen one wins)
+                        budget = min(MISSING_COST, unseen - total) if is_leaf else unseen - total
+                        if joint is not None and math.dist(boxes[b].centroid, joint) > (budget + 0.5 * REACH) * length + 1e-6:
+                            continue
+                    r = self._member(name, b, boxes, joint, scale, f_angle)
+                    if (is_leaf and b is not None and r[0] > MISSING_COST) or total + r[0] > unseen:
                         continue
                     picks[k], results[k] = b, r
                     walk(k + 1, total + r[0])
                 picks[k] = None
 
             walk(0, 0.0)
-            scored.sort(key=lambda t: t[0])
+            scored.sort(key=_first)
             return scored
-
-        def assignment(parts: list[tuple[list[int], tuple]]) -> tuple:
-            """The blob of each chain position, from (limb, its picks) pairs; None elsewhere."""
-            combo: list[int | None] = [None] * len(chain)
-            for limb, picks in parts:
-                for i, b in zip(limb, picks, strict=True):
-                    combo[i] = b
-            return tuple(combo)
 
         choices = [limb_choices(limb) for limb in limbs]
         floor = [sum(c[0][0] for c in choices[k:]) for k in range(len(choices))] + [0.0]
-        best_cost, best_picks = math.inf, [c[0][1] for c in choices]
+        best_cost, best_parts = math.inf, [c[0] for c in choices]
 
-        def combine(k: int, cost: float, used: set, picks: list) -> None:
-            nonlocal best_cost, best_picks
+        def combine(k: int, cost: float, used: set, parts: list) -> None:
+            nonlocal best_cost, best_parts
             if k == len(choices):
-                best_cost, best_picks = cost, list(picks)
+                best_cost, best_parts = cost, list(parts)
                 return
-            for c, pick, blobs in choices[k]:
+            for part in choices[k]:
+                c, _picks, blobs, _results = part
                 if cost + c + floor[k + 1] >= best_cost:
                     break  # sorted: nothing further in this limb can do better
                 if not blobs & used:
-                    combine(k + 1, cost + c, used | blobs, [*picks, pick])
+                    combine(k + 1, cost + c, used | blobs, [*parts, part])
 
         combine(0, 0.0, set(), [])
-        best_combo = assignment(list(zip(limbs, best_picks, strict=True)))
+        chosen: list[tuple[int | None, tuple]] = [(None, ())] * len(chain)
+        for limb, (_c, picks, _blobs, results) in zip(limbs, best_parts, strict=True):
+            for i, b, r in zip(limb, picks, results, strict=True):
+                chosen[i] = (b, r)
         best: dict[str, tuple[int | None, float | None]] = {}
-        for i, name in enumerate(chain):
-            _c, angle, ends, seen = memo[(i, best_combo[i], *[best_combo[a] for a in ancestors[i]])]
-            best[name] = (best_combo[i], angle) if seen else (None, None)
+        for name, (b, (_c, angle, ends, seen)) in zip(chain, chosen, strict=True):
+            best[name] = (b, angle) if seen else (None, None)
             abs_now[name] = angle
             if ends is not None:
                 joints[name] = ends
@@ -729,7 +762,16 @@ class SkeletonSolver:
         """Where a member unseen since its last sighting is now (one more frame on): its angle to its
         father kept (a hidden forearm moves with its upper arm), changing as the forecast from its own
         past says (forecast.py); its own angle for the root. The forecast is made once a gap has begun
-        (`commit`: the member is missing in this frame's solution)."""
+        (`commit`: the member is missing in this frame's solution). Without `commit`, a pure function of
+        the state so far: the hypotheses ask the same many times a frame, so each answer is kept."""
+        if not commit:
+            key = (name, father_now)
+            if key not in self._predicted:
+                self._predicted[key] = self._predict_now(name, father_now, False)
+            return self._predicted[key]
+        return self._predict_now(name, father_now, True)
+
+    def _predict_now(self, name: str, father_now: float | None, commit: bool) -> float | None:
         s = self.states[name]
         if s.angle is None or s.seen_angle is None:
             return None
