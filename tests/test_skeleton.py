@@ -79,6 +79,17 @@ def test_no_limb_is_surer_than_the_body_it_hangs_in():
     assert solver._sureness(leaning, boxes)[body.root] == pytest.approx(0.3)
 
 
+def test_a_limb_its_father_may_end_short_of_is_not_sure_of_its_way():
+    """Real motion capture (a punch): the right upper arm points at the camera, so its fabric is a short
+    square and the model's length puts the elbow beyond it; hung there, the forearm folded below it reads
+    the wrong way round. Where the elbow could be at the fabric's own end instead, and the forearm would turn
+    round hung there, it must not read as sure (it was, conf 1.0, 180 deg off for the first 19 frames)."""
+    r = run_clip("mocap:punch", PRESETS["plain"], frames=20)
+    forearm = r["members"]["forearm_right"]
+    assert forearm["confident_gross_pct"] == 0.0, forearm
+    assert r["confident_gross_pct"] == 0.0 and r["coverage"] >= 0.8, r
+
+
 def test_spurious_blobs_of_marker_colours_are_rejected():
     r = run_clip("wave", Realism(spurious=4), spare=2)
     assert r["coverage"] >= COVERED and r["frames_member_missing"] == 0, r

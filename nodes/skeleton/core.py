@@ -66,6 +66,8 @@ SEEN_ELONGATED = 1.5  # a fabric this much longer than wide shows where its memb
 SEEN_ALONG = 20  # ...when it lies within this many degrees of the member's direction
 _SEEN_ALONG_SIN = math.sin(math.radians(SEEN_ALONG))
 SEEN_SHORTEST, SEEN_LONGEST = 0.4, 1.3  # of the model's length: the range a member is taken to have from its fabric
+OTHER_END_APART = 0.2  # of its length: a limb's other possible end this far from the one taken, which turns...
+OTHER_END_CONF = 0.4  # ...its child round, leaves the child this sure at most
 TORSO_TURN_COST = 1.0  # for turning the torso 90 degrees or more within a frame
 TURN_ROUND_COST = 0.5  # for the actor turning its back (or front) to the camera
 FACING_RETRY_COST = 2.5  # a body costing more is tried turned round
@@ -186,6 +188,27 @@ def _seen_end(box: MarkerBox, way: tuple[float, float], joint: tuple[float, floa
     end = (box.centroid[0] + dx * half, box.centroid[1] + dy * half)
     reach = (end[0] - joint[0]) * dx + (end[1] - joint[1]) * dy
     return end if SEEN_SHORTEST * length <= reach <= SEEN_LONGEST * length else None
+
+
+def _other_end(box: MarkerBox, way: tuple[float, float], joint: tuple[float, float], length: float
+               ) -> tuple[float, float] | None:
+    """The end a member's fabric does not show, where it is OTHER_END_APART from the one taken: the model's
+    length along where the fabric shows an end (a folded child may hide the rest), or the fabric's own
+    extent where it shows none (a member turned towards the camera looks short, its fabric square)."""
+    dx, dy = way
+    model_end = (joint[0] + dx * length, joint[1] + dy * length)
+    seen = _seen_end(box, way, joint, length)
+    if seen is not None:
+        other = model_end
+    else:
+        along = abs(dx * box.axis[0] + dy * box.axis[1])
+        extent = box.length * along + box.width * math.sqrt(max(0.0, 1.0 - along * along))
+        half = 0.5 * extent / (MARKER_SPAN[1] - MARKER_SPAN[0])
+        other = (box.centroid[0] + dx * half, box.centroid[1] + dy * half)
+        reach = (other[0] - joint[0]) * dx + (other[1] - joint[1]) * dy
+        if not SEEN_SHORTEST * length <= reach <= length:
+            return None
+    return other if math.dist(other, seen or model_end) > OTHER_END_APART * length else None
 
 
 def _fit_conf(cost: float, good: float, poor: float) -> float:
@@ -397,13 +420,18 @@ class SkeletonSolver:
         return got
 
     def _sighting_conf(self, name: str, box: MarkerBox, joint: tuple[float, float], scale: float,
-                       father_now: float | None) -> float:
+                       father_now: float | None, other_joint: tuple[float, float] | None = None) -> float:
         """How sure a sighting is: below 0.5 where the opposite direction scores nearly as well (a folded
-        limb, a blob end-on) or the blob fits the member poorly; a wrong answer must not read as sure."""
-        costs = self._direction_costs(name, box, joint, scale, self._prior(name, father_now))
-        best_cost, best_angle = min(costs, key=lambda c: c[0])[:2]
+        limb, a blob end-on), also from `other_joint` (where its father may end instead), or the blob fits
+        the member poorly; a wrong answer must not read as sure."""
+        prior = self._prior(name, father_now)
+        costs = self._direction_costs(name, box, joint, scale, prior)
+        best_cost, best_angle = min(costs, key=_first)[:2]
         opposite = min((c[0] for c in costs if abs(wrap(c[1] - best_angle)) > 90), default=math.inf)
         sure_way = 0.3 + 0.7 * min(1.0, (opposite - best_cost) / FLIP_MARGIN)
+        if other_joint is not None and abs(wrap(min(self._direction_costs(name, box, other_joint, scale, prior),
+                                                    key=_first)[1] - best_angle)) > 90:
+            sure_way = min(sure_way, OTHER_END_CONF)  # hung where its father may end instead, it turns round
         return min(sure_way, _fit_conf(best_cost, FIT_GOOD, FIT_POOR))
 
     # -- solving -------------------------------------------------------------------
@@ -504,9 +532,23 @@ class SkeletonSolver:
         for name, idx in h.assigned.items():
             father = self.body.members[name].father
             if father is not None and name in h.joints:
-                sighting = self._sighting_conf(name, boxes[idx], h.joints[name][0], h.scale, h.abs_now.get(father))
+                sighting = self._sighting_conf(name, boxes[idx], h.joints[name][0], h.scale, h.abs_now.get(father),
+                                               self._other_joint(name, h, boxes))
                 out[name] = min(sighting, body_fit)
         return out
+
+    def _other_joint(self, name: str, h: Hypothesis, boxes: list[MarkerBox]) -> tuple[float, float] | None:
+        """Where `name` would join its father if the father ended where its fabric does not show (a limb
+        folded over it, or turned towards the camera): None where the father's end is not in doubt."""
+        father = self.body.members[name].father
+        if father is None or father not in h.assigned or father == self.body.root or father not in h.joints:
+            return None
+        angle, (joint, _end) = h.abs_now.get(father), h.joints[father]
+        if angle is None:
+            return None
+        length = self.body.members[father].length * h.scale
+        other = _other_end(boxes[h.assigned[father]], direction(angle), joint, length)
+        return None if other is None else self._hang(name, angle, (joint, other), h.scale)
 
     def _fabric_area(self, name: str, scale: float) -> float:
         """Pixels of member `name`'s fabric, whole and facing the camera, at `scale`."""
