@@ -22,7 +22,7 @@ from graph.join import StampJoin
 from messages import BodyPose, Header, MarkerBox, MemberPose
 from nodes.capture.sources import SyntheticSource
 from nodes.capture.synthetic import PRESETS
-from nodes.pose3d.core import Pose3dSolver
+from nodes.pose3d.core import ALONE_FRAMES, Pose3dSolver
 from nodes.pose3d.node import pose3d_message
 from tests.conftest import launch
 
@@ -471,3 +471,62 @@ def test_replaying_a_two_camera_log_gives_identical_motion3d_csv(run3d, tmp_path
     assert r.returncode == 0, r.stdout[-1500:] + r.stderr[-1500:]
     for name in ("motion3d.csv", "motion.bvh"):
         assert (tmp_path / name).read_bytes() == (run3d / name).read_bytes(), name
+
+
+def _turned_out_of_view(world: dict, name: str, camera: int, deg: float) -> dict:
+    """`world` with member `name` turned about its joint to lie `deg` out of camera `camera`'s image plane, towards
+    it (its side in the image kept)."""
+    out = {k: (tuple(v[0]), tuple(v[1])) for k, v in world.items()}
+    j, e = (np.asarray(p, float) for p in world[name])
+    length = np.linalg.norm(e - j)
+    ray = RIG[camera].centre - j
+    ray = ray / np.linalg.norm(ray)
+    across = (e - j) - ((e - j) @ ray) * ray
+    across = across / np.linalg.norm(across)
+    d = np.cos(np.radians(deg)) * across + np.sin(np.radians(deg)) * ray
+    out[name] = (tuple(j), tuple(j + length * d))
+    return out
+
+
+def test_a_member_one_view_has_followed_for_long_is_not_sure_which_way_it_points():
+    """Seen by camera 0 alone, a forearm 50 deg out of its image plane could as well point 50 deg the other way
+    (its fabric nearer or further along the ray, half a bone from the elbow): 100 deg apart. Just after two
+    views placed it, the forecast tells them apart and it is sure (and right); after `ALONE_FRAMES` frame sets of
+    one view, which one the forecast holds is a coin's toss (measured: half of those on the fake rig's clips were
+    more than 45 deg off), and its conf says so (the old core said 0.55 throughout)."""
+    world = _turned_out_of_view(_clip_world("mocap:dance_a", 1)[0], "forearm_right", 0, 50.0)
+    truth = _truth(world)
+    solver = Pose3dSolver(BODY, RIG)
+    for _ in range(5):
+        sol = solver.solve(_exact_poses(world))
+    assert sol.views["forearm_right"] == 2 and sol.conf["forearm_right"] >= 0.5
+    confs = []
+    for _ in range(ALONE_FRAMES + 2):
+        sol = solver.solve(_exact_poses(world, hide={1: {"forearm_right"}}))
+        assert sol.views["forearm_right"] == 1
+        assert angle_deg(sol.direction["forearm_right"], truth["forearm_right"]) < 8.0  # still the right way
+        confs.append(sol.conf["forearm_right"])
+    assert min(confs[:ALONE_FRAMES - 1]) >= 0.5 and max(confs[ALONE_FRAMES:]) < 0.5, confs
+    assert sol.conf["upper_arm_right"] >= 0.5  # its father, seen twice, is as sure as ever
+
+
+def test_a_torso_misplaced_in_one_frame_leaves_the_shoulders_places_on_it():
+    """Both views see the torso's fabric tilted 10 deg for one frame set, the rest of the body where it was (as a
+    torso read from a wrong side of its box, or from a piece of it, swings): the places of the shoulders and hips
+    in the torso's frame are not learned from that frame, so an upper arm camera 1 loses right after is still
+    placed from its shoulder within a few degrees. (The old core took the swung torso's places: 11 deg off.)"""
+    worlds = _clip_world("mocap:walk", 14)
+    solver = Pose3dSolver(BODY, RIG)
+    for world in worlds[:12]:
+        solver.solve(_exact_poses(world))
+    swung = {k: (np.asarray(v[0], float), np.asarray(v[1], float)) for k, v in worlds[12].items()}
+    j, e = swung["torso"]
+    c, a = (j + e) / 2, np.radians(10.0)
+    R = np.array([[np.cos(a), -np.sin(a), 0.0], [np.sin(a), np.cos(a), 0.0], [0.0, 0.0, 1.0]])
+    swung["torso"] = (c + R @ (j - c), c + R @ (e - c))
+    sol = solver.solve(_exact_poses(swung))
+    assert sol.views["torso"] == 2 and sol.conf["torso"] >= 0.5  # taken, and sure
+    assert angle_deg(sol.direction["torso"], _truth(worlds[12])["torso"]) > 8.0
+    sol = solver.solve(_exact_poses(worlds[13], hide={1: {"upper_arm_left"}}))
+    assert sol.views["upper_arm_left"] == 1 and sol.conf["upper_arm_left"] >= 0.5
+    assert angle_deg(sol.direction["upper_arm_left"], _truth(worlds[13])["upper_arm_left"]) < 3.0

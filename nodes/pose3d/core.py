@@ -15,16 +15,18 @@ Per frame set:
    one no view sees is the forecast;
 4. `conf`: >= 0.5 where two views see the member, or one view does and its joint is sure (its father placed
    by two views; for a shoulder or hip, its place in the torso's frame learned) and the chain fits; below
-   that a member one view carries on its own account, and the forecast of a hidden one, its confidence
-   halved per frame;
+   that a member one view carries on its own account, one whose two placements on its ray point more than
+   `EITHER_DEG` apart once two views have not placed it for `ALONE_FRAMES` frame sets (which of them the
+   forecast holds is then a coin's toss), and the forecast of a hidden one, its confidence halved per frame;
 5. bone lengths: the actor's own, learned from the first `learn_frames` frames in which two views saw a
    member's whole fabric (its extent on the axis / the marker's share of the member); the chain then hangs
    each member at its father (a forearm at the elbow, the end of its upper arm; an upper arm or thigh at its
    own fabric, shoulders and hips not being on the spine). A member never seen whole takes its twin's length
    (the other forearm's), else the body model's at the learned ones' scale;
 6. the torso's frame: where each shoulder and hip sits on it (along its axis, to its side, forward), learned
-   from the frames where two views placed both, and which way the body has turned about its spine: what puts
-   a shoulder one view sees, or the other one, where it is.
+   from the frames where two views placed both (not from one where the torso's axis swung more than
+   `ROOT_TURN` allows: a misread torso), and which way the body has turned about its spine: what puts a
+   shoulder one view sees, or the other one, where it is.
 
 Directions are in the world frame of `cameras.yaml` (DESIGN.md); `abs`-style angles do not exist in 3-D.
 """
@@ -48,6 +50,10 @@ STRONG = 0.2  # a blob's plane weight from which its ends tell the fabric's exte
 WHOLE_IOU = 0.75  # both views saw the whole fabric: its extent is the fabric's length
 SURE_FIT = 6.0  # an option costing more than this (joint, planes, motion) is not sure of itself
 PLACED_ONCE = 0.2  # how much a fabric's forecast place counts where one view placed it last (its depth a guess)
+ROOT_TURN = np.cos(np.radians(7.0))  # cos of the most a root's axis turns in a frame set: a torso that swings
+# further (read from a wrong side of its box, or from a piece of it) teaches nothing about its children's places on it
+EITHER_DEG = 90.0  # a member one view sees whose two placements are this far apart ...
+ALONE_FRAMES = 8  # ... and which two views last placed this many frame sets ago: below 0.5 (a coin's toss, measured)
 ACTOR_HEIGHT_M = 1.75  # the bone lengths before any are learned: the body model scaled to this height
 
 
@@ -89,6 +95,7 @@ class Pose3dSolver:
         self.side = np.full(3, np.nan)  # the root's frame: its side axis (the body's left), as last seen
         self.conf = np.zeros(n)
         self.views = np.zeros(n, dtype=int)
+        self.alone = np.full(n, ALONE_FRAMES, dtype=int)  # frame sets since two views last placed each member
         px_to_m = ACTOR_HEIGHT_M / stature(body)
         self.model_length = {k: m.length * px_to_m for k, m in body.members.items()}
         self.samples: dict[str, list[float]] = {k: [] for k in self.marked}
@@ -135,8 +142,20 @@ class Pose3dSolver:
         conf = np.where(hidden, 0.5 * self.conf, conf)
         conf = np.where(known, conf, 0.0)
         self._learn(views, found.ends, d, centre)
+        # what is said of a member whose way along the ray is a guess; the search goes on holding to it as before
+        said = np.where(self._either_way(found.pick, d, centre), np.minimum(conf, 0.4), conf)
         self._remember(d, centre, conf, views)
-        return self._chain(d, conf, views, centre)
+        self.alone = np.where(views >= 2, 0, self.alone + 1)
+        return self._chain(d, said, views, centre)
+
+    def _either_way(self, pick: np.ndarray, d: np.ndarray, centre: np.ndarray) -> np.ndarray:
+        """(M,) bool: a member one view sees whose two placements half a bone from its joint (nearer and further
+        along the ray) point more than `EITHER_DEG` apart, long after two views last placed it: the forecast
+        that chose between them has followed one view for a while, and was wrong about as often as right."""
+        once = (pick >= 0).sum(axis=1) == 1
+        ray = _unit(centre - self._origins[:, 0, 0].take(np.argmax(pick >= 0, axis=1), axis=0))
+        along = np.abs(np.einsum("mi,mi->m", np.nan_to_num(d), np.nan_to_num(ray)))
+        return once & (along >= np.sin(np.radians(0.5 * EITHER_DEG))) & (self.alone >= ALONE_FRAMES)
 
     def _forecast(self) -> tuple[np.ndarray, np.ndarray]:
         """Each member's last direction turned on by its last turn, and its fabric's last centre moved on by its
@@ -167,6 +186,8 @@ class Pose3dSolver:
             return
         r = self.layout.father[kids[0]]
         axis = d[r]
+        if np.isfinite(self.prev[r]).all() and axis @ self.prev[r] < ROOT_TURN:  # a torso read from a wrong box side
+            return
         rows = centre[kids] - (0.5 * L[kids])[:, None] * d[kids] - (centre[r] + (share[kids] * L[r])[:, None] * axis)
         off = {int(k): o for k, o in zip(kids, rows, strict=True)}
         known = np.isfinite(self.local[kids]).all(-1)
