@@ -34,6 +34,7 @@ import numpy as np
 
 from cameras.board import BoardError, BoardSpec, Detection, detect, fit_square_mm, page_image, parse_page, png_with_dpi
 from cameras.camera import Camera, RigError, save_cameras
+from cameras.lm import huber_lm
 
 IMAGE_EXTENSIONS = {".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff"}
 Progress = Callable[[str], None]
@@ -148,7 +149,8 @@ def refine_rig(obs: list[tuple[int, str, Detection]], intrinsics: list[tuple[np.
                cams: list[Pose], boards: dict[str, Pose], iterations: int = 30,
                huber_px: float = 1.5) -> tuple[list[Pose], dict[str, Pose]]:
     """Bundle adjustment of camera poses (camera 0 fixed: reference -> camera k) and board poses (board ->
-    reference) on observations (camera index, view, corners), intrinsics fixed; analytic Jacobians."""
+    reference) on observations (camera index, view, corners), intrinsics fixed; analytic Jacobians, the
+    corners Huber-weighted (`cameras.lm`, the solver `cameras.refine` shares)."""
     views = sorted(boards)
     vi = {v: i for i, v in enumerate(views)}
     n_cam = len(cams) - 1
@@ -186,35 +188,7 @@ def refine_rig(obs: list[tuple[int, str, Detection]], intrinsics: list[tuple[np.
         return np.concatenate(res), (np.vstack(rows) if jac else None)
 
     x = np.concatenate([np.r_[p.r, p.t] for p in cams[1:]] + [np.r_[boards[v].r, boards[v].t] for v in views])
-    lam = 1e-3
-
-    def weights(r: np.ndarray) -> np.ndarray:
-        e = np.repeat(np.hypot(r[0::2], r[1::2]), 2)
-        return np.where(e <= huber_px, 1.0, huber_px / np.maximum(e, 1e-12))
-
-    def cost(r: np.ndarray) -> float:
-        e = np.hypot(r[0::2], r[1::2])
-        return float(np.sum(np.where(e <= huber_px, e * e, 2 * huber_px * e - huber_px ** 2)))
-
-    r, J = evaluate(x, True)
-    for _ in range(iterations):
-        w = weights(r)
-        A = J.T @ (J * w[:, None])
-        g = J.T @ (w * r)
-        c0 = cost(r)
-        while True:
-            step = np.linalg.solve(A + lam * np.diag(np.diag(A) + 1e-9), -g)
-            r_new, _ = evaluate(x + step, False)
-            if cost(r_new) < c0:
-                x, lam = x + step, max(lam / 5, 1e-9)
-                r, J = evaluate(x, True)
-                break
-            lam *= 10
-            if lam > 1e8:
-                break
-        if lam > 1e8 or np.abs(step).max() < 1e-10 or c0 - cost(r) < 1e-12 * max(c0, 1e-12):
-            break
-    return unpack(x)
+    return unpack(huber_lm(evaluate, x, huber_px, iterations))
 
 
 def floor_views(spec: BoardSpec, boards: Mapping[str, Pose], first: str) -> list[str]:
