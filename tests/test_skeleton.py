@@ -77,6 +77,16 @@ def test_no_limb_is_surer_than_the_body_it_hangs_in():
     # (it read as sure, 1.0, whatever the fit: on the corpus a third of the confidently wrong torsos)
     leaning = dataclasses.replace(h, torso=None, partial=True, cost=BODY_FIT_POOR + 1)
     assert solver._sureness(leaning, boxes)[body.root] == pytest.approx(0.3)
+    # a body fitting nearly as well that turns the torso (a square torso blob read along its other side)
+    # leaves the torso, and each limb it also puts elsewhere, unsure; the limbs it leaves where they are stay
+    # sure (on the corpus, a getting-up actor's torso 90 deg off at conf 1.0 for 50 frames, its rival 0.8 dearer)
+    turned = {**h.abs_now, body.root: wrap(h.abs_now[body.root] + 90), "thigh_left": wrap(h.abs_now["thigh_left"] + 180)}
+    solver._bodies.append(dataclasses.replace(h, cost=h.cost + 0.1, abs_now=turned))
+    sure = solver._sureness(h, boxes)
+    assert sure[body.root] < 0.5 and sure["thigh_left"] < 0.5, sure
+    assert min(sure[n] for n in limbs if n != "thigh_left") >= 0.9, sure
+    solver._bodies[-1] = dataclasses.replace(h, cost=h.cost + 2.0, abs_now=turned)  # far dearer: no doubt
+    assert min(solver._sureness(h, boxes)[n] for n in limbs) >= 0.9
 
 
 def test_a_limb_its_father_may_end_short_of_is_not_sure_of_its_way():

@@ -68,6 +68,7 @@ _SEEN_ALONG_SIN = math.sin(math.radians(SEEN_ALONG))
 SEEN_SHORTEST, SEEN_LONGEST = 0.4, 1.3  # of the model's length: the range a member is taken to have from its fabric
 OTHER_END_APART = 0.2  # of its length: a limb's other possible end this far from the one taken, which turns...
 OTHER_END_CONF = 0.4  # ...its child round, leaves the child this sure at most
+RIVAL_MARGIN = 0.5  # by which every body putting a member elsewhere must fit worse for the member to be sure
 TORSO_TURN_COST = 1.0  # for turning the torso 90 degrees or more within a frame
 TURN_ROUND_COST = 0.5  # for the actor turning its back (or front) to the camera
 FACING_RETRY_COST = 2.5  # a body costing more is tried turned round
@@ -245,6 +246,7 @@ class SkeletonSolver:
     _terms: dict[tuple, tuple] = field(default_factory=dict)  # each (member, box, scale)'s joint-free cost terms
     _sightings: dict[tuple, tuple] = field(default_factory=dict)  # this frame's `_member` results of a blob
     _predicted: dict[tuple, float | None] = field(default_factory=dict)  # this frame's `_predict`s (no commit)
+    _bodies: list[Hypothesis] = field(default_factory=list)  # every body tried this frame: the chosen one's rivals
 
     def __post_init__(self) -> None:
         for n in self.body.members:
@@ -497,6 +499,7 @@ class SkeletonSolver:
     def _new_frame(self) -> None:
         """Forget what was worked out once per frame (keyed on the frame's boxes and the solver's state)."""
         self._sides, self._terms, self._sightings, self._predicted = {}, {}, {}, {}
+        self._bodies = []
 
     def _challenged(self, best: Hypothesis, tried: list[Hypothesis]) -> Hypothesis:
         """The tracked body, unless a body found elsewhere has fitted better (but for the price of being found
@@ -535,6 +538,12 @@ class SkeletonSolver:
                 sighting = self._sighting_conf(name, boxes[idx], h.joints[name][0], h.scale, h.abs_now.get(father),
                                                self._other_joint(name, h, boxes))
                 out[name] = min(sighting, body_fit)
+        for name in out:  # a member a body fitting nearly as well puts elsewhere is not sure where it is
+            angle = h.abs_now.get(name)
+            rival = min((r.cost for r in self._bodies if r.abs_now is not h.abs_now and angle is not None
+                         and r.abs_now.get(name) is not None and abs(wrap(r.abs_now[name] - angle)) > 45),
+                        default=math.inf)
+            out[name] = min(out[name], 0.3 + 0.7 * min(1.0, max(0.0, rival - h.cost) / RIVAL_MARGIN))
         return out
 
     def _other_joint(self, name: str, h: Hypothesis, boxes: list[MarkerBox]) -> tuple[float, float] | None:
@@ -674,6 +683,7 @@ class SkeletonSolver:
         h = Hypothesis(cost, torso_idx if use_box is not None else None, partial, raw, assigned, joints, hips,
                        scale, abs_now, torso_idx, trust, bigger, fresh, side, self._facing)
         self._facing = self.facing
+        self._bodies.append(h)
         return h
 
     def _joint_of(self, name: str, abs_now: dict[str, float | None],
