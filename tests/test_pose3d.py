@@ -22,7 +22,8 @@ from graph.join import StampJoin
 from messages import BodyPose, Header, MarkerBox, MemberPose
 from nodes.capture.sources import SyntheticSource
 from nodes.capture.synthetic import PRESETS
-from nodes.pose3d.core import ALONE_FRAMES, Pose3dSolver
+from nodes.pose3d.core import ALONE_FRAMES, PLACINGS, Pose3dSolver
+from nodes.pose3d.identify import Layout, _in_view, _looks, _views, unit, view_blobs
 from nodes.pose3d.node import pose3d_message
 from tests.conftest import launch
 
@@ -530,3 +531,53 @@ def test_a_torso_misplaced_in_one_frame_leaves_the_shoulders_places_on_it():
     sol = solver.solve(_exact_poses(worlds[13], hide={1: {"upper_arm_left"}}))
     assert sol.views["upper_arm_left"] == 1 and sol.conf["upper_arm_left"] >= 0.5
     assert angle_deg(sol.direction["upper_arm_left"], _truth(worlds[13])["upper_arm_left"]) < 3.0
+
+
+def test_a_member_one_view_sees_tilts_as_its_fabrics_length_on_screen_says_not_as_its_joints_depth():
+    """Camera 1 loses an upper arm whose shoulder's learned place in the torso's frame is 4 cm off forward (as
+    the shoulders' places come out through the real 2-D chains: a few cm): the line from that joint to the fabric
+    tilts the arm in depth by ~10 deg; its fabric's length on camera 0's screen says how far it tilts out of that
+    image whatever the joint's depth, and the arm comes within a few degrees (the old core: 9.1 deg off)."""
+    worlds = _clip_world("mocap:walk", 14)
+    solver = Pose3dSolver(BODY, RIG)
+    for world in worlds[:13]:
+        solver.solve(_exact_poses(world))
+    arm = solver.index["upper_arm_left"]
+    solver.local[arm] = solver.local[arm] + [0.0, 0.0, 0.04]
+    sol = solver.solve(_exact_poses(worlds[13], hide={1: {"upper_arm_left"}}))
+    assert sol.views["upper_arm_left"] == 1
+    assert angle_deg(sol.direction["upper_arm_left"], _truth(worlds[13])["upper_arm_left"]) < 5.0
+
+
+def test_a_placement_the_other_camera_would_have_seen_is_told_from_one_behind_its_blobs():
+    """A fabric only camera 0 sees is nearer or further along its ray; a placement camera 1 sees in the open (in
+    its frame, on none of its boxes) would have been a blob there, one behind a box of camera 1's (the torso's)
+    may be hidden: only the first costs (`VISIBLE_COST`), which is what tells the two apart where the forecast
+    has followed one view for long."""
+    world = _clip_world("mocap:walk", 1)[0]
+    poses = _exact_poses(world)
+    layout = Layout.of(BODY)
+    views, _ = _views(RIG, [view_blobs(layout, p, _boxes(p)) for p in poses])
+    j, e = (np.asarray(p) for p in world["torso"])
+    behind = 0.5 * (j + e) + 0.3 * unit(0.5 * (j + e) - RIG[1].centre)  # behind the torso from camera 1
+    hip = np.asarray(world["thigh_left"][0])
+    aside = hip + 0.6 * unit(np.cross(hip - RIG[1].centre, [0.0, 1.0, 0.0]))  # beside the actor, in the open
+    back = RIG[1].centre - 0.5 * unit(hip - RIG[1].centre)  # behind camera 1
+    seen = _in_view(_looks(views), np.ones(3, dtype=int), np.stack([behind, aside, back])[None])
+    assert seen.tolist() == [[False, True, False]]
+
+
+def test_a_member_hung_alone_from_a_shoulder_whose_place_one_frame_taught_is_not_sure():
+    """A shoulder's place in the torso's frame learned from one frame set (the first, where a misread torso has
+    no frame before it to be told from) may be off: an upper arm one view sees hung there says conf < 0.5 till
+    `PLACINGS` frame sets have placed its shoulder (the old core: 0.55 from the first; on the fake rig's `dance_a`,
+    a thigh hung from a hip taught by three frames where it was 30 deg off was said sure and 50-70 deg off)."""
+    worlds = _clip_world("mocap:walk", PLACINGS + 2)
+    solver = Pose3dSolver(BODY, RIG)
+    solver.solve(_exact_poses(worlds[0]))
+    sol = solver.solve(_exact_poses(worlds[1], hide={1: {"upper_arm_left"}}))
+    assert sol.views["upper_arm_left"] == 1 and sol.conf["upper_arm_left"] < 0.5
+    for world in worlds[2:PLACINGS + 1]:
+        solver.solve(_exact_poses(world))
+    sol = solver.solve(_exact_poses(worlds[PLACINGS + 1], hide={1: {"upper_arm_left"}}))
+    assert sol.views["upper_arm_left"] == 1 and sol.conf["upper_arm_left"] >= 0.5

@@ -54,6 +54,7 @@ ROOT_TURN = np.cos(np.radians(7.0))  # cos of the most a root's axis turns in a 
 # further (read from a wrong side of its box, or from a piece of it) teaches nothing about its children's places on it
 EITHER_DEG = 90.0  # a member one view sees whose two placements are this far apart ...
 ALONE_FRAMES = 8  # ... and which two views last placed this many frame sets ago: below 0.5 (a coin's toss, measured)
+PLACINGS = 4  # frame sets a shoulder's or hip's place is learned from before a member hung there alone is sure
 ACTOR_HEIGHT_M = 1.75  # the bone lengths before any are learned: the body model scaled to this height
 
 
@@ -92,6 +93,7 @@ class Pose3dSolver:
         self.centre = np.full((n, 3), np.nan)
         self.prev_centre = np.full((n, 3), np.nan)
         self.local = np.full((n, 3), np.nan)  # a root child's joint in the root's frame (identify.placed), as sure
+        self.placings = np.zeros(n, dtype=int)  # frame sets a root child's place was learned from
         self.side = np.full(3, np.nan)  # the root's frame: its side axis (the body's left), as last seen
         self.conf = np.zeros(n)
         self.views = np.zeros(n, dtype=int)
@@ -134,7 +136,7 @@ class Pose3dSolver:
         # one view: sure where its joint is (its father placed by two views, or for a shoulder or hip, its place
         # in the torso's frame learned) and the chain fits, else below 0.5
         f, share = self.layout.father, self.layout.share
-        joined = np.where(np.isfinite(share), np.isfinite(self.local).all(-1), True)
+        joined = np.where(np.isfinite(share), self.placings >= PLACINGS, True)
         chained = (f >= 0) & joined & (views[f] >= 2) & (conf[f] >= 0.5) & sure
         conf = np.where(views == 1, np.where(chained, 0.55, 0.4), conf)
         known = np.isfinite(d).all(-1)
@@ -202,6 +204,7 @@ class Pose3dSolver:
         for k, o in off.items():
             here = np.array([o @ axis, o @ s, o @ forward])
             self.local[k] = here if not np.isfinite(self.local[k]).all() else 0.5 * (self.local[k] + here)
+            self.placings[k] += 1
 
     def _extents(self, ends: np.ndarray, d: np.ndarray, centre: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Where each view's blob ends fall on the member's axis: the views' stretches' IoU (M,) and the longest

@@ -25,14 +25,14 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from functools import cached_property, lru_cache
 from itertools import accumulate, pairwise, product
 from typing import NamedTuple
 
 import numpy as np
 
-from body.model import BodyModel
+from body.model import MARKER_SPAN, BodyModel
 from body.rig import rest_direction
 from cameras import Camera
 from messages import BodyPose, MarkerBox
@@ -60,6 +60,10 @@ FIXED = 0.05  # the planes' second eigenvalue from which the lines and the forec
 TOP = 4  # each member's options kept in each partial body, to combine with its level's others
 OPTIONS = 16  # a member's options searched: the likeliest on their own (views missed, disagreement, priors)
 BEAM = 24  # partial bodies kept from one level to the next
+VISIBLE_COST = 1.0  # for a placement of a member one view sees where another view would have seen its fabric ...
+VISIBLE_PX = 6.0  # ... this far inside its frame and off its boxes
+ON_SCREEN = 0.75  # a member one view sees: the share of its tilt along the ray its length on screen says (the rest:
+# the line from its joint)
 _EYE = np.eye(3)
 _YZX, _ZXY = np.array([1, 2, 0]), np.array([2, 0, 1])  # the components a cross product pairs
 _DEG = np.radians(1.0)
@@ -77,6 +81,8 @@ class Blobs:
     cost: np.ndarray  # (K,) for reading the axis this way (a short side, against the chain's)
     member: np.ndarray  # (K,) int: the member the view's 2-D chain gave the blob, -1 none
     conf: np.ndarray  # (K,) that chain's confidence in it
+    cover: np.ndarray | None = None  # (B, 3, 2) pixels: every box of the view (any colour), its centre and its
+    # two half sides: where a fabric behind it is hidden (None: the view's boxes are not known)
 
 
 @dataclass(frozen=True)
@@ -250,10 +256,20 @@ def view_blobs(layout: Layout, pose: BodyPose | None, boxes: Sequence[MarkerBox]
             h = 0.5 * length
             rows.append((k, c, *b.center, h * ux, h * uy, min(1.0, length / FULL_PX) ** 2, cost, m, q))
     if not rows:
-        return _empty_blobs()
+        return replace(_empty_blobs(), cover=_cover(boxes))
     k, c, x, y, hx, hy, w, cost, m, q = (np.array(v) for v in zip(*rows, strict=True))
     centre, half = np.stack([x, y], axis=1), np.stack([hx, hy], axis=1)
-    return Blobs(k, c, np.stack([centre, centre - half, centre + half], axis=1), w, cost, m, q)
+    return Blobs(k, c, np.stack([centre, centre - half, centre + half], axis=1), w, cost, m, q, _cover(boxes))
+
+
+def _cover(boxes: Sequence[MarkerBox]) -> np.ndarray:
+    """(B, 3, 2): each box's centre and its two half sides (minAreaRect's width along `angle_deg`)."""
+    a = np.radians([b.angle_deg for b in boxes])
+    size = np.array([b.size for b in boxes], dtype=float).reshape(-1, 2)
+    u = np.stack([np.cos(a), np.sin(a)], axis=-1)
+    v = np.stack([-u[:, 1], u[:, 0]], axis=-1)
+    return np.stack([np.array([b.center for b in boxes], dtype=float).reshape(-1, 2), 0.5 * size[:, :1] * u,
+                     0.5 * size[:, 1:] * v], axis=1)
 
 
 # the columns of a view's packed rows (`_View.floats`): one gather per view gives an option all its measures
@@ -272,6 +288,10 @@ class _View:
     # centre (3), the plane's weight (0 where the axis is a point), the reading's cost, its 2-D chain's conf; the
     # last row is what an option the view does not see gets: row 0's measures (no weight, cost or conf)
     ints: np.ndarray  # (K + 1, 2): the blob in the search's flat numbering, its 2-D chain's member; last: none
+    camera: Camera
+    cover: np.ndarray | None  # (B, 3, 2) `Blobs.cover` in ideal normalised coordinates: each box's centre, and its
+    # two sides as the rows that map an offset from it to the box's own coordinates (1: its edge), `VISIBLE_PX` out
+    frame: np.ndarray  # (2, 2) the image's corners, ideal normalised: what the camera sees
 
 
 def _views(cameras: Sequence[Camera], blobs: Sequence[Blobs]) -> tuple[list[_View], int]:
@@ -292,11 +312,73 @@ def _views(cameras: Sequence[Camera], blobs: Sequence[Blobs]) -> tuple[list[_Vie
         measured.append((b, rays, rows, offset))
         offset += int(b.blob.max()) + 1 if K else 0
     out = []
-    for b, rays, rows, first in measured:
+    for cam, (b, rays, rows, first) in zip(cameras, measured, strict=True):
         ints = np.empty((len(rows), 2), dtype=int)
         ints[:-1, 0], ints[:-1, 1], ints[-1] = b.blob + first, b.member, (offset, -1)
-        out.append(_View(b, rays, rows, ints))
+        cover = None
+        if b.cover is not None:  # the boxes' ends on both sides, undistorted; half their differences
+            c, a, w = b.cover[:, 0], b.cover[:, 1], b.cover[:, 2]
+            n = cam.normalise(np.stack([c, c - a, c + a, c - w, c + w], axis=1))
+            sides = 0.5 * np.stack([n[:, 2] - n[:, 1], n[:, 4] - n[:, 3]], axis=1)  # (B, 2, 2)
+            size = np.sqrt((sides * sides).sum(-1, keepdims=True))
+            cover = np.concatenate([n[:, :1], sides / (size * (size + VISIBLE_PX / cam.K[0, 0]))], axis=1)
+        out.append(_View(b, rays, rows, ints, cam, cover, _frame(cam)))
     return out, offset
+
+
+@lru_cache(maxsize=16)
+def _frame(cam: Camera) -> np.ndarray:
+    """(2, 2): the image's extent in ideal normalised coordinates (at its edges' middles), `VISIBLE_PX` in."""
+    w, h, m = cam.width, cam.height, VISIBLE_PX
+    n = cam.normalise(np.array([[m, 0.5 * h], [w - m, 0.5 * h], [0.5 * w, m], [0.5 * w, h - m]]))
+    return np.array([[n[0, 0], n[2, 1]], [n[1, 0], n[3, 1]]])
+
+
+class _Looks(NamedTuple):
+    """What each view's camera sees (stacked, once a frame): where a fabric it does not show could be."""
+
+    R: np.ndarray  # (V, 3, 3)
+    t: np.ndarray  # (V, 3)
+    frame: np.ndarray  # (V, 2, 2) `_View.frame`
+    cover: np.ndarray  # (V, B, 3, 2) `_View.cover`, padded with boxes nowhere
+    boxed: np.ndarray  # (V,) bool: its boxes are known
+
+
+def _looks(views: Sequence[_View]) -> _Looks:
+    B = max((len(v.cover) for v in views if v.cover is not None), default=0)
+    cover = np.full((len(views), max(B, 1), 3, 2), np.inf)
+    for k, v in enumerate(views):
+        if v.cover is not None and len(v.cover):
+            cover[k, :len(v.cover)] = v.cover
+    return _Looks(np.stack([v.camera.R for v in views]), np.stack([v.camera.t for v in views]),
+                  np.stack([v.frame for v in views]), cover, np.array([v.cover is not None for v in views]))
+
+
+def _in_view(looks: _Looks, other: np.ndarray, c: np.ndarray) -> np.ndarray:
+    """(U, O) bool: world points `c` (U, O, 3) that view `other` (O,) of each sees, in its frame and on none of its
+    boxes (`VISIBLE_PX` of slack): a fabric there would have been a blob of that view's."""
+    X = (looks.R.take(other, axis=0) * c[..., None, :]).sum(-1) + looks.t.take(other, axis=0)
+    x = X[..., :2] / X[..., 2:]
+    frame = looks.frame.take(other, axis=0)
+    inside = (X[..., 2] > 0) & (x >= frame[:, 0]).all(-1) & (x <= frame[:, 1]).all(-1)
+    cover = looks.cover.take(other, axis=0)  # (O, B, 3, 2)
+    q = ((x[..., None, None, :] - cover[:, :, :1]) * cover[:, :, 1:]).sum(-1)  # (U, O, B, 2)
+    return inside & ~(np.abs(q) <= 1.0).all(-1).any(-1)
+
+
+def _missed(looks: _Looks, p: _Prior, c: np.ndarray) -> np.ndarray:
+    """(U, O): for each option one view sees, `VISIBLE_COST` per other view that would have seen its fabric
+    where it is placed (`_in_view`; views whose boxes are not known are not asked): of its two placements on the
+    ray, the one hidden from the other camera."""
+    out = np.zeros(c.shape[:2])
+    at = np.nonzero(p.once)[0]
+    V = len(looks.boxed)
+    for k in range(1, V):
+        other = (p.view.take(at) + k) % V
+        ask = looks.boxed.take(other)
+        if ask.any():
+            out[:, at[ask]] += np.where(_in_view(looks, other[ask], c.take(at[ask], axis=1)), VISIBLE_COST, 0.0)
+    return out
 
 
 def _meet(origin: np.ndarray, ray: np.ndarray, seen: np.ndarray) -> np.ndarray:
@@ -452,6 +534,8 @@ class _Prior(NamedTuple):
     trust0: np.ndarray  # (O,) how much its member holds to its forecast direction
     trust1: np.ndarray  # (O,) ... and place
     doubt: np.ndarray  # (O,) how far off its free end may be: what its children's joints inherit
+    view: np.ndarray  # (O,) int: the view that sees it (the first, if several; -1 none)
+    spread: np.ndarray  # (O,) seen once: the angle (rad) between the rays through its fabric's two ends, else NaN
 
 
 def _prior(layout: Layout, opt: _Options, sizes: Sequence[int], order: Sequence[int], lengths: np.ndarray,
@@ -480,6 +564,8 @@ def _prior(layout: Layout, opt: _Options, sizes: Sequence[int], order: Sequence[
         alike = np.abs(np.where(np.isfinite(d[:len(at), 0]), np.einsum("oi,oi->o", d[:len(at)], ref[at]), 1.0))
         loose[at] = 2 * (1 - alike) * np.where(has_f[at], 1.0, 0.25)
         bare[at] = d[len(at):]
+    first = np.where(n > 0, np.argmax(opt.pick >= 0, axis=1), -1)
+    chord = opt.chord[np.arange(len(first)), np.maximum(first, 0)]
     slot = np.repeat([j for group in layout.levels for j in range(len(group))], sizes)
     return opt._replace(axis=axis), _Prior(
         slot, mine, opt.base - BONUS * mine.sum(axis=1), h, h * h, 0.15 * h, np.maximum(h, 1e-3), f,
@@ -487,7 +573,22 @@ def _prior(layout: Layout, opt: _Options, sizes: Sequence[int], order: Sequence[
         np.where(free, 0.0, CHAIN_UNKNOWN), n > 0, n == 0, n == 1, nearer, opt.depth.astype(float),
         np.where(nearer, np.einsum("oi,oi->o", g - opt.origin, opt.ray), np.nan),
         np.where((n == 0)[:, None], g, opt.centre), trust[mem, 0], trust[mem, 1],
-        np.where(n >= 2, JOINT_M, np.where(n == 1, ONE_M, HIDDEN_M)))
+        np.where(n >= 2, JOINT_M, np.where(n == 1, ONE_M, HIDDEN_M)),
+        first, np.where(n == 1, np.sqrt((chord * chord).sum(-1)), np.nan))
+
+
+def foreshortened(d: np.ndarray, ray: np.ndarray, spread: np.ndarray, far: np.ndarray, length: np.ndarray
+                  ) -> np.ndarray:
+    """(K, 3): the directions `d` (K, 3) of members one view sees, tilted along that view's `ray` (K, 3) as much
+    as their fabric's length on screen says (its ends' rays `spread` rad apart at `far` metres: sin(tilt from the
+    ray) = that span / the fabric's length, from the member's `length`), its side and way along the ray kept.
+    Where its joint is a few cm off in depth (a shoulder placed in the torso's frame), the line from it to the
+    fabric tilts the member by tens of degrees; its length on screen does not depend on where the joint is."""
+    s = far * spread / ((MARKER_SPAN[1] - MARKER_SPAN[0]) * length)
+    along = np.sqrt(np.maximum(1 - np.minimum(s, 1.0) ** 2, 0.0))
+    on = np.einsum("ki,ki->k", d, ray)
+    along = ON_SCREEN * along + (1 - ON_SCREEN) * np.abs(on)
+    return np.sign(on)[:, None] * along[:, None] * ray + np.sqrt(1 - along * along)[:, None] * unit(d - on[:, None] * ray)
 
 
 def _pull(u: np.ndarray, w: np.ndarray) -> np.ndarray:
@@ -558,6 +659,7 @@ def _search(cameras: Sequence[Camera], blobs: Sequence[Blobs], layout: Layout, l
     order = [m for group in layout.levels for m in group]
     every, sizes = _options(cameras, views, layout, order)
     every, prior = _prior(layout, every, sizes, order, lengths, forecast, centre, trust)
+    looks = _looks(views)
     # where each root child's joint sits in the root's frame: its own place, or its twin's mirrored (NaN: unknown)
     known = np.isfinite(local).all(-1)
     own = np.where((known | (layout.twin < 0))[:, None], local, local.take(layout.twin, axis=0) * [1.0, -1.0, 1.0])
@@ -584,6 +686,7 @@ def _search(cameras: Sequence[Camera], blobs: Sequence[Blobs], layout: Layout, l
             at = alike[0].take(who, axis=1)
             J, sj = Js[at, who], sjs[at, who]  # (U, O, ...)
         c, u, u0, dist, ok, fit_m, alone = _score(opt, p, J, sj)
+        alone = alone + _missed(looks, p, c)
         score = alone if alike is None else alone[alike[1].take(who, axis=1), np.arange(width)]
         score = np.where(used.take(opt.flat, axis=1).any(-1), np.inf, score)  # (S, O): each body's
         # each member's likeliest options in each body, and every combination of those
@@ -624,6 +727,11 @@ def _search(cameras: Sequence[Camera], blobs: Sequence[Blobs], layout: Layout, l
                        vote + 0.5 * np.einsum("ki,ki->k", d0, p.ref.take(o, axis=0)))
         unseen = p.unseen.take(o)
         d = np.where(unseen[:, None], p.f.take(o, axis=0), d * np.where(way < 0, -1.0, 1.0)[:, None])
+        once = p.once.take(o)
+        if once.any():
+            tilt = foreshortened(d, opt.ray.take(o, axis=0), p.spread.take(o), np.einsum(
+                "ki,ki->k", cs - opt.origin.take(o, axis=0), opt.ray.take(o, axis=0)), 2 * p.h.take(o))
+            d = np.where(once[:, None] & np.isfinite(tilt), tilt, d)
         cs = np.where((unseen & ~np.isfinite(cs[:, 0]))[:, None], Jb + p.h.take(o)[:, None] * d, cs)
         pick, cen, dirn, joint, fit, doubt = (x.take(s, axis=0) for x in (pick, cen, dirn, joint, fit, doubt))
         B = len(s)
