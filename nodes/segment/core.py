@@ -218,8 +218,7 @@ class LabelLut:
                 except OSError:
                     pass
         self.lut = lut
-        self._bgra = np.empty(0, np.uint8)  # per band of rows: the BGRA pixels, the int64 index
-        self._index = np.empty(0, np.int64)
+        self._gather = LutGather()
 
     @staticmethod
     def _build(table: ColourTable) -> np.ndarray:
@@ -234,10 +233,22 @@ class LabelLut:
         return lut
 
     def __call__(self, bgr: np.ndarray) -> np.ndarray:
-        """The label image: per band of rows, the BGRA pixel read as little-endian uint32 is A<<24 | the
-        index B|G<<8|R<<16; masked into int64 (which np.take uses without a conversion pass) and gathered.
-        cvtColor's copy is vectorised, mixChannels' (into 8 bytes a pixel) is not; bands of LUT_BAND_PX
-        pixels keep both buffers in L2: 0.1-0.2 ms per VGA frame less."""
+        return self._gather(self.lut, bgr)
+
+
+class LutGather:
+    """Looks every pixel of a BGR image up in a 2^24-entry table (`LabelLut`'s, or a followed copy of it).
+
+    Per band of rows, the BGRA pixel read as little-endian uint32 is A<<24 | the index B|G<<8|R<<16; masked
+    into int64 (which np.take uses without a conversion pass) and gathered. cvtColor's copy is vectorised,
+    mixChannels' (into 8 bytes a pixel) is not; bands of LUT_BAND_PX pixels keep both buffers in L2: 0.1-0.2
+    ms per VGA frame less."""
+
+    def __init__(self) -> None:
+        self._bgra = np.empty(0, np.uint8)  # per band of rows: the BGRA pixels, the int64 index
+        self._index = np.empty(0, np.int64)
+
+    def __call__(self, lut: np.ndarray, bgr: np.ndarray) -> np.ndarray:
         height, width = bgr.shape[:2]
         rows = max(1, LUT_BAND_PX // max(width, 1))
         if self._index.shape != (rows, width):
@@ -248,7 +259,7 @@ class LabelLut:
             n = min(rows, height - y)
             bgra = cv2.cvtColor(bgr[y:y + n], cv2.COLOR_BGR2BGRA, dst=self._bgra[:n])
             index = np.bitwise_and(bgra.view(np.uint32)[..., 0], 0xFFFFFF, out=self._index[:n])
-            np.take(self.lut, index, out=out[y:y + n])
+            np.take(lut, index, out=out[y:y + n])
         return out
 
 

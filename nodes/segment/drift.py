@@ -30,7 +30,7 @@ from dataclasses import dataclass, field
 import cv2
 import numpy as np
 
-from nodes.segment.core import CACHE_DIR, STILL_STEP, ColourTable, Filter, LabelLut, seed_hsv
+from nodes.segment.core import CACHE_DIR, STILL_STEP, ColourTable, Filter, LabelLut, LutGather, seed_hsv
 
 CHANNELS = ("h", "s", "v")
 
@@ -90,7 +90,7 @@ class FollowedLut:
         self.bounds = bounds
         self.table = base
         self.lut = LabelLut(base, cache=cache).lut.copy()  # the cached file's array is never written
-        self._buf: np.ndarray | None = None
+        self._gather = LutGather()
         path = CACHE_DIR / f"frontier-{base.digest()}-{_bounds_key(bounds)}.npz"
         if cache and path.is_file():
             try:
@@ -166,11 +166,7 @@ class FollowedLut:
         return len(codes)
 
     def __call__(self, bgr: np.ndarray) -> np.ndarray:
-        shape = bgr.shape[:2]
-        if self._buf is None or self._buf.shape[:2] != shape:
-            self._buf = np.zeros((*shape, 8), np.uint8)  # as LabelLut: the int64 view is the index
-        cv2.mixChannels([bgr], [self._buf], [0, 0, 1, 1, 2, 2])
-        return np.take(self.lut, self._buf.view(np.int64).reshape(shape))
+        return self._gather(self.lut, bgr)
 
 
 def _box_within(inner: Filter, f: Filter, outer: Filter) -> bool:
@@ -379,7 +375,7 @@ class Follow:
         self._pending: tuple[np.ndarray, np.ndarray] | None = None  # changes the standby copy still lacks
         self._job: tuple[int, Future | None, object] | None = None  # (frame to swap at, future, inline result)
         self._pool = ThreadPoolExecutor(1, thread_name_prefix="follow") if threaded else None
-        self._buf: np.ndarray | None = None
+        self._gather = LutGather()
         self.swaps = 0
         self.written = 0  # table entries written (each swap, into both copies)
 
@@ -413,11 +409,7 @@ class Follow:
                 self._pending = change
                 self.swaps += 1
                 self.written += 2 * len(change[0])
-        shape = bgr.shape[:2]
-        if self._buf is None or self._buf.shape[:2] != shape:
-            self._buf = np.zeros((*shape, 8), np.uint8)  # as LabelLut: the int64 view is the index
-        cv2.mixChannels([bgr], [self._buf], [0, 0, 1, 1, 2, 2])
-        labels = np.take(self.luts[0], self._buf.view(np.int64).reshape(shape))
+        labels = self._gather(self.luts[0], bgr)
         if index % self.follower.every == 0 and self._job is None:
             args = (index, bgr.copy(), labels.copy(), still.copy())
             if self._pool is not None:
