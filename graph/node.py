@@ -97,6 +97,7 @@ class Node:
         self._arrivals: deque[float] = deque(maxlen=LATENCY_WINDOW)  # capture -> this handler's start
         self._published_at: int | None = None
         self._held: list[tuple[str, Message, int, bool]] | None = None  # outputs of a lent sample's handler
+        self._subs: dict[str, Subscriber] = {}  # the inputs' subscribers, once `_open` has made them
         self._lapped = 0  # lent samples overwritten during their handler: outputs dropped, never published
         self._cpu_s = 0.0
         self._cpu_at_start = 0.0
@@ -143,6 +144,12 @@ class Node:
         self._pubs[output].publish(msg, origin, self.live)
         if self._published_at is None:
             self._published_at = self._clock_ns()
+
+    def ended(self, input_name: str) -> bool:
+        """Whether every publisher of an input has ended (end-of-stream, or gone): a join can stop waiting
+        for it. False for an input this node does not have."""
+        sub = self._subs.get(input_name)
+        return bool(sub is not None and sub.ended)
 
     def wanted(self, output: str) -> bool:
         """Whether anyone subscribes to `output` now: a message no one reads need not be built."""

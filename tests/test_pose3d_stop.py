@@ -35,7 +35,7 @@ class Driven:
         self.ended: set[str] = set()
         self.node.publish = lambda output, msg: self.published.append(msg)
         self.node.log = self.logs.append
-        self.node._ended = lambda stream: stream in self.ended
+        self.node.ended = lambda stream: stream in self.ended  # the runtime's end-of-stream, as the test says
 
     def send(self, view: str, k: int) -> None:
         pose = _exact_poses(WORLDS[k])[int(view[-1])]

@@ -121,6 +121,7 @@ class Pose3dNode(Node):
         self.fabrics_only = dict.fromkeys(p.views, 0)  # live: ... with its pose's fabrics, its blobs dropped
         self.recent: dict[str, deque[MarkerSet]] = {v: deque(maxlen=RECENT) for v in p.views}  # live: `_aside`
         self.heard: dict[str, float] = {}  # live: each camera's last arrival (monotonic s)
+        self.first_heard: float | None = None  # the first arrival from any camera: when every camera was due
         self.last_ns: dict[str, int] = {}  # each camera's newest stamp
         self.newest_ns = 0  # every camera's newest stamp
         self.join = self._join(None)[0]
@@ -172,7 +173,8 @@ class Pose3dNode(Node):
             return
         view = self.view_of[stream]
         now = _clock()
-        self.heard.setdefault("", now)  # the first arrival: when every camera was due
+        if self.first_heard is None:
+            self.first_heard = now
         if self.live:
             self.heard[view] = now
         self.last_ns[view] = max(self.last_ns.get(view, 0), msg.header.stamp_ns)
@@ -207,12 +209,12 @@ class Pose3dNode(Node):
         for v in self.params.views:
             if v in self.stopped or len(self.stopped) + 1 >= len(self.params.views):
                 continue
-            if all(self._ended(x) for x in self.of_view[v]) and \
+            if all(self.ended(x) for x in self.of_view[v]) and \
                     self.newest_ns - self.last_ns.get(v, -self.slack_ns) > self.slack_ns:
                 why = "its stream ended"
-            elif self.live and now - self.heard.get(v, self.heard[""]) > (
+            elif self.live and (due := self.heard.get(v, self.first_heard)) is not None and now - due > (
                     self.params.stall_s if v in self.heard else START_GRACE_S):
-                why = f"nothing from it for {now - self.heard.get(v, self.heard['']):.1f} s"
+                why = f"nothing from it for {now - due:.1f} s"
             else:
                 continue
             self.stopped[v] = why
@@ -221,11 +223,6 @@ class Pose3dNode(Node):
                      f"with {', '.join(others)} alone" + (" (3-D from one view: mostly conf < 0.5)"
                                                           if len(others) == 1 else ""))
             self._rejoin(self.live)
-
-    def _ended(self, stream: str) -> bool:
-        """Whether an input's publishers have all ended (EOS, or gone): the runtime's subscriber knows."""
-        sub = getattr(self, "_subs", {}).get(stream)
-        return bool(sub is not None and sub.ended)
 
     def _solve(self, got: list[BodyPose | MarkerSet]) -> None:
         views = self.params.views
