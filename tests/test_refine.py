@@ -99,8 +99,10 @@ def test_a_bumped_camera_comes_back_to_its_place(takes, log):
     for name, cams in (("true", RIG), ("bumped", bumped), ("refined", res.cameras)):
         acc = [solve_take(BODY, cams, t)[0].report() for t in takes]
         mean[name] = sum(a["mean_deg"] * a["frames"] for a in acc) / sum(a["frames"] for a in acc)
-    # (measured: true 5.30, bumped 5.83, refined 5.30: the rest is the solver's own error on this take)
-    assert mean["refined"] - mean["true"] < 0.1 < 0.3 < mean["bumped"] - mean["true"], mean
+    # (measured: true 3.889, bumped 4.066, refined 3.890: the rest is the solver's own error on this take; the
+    # solver copes with a bumped rig better than it did, 5.30 / 5.83 / 5.30 before, so the margin is relative)
+    lost = mean["bumped"] - mean["true"]
+    assert lost > 0.05 and mean["refined"] - mean["true"] < 0.2 * lost, mean
 
 
 def test_a_move_along_the_baseline_is_the_part_it_cannot_see(log):
