@@ -23,7 +23,7 @@ from messages import BodyPose, Header, MarkerBox, MemberPose
 from nodes.capture.sources import SyntheticSource
 from nodes.capture.synthetic import PRESETS
 from nodes.pose3d.core import ALONE_FRAMES, PLACINGS, Pose3dSolver
-from nodes.pose3d.identify import Layout, _in_view, _looks, _views, unit, view_blobs
+from nodes.pose3d.identify import VISIBLE_PX, Blobs, Layout, _lookouts, _missed, _Options, _views, unit, view_blobs
 from nodes.pose3d.node import pose3d_message
 from tests.conftest import launch
 
@@ -549,22 +549,61 @@ def test_a_member_one_view_sees_tilts_as_its_fabrics_length_on_screen_says_not_a
     assert angle_deg(sol.direction["upper_arm_left"], _truth(worlds[13])["upper_arm_left"]) < 5.0
 
 
+def _seen_from_camera_1(world: dict, points: np.ndarray) -> np.ndarray:
+    """`_missed` for fabrics camera 0 alone sees at world `points` (N, 3) (a blob of camera 0's through each),
+    camera 1 seeing the actor's exact boxes: 1 where camera 1 would have shown it, else 0."""
+    poses = _exact_poses(world)
+    layout = Layout.of(BODY)
+    at = RIG[0].project(points)
+    mine = Blobs(np.arange(len(points)), np.zeros(len(points), dtype=int), np.stack([at, at - 5.0, at + 5.0], axis=1),
+                 np.ones(len(points)), np.zeros(len(points)), np.full(len(points), -1), np.zeros(len(points)))
+    views, _ = _views(RIG, [mine, view_blobs(layout, poses[1], _boxes(poses[1]))])
+    n = len(points)
+    opt = _Options(*[np.zeros(n)] * 13, np.zeros(n, dtype=int), np.zeros(n))._replace(
+        pick=np.stack([np.arange(n), np.full(n, -1)], axis=1))
+    with np.errstate(divide="ignore", invalid="ignore"):  # as in `search`
+        look = _lookouts(RIG, views, opt, np.ones(n, dtype=bool))
+    return _missed(look, np.linalg.norm(points - RIG[0].centre, axis=-1)[None])[0]
+
+
 def test_a_placement_the_other_camera_would_have_seen_is_told_from_one_behind_its_blobs():
     """A fabric only camera 0 sees is nearer or further along its ray; a placement camera 1 sees in the open (in
     its frame, on none of its boxes) would have been a blob there, one behind a box of camera 1's (the torso's)
     may be hidden: only the first costs (`VISIBLE_COST`), which is what tells the two apart where the forecast
     has followed one view for long."""
     world = _clip_world("mocap:walk", 1)[0]
-    poses = _exact_poses(world)
-    layout = Layout.of(BODY)
-    views, _ = _views(RIG, [view_blobs(layout, p, _boxes(p)) for p in poses])
     j, e = (np.asarray(p) for p in world["torso"])
     behind = 0.5 * (j + e) + 0.3 * unit(0.5 * (j + e) - RIG[1].centre)  # behind the torso from camera 1
     hip = np.asarray(world["thigh_left"][0])
     aside = hip + 0.6 * unit(np.cross(hip - RIG[1].centre, [0.0, 1.0, 0.0]))  # beside the actor, in the open
     back = RIG[1].centre - 0.5 * unit(hip - RIG[1].centre)  # behind camera 1
-    seen = _in_view(_looks(views), np.ones(3, dtype=int), np.stack([behind, aside, back])[None])
-    assert seen.tolist() == [[False, True, False]]
+    assert _seen_from_camera_1(world, np.stack([behind, aside, back])).tolist() == [0.0, 1.0, 0.0]
+
+
+def test_where_the_other_camera_sees_a_ray_is_where_it_projects_in_its_frame_and_off_its_boxes():
+    """The stretches of a ray the other camera sees (worked out once a frame, `_lookouts`) say what projecting
+    each placement into it says: in its frame and off each of its boxes (`VISIBLE_PX` of slack)."""
+    world = _clip_world("mocap:walk", 1)[0]
+    rng = np.random.default_rng(3)
+    hip = np.asarray(world["thigh_left"][0])
+    fabrics = np.array([np.mean(world[m], axis=0) for m in BODY.members if BODY.members[m].colour])
+    points = np.concatenate([hip + rng.uniform(-1.5, 1.5, (300, 3)),
+                             fabrics[rng.integers(len(fabrics), size=300)] + rng.normal(0.0, 0.06, (300, 3))])
+    cam, boxes = RIG[1], _boxes(_exact_poses(world)[1])
+    uv = cam.project(points)
+    m = VISIBLE_PX
+    inside = (uv[:, 0] >= m) & (uv[:, 0] <= cam.width - m) & (uv[:, 1] >= m) & (uv[:, 1] <= cam.height - m)
+    on = np.zeros(len(points), dtype=bool)
+    for b in boxes:  # in the box's own frame, its half sides (each `VISIBLE_PX` longer)
+        a = np.radians(b.angle_deg)
+        rel = uv - b.center
+        u, v = rel @ [np.cos(a), np.sin(a)], rel @ [-np.sin(a), np.cos(a)]
+        on |= (np.abs(u) <= 0.5 * b.size[0] + m) & (np.abs(v) <= 0.5 * b.size[1] + m)
+    truth = (inside & ~on).astype(float)
+    got = _seen_from_camera_1(world, points)
+    assert 0.2 < truth.mean() < 0.9 and on.sum() >= 50, (truth.mean(), on.sum())
+    # within the lens's bend over a box's side, which neither models
+    assert np.mean(got == truth) >= 0.98, np.mean(got == truth)
 
 
 def test_a_member_hung_alone_from_a_shoulder_whose_place_one_frame_taught_is_not_sure():
@@ -581,3 +620,4 @@ def test_a_member_hung_alone_from_a_shoulder_whose_place_one_frame_taught_is_not
         solver.solve(_exact_poses(world))
     sol = solver.solve(_exact_poses(worlds[PLACINGS + 1], hide={1: {"upper_arm_left"}}))
     assert sol.views["upper_arm_left"] == 1 and sol.conf["upper_arm_left"] >= 0.5
+

@@ -156,7 +156,7 @@ class Pose3dSolver:
         that chose between them has followed one view for a while, and was wrong about as often as right."""
         once = (pick >= 0).sum(axis=1) == 1
         ray = _unit(centre - self._origins[:, 0, 0].take(np.argmax(pick >= 0, axis=1), axis=0))
-        along = np.abs(np.einsum("mi,mi->m", np.nan_to_num(d), np.nan_to_num(ray)))
+        along = np.abs(np.einsum("mi,mi->m", np.where(np.isfinite(d), d, 0.0), np.where(np.isfinite(ray), ray, 0.0)))
         return once & (along >= np.sin(np.radians(0.5 * EITHER_DEG))) & (self.alone >= ALONE_FRAMES)
 
     def _forecast(self) -> tuple[np.ndarray, np.ndarray]:

@@ -81,8 +81,8 @@ class Blobs:
     cost: np.ndarray  # (K,) for reading the axis this way (a short side, against the chain's)
     member: np.ndarray  # (K,) int: the member the view's 2-D chain gave the blob, -1 none
     conf: np.ndarray  # (K,) that chain's confidence in it
-    cover: np.ndarray | None = None  # (B, 3, 2) pixels: every box of the view (any colour), its centre and its
-    # two half sides: where a fabric behind it is hidden (None: the view's boxes are not known)
+    cover: np.ndarray | None = None  # (B, 5, 2) pixels: every box of the view (any colour), its centre and its
+    # sides' middles (across its width, then its height): where a fabric behind it is hidden (None: not known)
 
 
 @dataclass(frozen=True)
@@ -231,11 +231,14 @@ def view_blobs(layout: Layout, pose: BodyPose | None, boxes: Sequence[MarkerBox]
         return Blobs(np.arange(len(m)), layout.colour[m], np.concatenate([f.mean(1, keepdims=True), f], axis=1),
                      np.minimum(1.0, length / FULL_PX) ** 2 * (0.3 + 0.7 * q), np.zeros(len(m)), m, q)
     colour_ix = {c: i for i, c in enumerate(layout.colours)}
-    kept = [(k, colour_ix[b.colour], b) for k, b in enumerate(boxes) if b.colour in colour_ix]
-    a = np.radians([b.angle_deg for _, _, b in kept])  # minAreaRect: its width runs along angle_deg
+    a = np.radians([b.angle_deg for b in boxes])  # minAreaRect: its width runs along angle_deg
+    cos, sin = np.cos(a).tolist(), np.sin(a).tolist()
     # plain floats from here: numpy calls on 2-vectors, a dozen a box, were most of this function's time
+    cover = np.array([_cover(b, ca, sa) for b, ca, sa in zip(boxes, cos, sin, strict=True)]).reshape(-1, 5, 2)
+    kept = [(k, colour_ix[b.colour], b, ca, sa) for (k, b), ca, sa in zip(enumerate(boxes), cos, sin, strict=True)
+            if b.colour in colour_ix]
     rows: list[tuple[int, int, float, float, float, float, float, float, int, float]] = []
-    for (k, c, b), ca, sa in zip(kept, np.cos(a).tolist(), np.sin(a).tolist(), strict=True):
+    for k, c, b, ca, sa in kept:
         got = fabrics.get((round(b.center[0], 2), round(b.center[1], 2)))
         m, q = (got[0], got[1]) if got is not None else (-1, 0.0)
         sides = [((ca, sa), b.size[0]), ((-sa, ca), b.size[1])]
@@ -256,20 +259,19 @@ def view_blobs(layout: Layout, pose: BodyPose | None, boxes: Sequence[MarkerBox]
             h = 0.5 * length
             rows.append((k, c, *b.center, h * ux, h * uy, min(1.0, length / FULL_PX) ** 2, cost, m, q))
     if not rows:
-        return replace(_empty_blobs(), cover=_cover(boxes))
-    k, c, x, y, hx, hy, w, cost, m, q = (np.array(v) for v in zip(*rows, strict=True))
-    centre, half = np.stack([x, y], axis=1), np.stack([hx, hy], axis=1)
-    return Blobs(k, c, np.stack([centre, centre - half, centre + half], axis=1), w, cost, m, q, _cover(boxes))
+        return replace(_empty_blobs(), cover=cover)
+    table = np.array(rows)  # one array, its columns sliced: cheaper than one array a field
+    ints = table[:, [0, 1, 8]].astype(int)
+    centre, half = table[:, 2:4], table[:, 4:6]
+    return Blobs(ints[:, 0], ints[:, 1], np.stack([centre, centre - half, centre + half], axis=1), table[:, 6],
+                 table[:, 7], ints[:, 2], table[:, 9], cover)
 
 
-def _cover(boxes: Sequence[MarkerBox]) -> np.ndarray:
-    """(B, 3, 2): each box's centre and its two half sides (minAreaRect's width along `angle_deg`)."""
-    a = np.radians([b.angle_deg for b in boxes])
-    size = np.array([b.size for b in boxes], dtype=float).reshape(-1, 2)
-    u = np.stack([np.cos(a), np.sin(a)], axis=-1)
-    v = np.stack([-u[:, 1], u[:, 0]], axis=-1)
-    return np.stack([np.array([b.center for b in boxes], dtype=float).reshape(-1, 2), 0.5 * size[:, :1] * u,
-                     0.5 * size[:, 1:] * v], axis=1)
+def _cover(box: MarkerBox, ca: float, sa: float) -> tuple[tuple[float, float], ...]:
+    """`Blobs.cover`'s row of a box whose angle has cosine `ca` and sine `sa` (minAreaRect's width along it)."""
+    (x, y), (w, h) = box.center, box.size
+    ax, ay, bx, by = 0.5 * w * ca, 0.5 * w * sa, -0.5 * h * sa, 0.5 * h * ca
+    return (x, y), (x - ax, y - ay), (x + ax, y + ay), (x - bx, y - by), (x + bx, y + by)
 
 
 # the columns of a view's packed rows (`_View.floats`): one gather per view gives an option all its measures
@@ -288,97 +290,120 @@ class _View:
     # centre (3), the plane's weight (0 where the axis is a point), the reading's cost, its 2-D chain's conf; the
     # last row is what an option the view does not see gets: row 0's measures (no weight, cost or conf)
     ints: np.ndarray  # (K + 1, 2): the blob in the search's flat numbering, its 2-D chain's member; last: none
-    camera: Camera
-    cover: np.ndarray | None  # (B, 3, 2) `Blobs.cover` in ideal normalised coordinates: each box's centre, and its
-    # two sides as the rows that map an offset from it to the box's own coordinates (1: its edge), `VISIBLE_PX` out
-    frame: np.ndarray  # (2, 2) the image's corners, ideal normalised: what the camera sees
+    regions: np.ndarray | None  # (5, B, 4) `Blobs.cover` as `_lookouts`' rows: where a point is on each box
 
 
 def _views(cameras: Sequence[Camera], blobs: Sequence[Blobs]) -> tuple[list[_View], int]:
     """Each view's rows, and the number of blobs of all views (the flat numbering's "none")."""
     measured, offset = [], 0
     for cam, b in zip(cameras, blobs, strict=True):
-        xy = cam.normalise(b.uv)
+        K = len(b.blob)
+        # the lens undone once a view, for the blobs' points and its boxes' (centres and sides' middles) alike
+        flat = cam.normalise(b.uv.reshape(-1, 2) if b.cover is None else
+                             np.concatenate([b.uv.reshape(-1, 2), b.cover.reshape(-1, 2)]))
+        xy = flat[:3 * K].reshape(K, 3, 2)
         rays = cam.rays_normalised(xy)
         n = cross3(rays[:, 1], rays[:, 2])
         size = np.sqrt((n * n).sum(-1))
-        K = len(b.blob)
         rows = np.zeros((K + 1, _CONF + 1))  # filled in place: cheaper than concatenating the pieces
         rows[:K, _XY], rows[:K, _RAYS] = xy.reshape(K, 6), rays.reshape(K, 9)
         rows[:K, _NORMAL] = n / np.maximum(size, 1e-12)[:, None]
         rows[:K, _WEIGHT], rows[:K, _COST], rows[:K, _CONF] = np.where(size > 1e-9, b.weight, 0.0), b.cost, b.conf
         if K:
             rows[K, :_WEIGHT] = rows[0, :_WEIGHT]
-        measured.append((b, rays, rows, offset))
+        regions = None if b.cover is None else _box_rows(flat[3 * K:].reshape(-1, 5, 2), VISIBLE_PX / cam.K[0, 0])
+        measured.append((b, rays, rows, offset, regions))
         offset += int(b.blob.max()) + 1 if K else 0
     out = []
-    for cam, (b, rays, rows, first) in zip(cameras, measured, strict=True):
+    for b, rays, rows, first, regions in measured:
         ints = np.empty((len(rows), 2), dtype=int)
         ints[:-1, 0], ints[:-1, 1], ints[-1] = b.blob + first, b.member, (offset, -1)
-        cover = None
-        if b.cover is not None:  # the boxes' ends on both sides, undistorted; half their differences
-            c, a, w = b.cover[:, 0], b.cover[:, 1], b.cover[:, 2]
-            n = cam.normalise(np.stack([c, c - a, c + a, c - w, c + w], axis=1))
-            sides = 0.5 * np.stack([n[:, 2] - n[:, 1], n[:, 4] - n[:, 3]], axis=1)  # (B, 2, 2)
-            size = np.sqrt((sides * sides).sum(-1, keepdims=True))
-            cover = np.concatenate([n[:, :1], sides / (size * (size + VISIBLE_PX / cam.K[0, 0]))], axis=1)
-        out.append(_View(b, rays, rows, ints, cam, cover, _frame(cam)))
+        out.append(_View(b, rays, rows, ints, regions))
     return out, offset
 
 
-@lru_cache(maxsize=16)
-def _frame(cam: Camera) -> np.ndarray:
-    """(2, 2): the image's extent in ideal normalised coordinates (at its edges' middles), `VISIBLE_PX` in."""
-    w, h, m = cam.width, cam.height, VISIBLE_PX
-    n = cam.normalise(np.array([[m, 0.5 * h], [w - m, 0.5 * h], [0.5 * w, m], [0.5 * w, h - m]]))
-    return np.array([[n[0, 0], n[2, 1]], [n[1, 0], n[3, 1]]])
+_SIDES, _SIGNS = [0, 0, 1, 1], np.array([-1.0, 1.0, -1.0, 1.0])  # a box's rows: z - L, z + L, alike with its other side
 
 
-class _Looks(NamedTuple):
-    """What each view's camera sees (stacked, once a frame): where a fabric it does not show could be."""
-
-    R: np.ndarray  # (V, 3, 3)
-    t: np.ndarray  # (V, 3)
-    frame: np.ndarray  # (V, 2, 2) `_View.frame`
-    cover: np.ndarray  # (V, B, 3, 2) `_View.cover`, padded with boxes nowhere
-    boxed: np.ndarray  # (V,) bool: its boxes are known
-
-
-def _looks(views: Sequence[_View]) -> _Looks:
-    B = max((len(v.cover) for v in views if v.cover is not None), default=0)
-    cover = np.full((len(views), max(B, 1), 3, 2), np.inf)
-    for k, v in enumerate(views):
-        if v.cover is not None and len(v.cover):
-            cover[k, :len(v.cover)] = v.cover
-    return _Looks(np.stack([v.camera.R for v in views]), np.stack([v.camera.t for v in views]),
-                  np.stack([v.frame for v in views]), cover, np.array([v.cover is not None for v in views]))
-
-
-def _in_view(looks: _Looks, other: np.ndarray, c: np.ndarray) -> np.ndarray:
-    """(U, O) bool: world points `c` (U, O, 3) that view `other` (O,) of each sees, in its frame and on none of its
-    boxes (`VISIBLE_PX` of slack): a fabric there would have been a blob of that view's."""
-    X = (looks.R.take(other, axis=0) * c[..., None, :]).sum(-1) + looks.t.take(other, axis=0)
-    x = X[..., :2] / X[..., 2:]
-    frame = looks.frame.take(other, axis=0)
-    inside = (X[..., 2] > 0) & (x >= frame[:, 0]).all(-1) & (x <= frame[:, 1]).all(-1)
-    cover = looks.cover.take(other, axis=0)  # (O, B, 3, 2)
-    q = ((x[..., None, None, :] - cover[:, :, :1]) * cover[:, :, 1:]).sum(-1)  # (U, O, B, 2)
-    return inside & ~(np.abs(q) <= 1.0).all(-1).any(-1)
-
-
-def _missed(looks: _Looks, p: _Prior, c: np.ndarray) -> np.ndarray:
-    """(U, O): for each option one view sees, `VISIBLE_COST` per other view that would have seen its fabric
-    where it is placed (`_in_view`; views whose boxes are not known are not asked): of its two placements on the
-    ray, the one hidden from the other camera."""
-    out = np.zeros(c.shape[:2])
-    at = np.nonzero(p.once)[0]
-    V = len(looks.boxed)
-    for k in range(1, V):
-        other = (p.view.take(at) + k) % V
-        ask = looks.boxed.take(other)
-        if ask.any():
-            out[:, at[ask]] += np.where(_in_view(looks, other[ask], c.take(at[ask], axis=1)), VISIBLE_COST, 0.0)
+def _box_rows(c: np.ndarray, slack: float) -> np.ndarray:
+    """(5, B, 4): `_lookouts`' rows of boxes given by their centres and sides' middles `c` (B, 5, 2) (`Blobs.cover`,
+    ideal normalised), `slack` out: a point (x, y, z) in the camera is on one where z >= 0 and |L| <= z,
+    L = (x - cx z) ax + (y - cy z) ay ((ax, ay): a side's half over its length squared, 1 at its edge), and alike
+    with its other side."""
+    half = 0.5 * (c[:, 2::2] - c[:, 1::2])  # (B, 2 sides, 2)
+    size = np.sqrt((half * half).sum(-1, keepdims=True))
+    a = (half / (size * (size + slack))).take(_SIDES, axis=1) * _SIGNS[:, None]  # (B, 4, 2)
+    out = np.zeros((5, len(c), 4))
+    out[0, :, 2] = 1.0
+    out[1:, :, :2] = a.transpose(1, 0, 2)
+    out[1:, :, 2] = 1.0 - (a * c[:, :1]).sum(-1).T
     return out
+
+
+@lru_cache(maxsize=16)
+def _rig(cameras: tuple[Camera, ...]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The cameras' R (V, 3, 3), t (V, 3) and what each sees, (V, 5, 4): `_lookouts`' rows of its image (its
+    extent in ideal normalised coordinates at its edges' middles, `VISIBLE_PX` in: x0, y0, x1, y1)."""
+    frames = []
+    for cam in cameras:
+        w, h, m = cam.width, cam.height, VISIBLE_PX
+        n = cam.normalise(np.array([[m, 0.5 * h], [w - m, 0.5 * h], [0.5 * w, m], [0.5 * w, h - m]]))
+        x0, y0, x1, y1 = n[0, 0], n[2, 1], n[1, 0], n[3, 1]
+        frames.append([[0.0, 0.0, 1.0, 0.0], [1.0, 0.0, -x0, 0.0], [0.0, 1.0, -y0, 0.0], [-1.0, 0.0, x1, 0.0],
+                       [0.0, -1.0, y1, 0.0]])
+    return np.stack([c.R for c in cameras]), np.stack([c.t for c in cameras]), np.array(frames)
+
+
+class _Lookout(NamedTuple):
+    """For each option one view sees, the stretches of its ray (metres from that view's camera) that each other
+    view (O, V-1: view `view + k`, k = 1 .. V-1) sees in its frame, and those behind each of its boxes: worked out
+    once a frame and blob (a ray's points fall on a line in another image, so each stretch is where a few linear
+    inequalities hold); what a placement costs, level by level, is then two comparisons a stretch."""
+
+    asked: np.ndarray  # (O, V-1) bool: the option is seen by one view and this other view's boxes are known
+    lo: np.ndarray  # (O, V-1, 1 + B) from: the stretch in its frame (in front of it), then those behind its boxes
+    hi: np.ndarray  # (O, V-1, 1 + B) to (from > to: none, as for a padded box)
+
+
+def _lookouts(cameras: Sequence[Camera], views: Sequence[_View], opt: _Options, once: np.ndarray) -> _Lookout:
+    """`_Lookout` of the options (`once`: seen by one view alone; the others are never asked), from the stretches
+    of each view's blobs' rays (the options of one blob, several members' and nearer or further, share its ray)."""
+    V = len(views)
+    R, t, frame = _rig(tuple(cameras))
+    # each view's frame, then its boxes (padded to the most a view has with boxes nowhere: -1 >= 0): (V, 5, 1 + B, 4)
+    C = np.zeros((V, 5, 1 + max([0] + [v.regions.shape[1] for v in views if v.regions is not None]), 4))
+    C[:, :, 0], C[:, 0, 1:, 3] = frame, -1.0
+    for k, v in enumerate(views):
+        if v.regions is not None:
+            C[k, :, 1:1 + v.regions.shape[1]] = v.regions
+    # the rows in world coordinates: a (R X + t) + d = (a R) X + (a t + d)
+    W, w = C[..., :3] @ R[:, None], (C[..., :3] @ t[:, None, :, None])[..., 0] + C[..., 3]
+    rays = np.zeros((V, max([1] + [len(v.rays) for v in views]), 3))  # each view's blobs' rays (padded)
+    for k, v in enumerate(views):
+        rays[k, :len(v.rays)] = v.rays[:, 0]
+    other = (np.arange(V)[:, None] + np.arange(1, V)) % V  # (V, V-1)
+    Wo, wo = W.take(other, axis=0), w.take(other, axis=0)  # (V, V-1, 5, 1 + B, 3), (V, V-1, 5, 1 + B)
+    p = (np.einsum("vwjbi,vi->vwjb", Wo, np.stack([c.centre for c in cameras])) + wo)[:, None]
+    q = np.einsum("vwjbi,vki->vkwjb", Wo, rays)  # along each ray, p + q t >= 0: (V, K, V-1, 5, 1 + B)
+    at = -p / q
+    lo = np.where(((q == 0) & (p < 0)).any(axis=3), np.inf, np.where(q > 0, at, -np.inf).max(axis=3))
+    hi = np.where(q < 0, at, np.inf).min(axis=3)
+    view, row = np.maximum(opt.view, 0), opt.pick[np.arange(len(once)), opt.view]
+    boxed = np.array([v.regions is not None for v in views])
+    asked = once[:, None] & boxed.take((opt.view[:, None] + np.arange(1, V)) % V)
+    lo, hi = lo[view, row], hi[view, row]  # (O, V-1, 1 + B)
+    lo[:, :, 0] = np.where(asked, lo[:, :, 0], np.inf)  # not asked: that view sees it nowhere
+    return _Lookout(asked, lo, hi)
+
+
+def _missed(look: _Lookout, depth: np.ndarray) -> np.ndarray:
+    """(U, O): for each option one view sees, placed `depth` (U, O) metres along its ray (NaN: nowhere),
+    `VISIBLE_COST` per other view that would have seen its fabric there, in its frame and on none of its boxes
+    (views whose boxes are not known are not asked): of its two placements on the ray, the one hidden from the
+    other camera."""
+    t = depth[..., None, None]
+    on = (t >= look.lo) & (t <= look.hi)  # (U, O, V-1, 1 + B)
+    return VISIBLE_COST * (on[..., 0] & ~on[..., 1:].any(-1)).sum(-1)
 
 
 def _meet(origin: np.ndarray, ray: np.ndarray, seen: np.ndarray) -> np.ndarray:
@@ -426,6 +451,8 @@ class _Options(NamedTuple):
     member: np.ndarray  # (O, V) the member each view's 2-D chain gave its blob (-1: none, or unseen)
     conf: np.ndarray  # (O, V) ... and that chain's confidence
     chord: np.ndarray  # (O, V, 3) each view's blob axis, joint side to free end where a chain gave it, as rays
+    view: np.ndarray  # (O,) int: the view that sees it (the first, if several; -1 none)
+    spread: np.ndarray  # (O,) seen once: the angle (rad) between the rays through its fabric's two ends, else NaN
 
 
 def _combinations(views: list[_View], colours: int) -> tuple[np.ndarray, np.ndarray, list[np.ndarray]]:
@@ -495,10 +522,13 @@ def _options(cameras: Sequence[Camera], views: list[_View], layout: Layout, orde
     if len(two):
         centre[two] = _meet(origins, rays[:, :, 0].take(two, axis=0), seen.take(two, axis=0))
     ints = ints.take(k, axis=0)
+    chord = rays[:, :, 2] - rays[:, :, 1]
+    mine = chord[np.arange(len(k)), first]
     return _Options(pick.take(k, axis=0), ints[..., 0], n, centre, base.take(k), planes, np.full((len(k), 3), np.nan),
                     np.where(one[:, None], origins.take(first, axis=0), np.nan),
                     np.where(one[:, None], rays[np.arange(len(k)), first, 0], np.nan), depth.take(k), ints[..., 1],
-                    conf.take(k, axis=0), rays[:, :, 2] - rays[:, :, 1]), [len(i) for i in chosen]
+                    conf.take(k, axis=0), chord, np.where(n > 0, first, -1),
+                    np.where(one, np.sqrt((mine * mine).sum(-1)), np.nan)), [len(i) for i in chosen]
 
 
 class _Prior(NamedTuple):
@@ -534,8 +564,7 @@ class _Prior(NamedTuple):
     trust0: np.ndarray  # (O,) how much its member holds to its forecast direction
     trust1: np.ndarray  # (O,) ... and place
     doubt: np.ndarray  # (O,) how far off its free end may be: what its children's joints inherit
-    view: np.ndarray  # (O,) int: the view that sees it (the first, if several; -1 none)
-    spread: np.ndarray  # (O,) seen once: the angle (rad) between the rays through its fabric's two ends, else NaN
+    span: np.ndarray  # (O,) its fabric's length (the marker's share of its bone)
 
 
 def _prior(layout: Layout, opt: _Options, sizes: Sequence[int], order: Sequence[int], lengths: np.ndarray,
@@ -564,8 +593,6 @@ def _prior(layout: Layout, opt: _Options, sizes: Sequence[int], order: Sequence[
         alike = np.abs(np.where(np.isfinite(d[:len(at), 0]), np.einsum("oi,oi->o", d[:len(at)], ref[at]), 1.0))
         loose[at] = 2 * (1 - alike) * np.where(has_f[at], 1.0, 0.25)
         bare[at] = d[len(at):]
-    first = np.where(n > 0, np.argmax(opt.pick >= 0, axis=1), -1)
-    chord = opt.chord[np.arange(len(first)), np.maximum(first, 0)]
     slot = np.repeat([j for group in layout.levels for j in range(len(group))], sizes)
     return opt._replace(axis=axis), _Prior(
         slot, mine, opt.base - BONUS * mine.sum(axis=1), h, h * h, 0.15 * h, np.maximum(h, 1e-3), f,
@@ -573,22 +600,20 @@ def _prior(layout: Layout, opt: _Options, sizes: Sequence[int], order: Sequence[
         np.where(free, 0.0, CHAIN_UNKNOWN), n > 0, n == 0, n == 1, nearer, opt.depth.astype(float),
         np.where(nearer, np.einsum("oi,oi->o", g - opt.origin, opt.ray), np.nan),
         np.where((n == 0)[:, None], g, opt.centre), trust[mem, 0], trust[mem, 1],
-        np.where(n >= 2, JOINT_M, np.where(n == 1, ONE_M, HIDDEN_M)),
-        first, np.where(n == 1, np.sqrt((chord * chord).sum(-1)), np.nan))
+        np.where(n >= 2, JOINT_M, np.where(n == 1, ONE_M, HIDDEN_M)), (MARKER_SPAN[1] - MARKER_SPAN[0]) * (2 * h))
 
 
-def foreshortened(d: np.ndarray, ray: np.ndarray, spread: np.ndarray, far: np.ndarray, length: np.ndarray
-                  ) -> np.ndarray:
+def foreshortened(d: np.ndarray, ray: np.ndarray, s: np.ndarray) -> np.ndarray:
     """(K, 3): the directions `d` (K, 3) of members one view sees, tilted along that view's `ray` (K, 3) as much
-    as their fabric's length on screen says (its ends' rays `spread` rad apart at `far` metres: sin(tilt from the
-    ray) = that span / the fabric's length, from the member's `length`), its side and way along the ray kept.
-    Where its joint is a few cm off in depth (a shoulder placed in the torso's frame), the line from it to the
-    fabric tilts the member by tens of degrees; its length on screen does not depend on where the joint is."""
-    s = far * spread / ((MARKER_SPAN[1] - MARKER_SPAN[0]) * length)
-    along = np.sqrt(np.maximum(1 - np.minimum(s, 1.0) ** 2, 0.0))
+    as their fabric's length on screen says: `s` (K,) its span across the ray (its ends' rays' angle times its
+    distance) over the fabric's length (from the member's: `_Prior.span`) is the sine of its tilt from the ray
+    (>= 0), its side and way along the ray kept. Where its joint is a few cm off in depth (a shoulder placed in the
+    torso's frame), the line from it to the fabric tilts the member by tens of degrees; its length on screen does
+    not depend on where the joint is."""
+    along = np.sqrt(1 - np.minimum(s, 1.0) ** 2)
     on = np.einsum("ki,ki->k", d, ray)
     along = ON_SCREEN * along + (1 - ON_SCREEN) * np.abs(on)
-    return np.sign(on)[:, None] * along[:, None] * ray + np.sqrt(1 - along * along)[:, None] * unit(d - on[:, None] * ray)
+    return (np.sign(on) * along)[:, None] * ray + np.sqrt(1 - along * along)[:, None] * unit(d - on[:, None] * ray)
 
 
 def _pull(u: np.ndarray, w: np.ndarray) -> np.ndarray:
@@ -659,7 +684,7 @@ def _search(cameras: Sequence[Camera], blobs: Sequence[Blobs], layout: Layout, l
     order = [m for group in layout.levels for m in group]
     every, sizes = _options(cameras, views, layout, order)
     every, prior = _prior(layout, every, sizes, order, lengths, forecast, centre, trust)
-    looks = _looks(views)
+    look = _lookouts(cameras, views, every, prior.once)
     # where each root child's joint sits in the root's frame: its own place, or its twin's mirrored (NaN: unknown)
     known = np.isfinite(local).all(-1)
     own = np.where((known | (layout.twin < 0))[:, None], local, local.take(layout.twin, axis=0) * [1.0, -1.0, 1.0])
@@ -676,6 +701,7 @@ def _search(cameras: Sequence[Camera], blobs: Sequence[Blobs], layout: Layout, l
         counts = sizes[first:first + G]
         first, hi = first + G, lo + sum(counts)
         opt, p = _Options._make([x[lo:hi] for x in every]), _Prior._make([x[lo:hi] for x in prior])
+        lk = _Lookout._make([x[lo:hi] for x in look])
         width, lo = hi - lo, hi
         who = p.slot  # each option's member, in the group
         Js, sjs = _joints(hang, lengths, cen, dirn, doubt, turned, own, side)  # (S, G, 3), (S, G)
@@ -685,8 +711,9 @@ def _search(cameras: Sequence[Camera], blobs: Sequence[Blobs], layout: Layout, l
         else:
             at = alike[0].take(who, axis=1)
             J, sj = Js[at, who], sjs[at, who]  # (U, O, ...)
-        c, u, u0, dist, ok, fit_m, alone = _score(opt, p, J, sj)
-        alone = alone + _missed(looks, p, c)
+        c, u, u0, dist, ok, fit_m, alone, along = _score(opt, p, J, sj)
+        if lk.asked.any():
+            alone = alone + _missed(lk, along)
         score = alone if alike is None else alone[alike[1].take(who, axis=1), np.arange(width)]
         score = np.where(used.take(opt.flat, axis=1).any(-1), np.inf, score)  # (S, O): each body's
         # each member's likeliest options in each body, and every combination of those
@@ -729,8 +756,9 @@ def _search(cameras: Sequence[Camera], blobs: Sequence[Blobs], layout: Layout, l
         d = np.where(unseen[:, None], p.f.take(o, axis=0), d * np.where(way < 0, -1.0, 1.0)[:, None])
         once = p.once.take(o)
         if once.any():
-            tilt = foreshortened(d, opt.ray.take(o, axis=0), p.spread.take(o), np.einsum(
-                "ki,ki->k", cs - opt.origin.take(o, axis=0), opt.ray.take(o, axis=0)), 2 * p.h.take(o))
+            ray = opt.ray.take(o, axis=0)
+            far = np.einsum("ki,ki->k", cs - opt.origin.take(o, axis=0), ray)
+            tilt = foreshortened(d, ray, far * opt.spread.take(o) / p.span.take(o))
             d = np.where(once[:, None] & np.isfinite(tilt), tilt, d)
         cs = np.where((unseen & ~np.isfinite(cs[:, 0]))[:, None], Jb + p.h.take(o)[:, None] * d, cs)
         pick, cen, dirn, joint, fit, doubt = (x.take(s, axis=0) for x in (pick, cen, dirn, joint, fit, doubt))
@@ -759,11 +787,11 @@ def _search(cameras: Sequence[Camera], blobs: Sequence[Blobs], layout: Layout, l
 def _score(opt: _Options, p: _Prior, J: np.ndarray, sj: np.ndarray) -> tuple[np.ndarray, ...]:
     """Each option scored at each of its joints `J` (U, O, 3) (NaN: unknown), `sj` (U, O) how far off that may
     be: its fabric's centre (U, O, 3), the unit line from the joint to it (NaN where none) and that 0 where
-    none (U, O, 3), its length and whether there is one (U, O), its fit (the chain and the motion) and its
-    whole score (U, O; inf: it cannot be)."""
+    none (U, O, 3), its length and whether there is one (U, O), its fit (the chain and the motion), its
+    whole score (U, O; inf: it cannot be) and, seen once, its centre's depth along its ray (`_centres`)."""
     known = np.isfinite(J[..., 0])
     somewhere = bool(known.any())
-    c = _centres(opt, p, J, known if somewhere else None)
+    c, along = _centres(opt, p, J, known if somewhere else None)
     if somewhere:
         rel = c - J
         dist = np.sqrt(np.einsum("soi,soi->so", rel, rel))
@@ -789,7 +817,7 @@ def _score(opt: _Options, p: _Prior, J: np.ndarray, sj: np.ndarray) -> tuple[np.
     dc = c - p.g0
     move = np.where((ok | p.unseen) & p.has_g, np.einsum("soi,soi->so", dc, dc), 0.0) / MOVE_M ** 2
     fit_m = p.trust0 * np.minimum(turn / TURN_RAD ** 2, MOTION_CAP) + p.trust1 * np.minimum(move, MOTION_CAP) + chain
-    return c, u, u0, dist, ok, fit_m, np.where(np.isfinite(c[..., 0]) | p.unseen, p.alone + fit_m, np.inf)
+    return c, u, u0, dist, ok, fit_m, np.where(np.isfinite(c[..., 0]) | p.unseen, p.alone + fit_m, np.inf), along
 
 
 def joint_end(centre: np.ndarray, direction: np.ndarray, length: float | np.ndarray) -> np.ndarray:
@@ -857,12 +885,13 @@ def _turned(layout: Layout, hang: _Hang, lengths: np.ndarray, local: np.ndarray,
     return turned
 
 
-def _centres(opt: _Options, p: _Prior, J: np.ndarray, known: np.ndarray | None) -> np.ndarray:
+def _centres(opt: _Options, p: _Prior, J: np.ndarray, known: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
     """Each option's fabric centre at each of its joints (U, O, 3), `J` (U, O, 3) that joint (`known`: not
-    NaN; None: none is). Seen twice or more: triangulated. Once: on its ray, half a bone from the joint, nearer
-    or further (which, the member's children and the forecast decide: one view cannot), or where the ray passes
-    closest where it passes further than that (a member whose joint is unknown, the root: nearest the
-    forecast). Never: the forecast."""
+    NaN; None: none is), and for one seen once how far along its ray that is (U, O; NaN: nowhere; for the others
+    no depth). Seen twice or more: triangulated. Once: on its ray, half a bone from the joint, nearer or further
+    (which, the member's children and the forecast decide: one view cannot), or where the ray passes closest
+    where it passes further than that (a member whose joint is unknown, the root: nearest the forecast). Never:
+    the forecast."""
     if known is None:
         t = np.broadcast_to(p.near, J.shape[:2])
     else:
@@ -871,4 +900,5 @@ def _centres(opt: _Options, p: _Prior, J: np.ndarray, known: np.ndarray | None) 
         disc = p.hh - np.maximum(np.einsum("soi,soi->so", rel, rel) - b * b, 0.0)
         t = np.where(disc > 0, b + p.depth * np.sqrt(np.maximum(disc, 0.0)), np.where(p.nearer, b, np.nan))
         t = np.where(known, t, p.near)
-    return np.where(p.once[:, None], opt.origin + np.where(t > 0, t, np.nan)[..., None] * opt.ray, p.fixed)
+    t = np.where(t > 0, t, np.nan)
+    return np.where(p.once[:, None], opt.origin + t[..., None] * opt.ray, p.fixed), t
