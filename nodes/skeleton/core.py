@@ -20,10 +20,12 @@ Per frame:
    that best fits the chain, the box's shape and the motion so far, so
    foreshortened, wide and half-hidden markers keep the member's direction;
 4. a seen member's confidence is below 0.5 where the opposite direction
-   scores nearly as well or its blob fits poorly; a missing member keeps a
-   predicted angle (its angle to its father, with a damped velocity, so a
-   hidden forearm follows its upper arm) and its confidence falls by half each
-   frame;
+   scores nearly as well (also hung where its father may end instead), its
+   blob fits poorly, or another body tried in the frame fits nearly as well
+   with the member elsewhere, and no more than the whole body's fit; a missing
+   member keeps a predicted angle (its angle to its father, with a damped
+   velocity, so a hidden forearm follows its upper arm) and its confidence
+   falls by half each frame;
 5. One Euro smoothing of every angle (Casiez 2012).
 """
 
