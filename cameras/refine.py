@@ -47,7 +47,7 @@ from cameras.camera import Camera, RigError, load_cameras, load_rms, rotation_er
 from cameras.lm import huber_lm, huber_weights
 from cameras.triangulate import triangulate_points
 from graph.join import StampJoin
-from messages import BodyPose, MarkerBox, MarkerSet
+from messages import BodyPose, MarkerBox, MarkerSet, centre_key
 
 PERP_PX = 1.0  # a box's axis: how far across it a view's fabric centre is unsure
 ALONG_PX, ALONG_SHARE = 1.0, 0.06  # ... and along it: a pixel and a share of the box's length
@@ -110,7 +110,7 @@ def _box(fabric: tuple[tuple[float, float], tuple[float, float]],
     d = b - a
     n = float(np.linalg.norm(d))
     centre = (a + b) / 2
-    box = boxes.get((round(centre[0], 2), round(centre[1], 2)))
+    box = boxes.get(centre_key(*centre))
     return centre, d / n if n > 0 else np.array([1.0, 0.0]), n, min(box.size) if box is not None else 0.0
 
 
@@ -149,7 +149,7 @@ def read_sightings(log: str | Path, cameras: Sequence[Camera], progress: Progres
             seen: dict[str, list[tuple[int, tuple[np.ndarray, np.ndarray, float, float]]]] = {}
             for v, pose in enumerate(got):
                 ms = markers[names[v]].get(pose.header.stamp_ns)
-                boxes = {(round(b.center[0], 2), round(b.center[1], 2)): b for b in ms.boxes} if ms else {}
+                boxes = {centre_key(*b.center): b for b in ms.boxes} if ms else {}
                 for mp in pose.members:
                     if mp.fabric is not None:
                         seen.setdefault(mp.name, []).append((v, _box(mp.fabric, boxes)))

@@ -18,11 +18,12 @@ from messages.schemas import (
     MemberPose3d,
     Message,
     NodeStats,
+    centre_key,
 )
 
 __all__ = [
     "MESSAGE_TYPES", "SCHEMA_VERSION", "BodyPose", "BodyPose3d", "CodecError", "Envelope", "GroundTruth",
     "GroundTruth3d",
     "Header", "Image", "InputStats", "LabelImage", "MarkerBox", "MarkerSet", "MemberPose", "MemberPose3d",
-    "Message", "NodeStats", "decode", "encode", "encode_eos", "is_eos",
+    "Message", "NodeStats", "centre_key", "decode", "encode", "encode_eos", "is_eos",
 ]

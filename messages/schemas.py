@@ -145,6 +145,12 @@ class MemberPose(BaseModel):
         "(None = not seen); what a 3-D solver triangulates, unlike joint/end, which the chain places"))
 
 
+def centre_key(x: float, y: float) -> tuple[float, float]:
+    """A box's centre, or a fabric's midpoint, as a key: a pose's `MemberPose.fabric` is read along its box, its
+    midpoint that box's centre, so a consumer of both finds the box a fabric came from by it (to 0.01 px)."""
+    return round(x, 2), round(y, 2)
+
+
 class BodyPose(Message):
     """Solved 2-D skeleton (`/body/pose`)."""
 

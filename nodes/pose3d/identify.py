@@ -35,7 +35,7 @@ import numpy as np
 from body.model import MARKER_SPAN, BodyModel
 from body.rig import rest_direction
 from cameras import Camera
-from messages import BodyPose, MarkerBox
+from messages import BodyPose, MarkerBox, centre_key
 
 FULL_PX = 25.0  # a fabric this long on screen fixes its plane to about a degree: full weight
 SHORT_MAX = 1.8  # a box this much longer than wide or more: its short side is never its member's axis
@@ -222,7 +222,7 @@ def view_blobs(layout: Layout, pose: BodyPose | None, boxes: Sequence[MarkerBox]
     for mp in pose.members if pose is not None else ():
         if mp.fabric is not None and mp.name in index and mp.conf >= MIN_CONF_2D:
             (x0, y0), (x1, y1) = mp.fabric
-            fabrics[(round(0.5 * (x0 + x1), 2), round(0.5 * (y0 + y1), 2))] = (index[mp.name], mp.conf, mp.fabric)
+            fabrics[centre_key(0.5 * (x0 + x1), 0.5 * (y0 + y1))] = (index[mp.name], mp.conf, mp.fabric)
     if boxes is None:
         if not fabrics:
             return _empty_blobs()
@@ -239,7 +239,7 @@ def view_blobs(layout: Layout, pose: BodyPose | None, boxes: Sequence[MarkerBox]
             if b.colour in colour_ix]
     rows: list[tuple[int, int, float, float, float, float, float, float, int, float]] = []
     for k, c, b, ca, sa in kept:
-        got = fabrics.get((round(b.center[0], 2), round(b.center[1], 2)))
+        got = fabrics.get(centre_key(*b.center))
         m, q = (got[0], got[1]) if got is not None else (-1, 0.0)
         sides = [((ca, sa), b.size[0]), ((-sa, ca), b.size[1])]
         if sides[1][1] > sides[0][1]:

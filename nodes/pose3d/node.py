@@ -209,8 +209,7 @@ class Pose3dNode(Node):
         for v in self.params.views:
             if v in self.stopped or len(self.stopped) + 1 >= len(self.params.views):
                 continue
-            if all(self.ended(x) for x in self.of_view[v]) and \
-                    self.newest_ns - self.last_ns.get(v, -self.slack_ns) > self.slack_ns:
+            if all(self.ended(x) for x in self.of_view[v]) and self._behind(v):
                 why = "its stream ended"
             elif self.live and (due := self.heard.get(v, self.first_heard)) is not None and now - due > (
                     self.params.stall_s if v in self.heard else START_GRACE_S):
@@ -223,6 +222,11 @@ class Pose3dNode(Node):
                      f"with {', '.join(others)} alone" + (" (3-D from one view: mostly conf < 0.5)"
                                                           if len(others) == 1 else ""))
             self._rejoin(self.live)
+
+    def _behind(self, view: str) -> bool:
+        """Another camera's frames have gone on `END_SLACK_S` past this one's last (or it sent none): not the
+        ragged end of a take, whose cameras' last frames come a frame or so apart."""
+        return self.newest_ns - self.last_ns.get(view, -self.slack_ns) > self.slack_ns
 
     def _solve(self, got: list[BodyPose | MarkerSet]) -> None:
         views = self.params.views
@@ -321,8 +325,7 @@ class Pose3dNode(Node):
             self.log(f"wrote {self.bvh.frames} frames to {self.params.out}/motion.bvh")
         s = self.join.stats
         self.log(f"paired {s.sets} frame sets; unpaired {s.unpaired}, late {s.late}")
-        early = [v for v in self.params.views if self.without[v] and
-                 self.newest_ns - self.last_ns.get(v, -self.slack_ns) > self.slack_ns]
+        early = [v for v in self.params.views if self.without[v] and self._behind(v)]
         if early:  # stopped for good before the others (one that came back: its warnings and stats say so)
             raise NodeError("pose3d: " + "; ".join(self._lost(v) for v in early) + " (from the other cameras "
                             "alone; outputs written; check that camera's cable, device or file)")

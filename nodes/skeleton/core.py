@@ -187,10 +187,18 @@ def _seen_end(box: MarkerBox, way: tuple[float, float], joint: tuple[float, floa
     dx, dy = way
     if abs(dx * box.axis[1] - dy * box.axis[0]) > _SEEN_ALONG_SIN:  # not along the fabric's axis, either way
         return None
-    half = 0.5 * box.length / (MARKER_SPAN[1] - MARKER_SPAN[0])
-    end = (box.centroid[0] + dx * half, box.centroid[1] + dy * half)
-    reach = (end[0] - joint[0]) * dx + (end[1] - joint[1]) * dy
+    end, reach = _fabric_end(box, way, joint, box.length)
     return end if SEEN_SHORTEST * length <= reach <= SEEN_LONGEST * length else None
+
+
+def _fabric_end(box: MarkerBox, way: tuple[float, float], joint: tuple[float, float], extent: float
+                ) -> tuple[tuple[float, float], float]:
+    """Where a member ends whose fabric, `extent` long along `way`, covers MARKER_SPAN of it, and how far that
+    is from `joint` along `way`."""
+    dx, dy = way
+    half = 0.5 * extent / (MARKER_SPAN[1] - MARKER_SPAN[0])
+    end = (box.centroid[0] + dx * half, box.centroid[1] + dy * half)
+    return end, (end[0] - joint[0]) * dx + (end[1] - joint[1]) * dy
 
 
 def _other_end(box: MarkerBox, way: tuple[float, float], joint: tuple[float, float], length: float
@@ -206,9 +214,7 @@ def _other_end(box: MarkerBox, way: tuple[float, float], joint: tuple[float, flo
     else:
         along = abs(dx * box.axis[0] + dy * box.axis[1])
         extent = box.length * along + box.width * math.sqrt(max(0.0, 1.0 - along * along))
-        half = 0.5 * extent / (MARKER_SPAN[1] - MARKER_SPAN[0])
-        other = (box.centroid[0] + dx * half, box.centroid[1] + dy * half)
-        reach = (other[0] - joint[0]) * dx + (other[1] - joint[1]) * dy
+        other, reach = _fabric_end(box, way, joint, extent)
         if not SEEN_SHORTEST * length <= reach <= length:
             return None
     return other if math.dist(other, seen or model_end) > OTHER_END_APART * length else None
@@ -542,7 +548,9 @@ class SkeletonSolver:
                 out[name] = min(sighting, body_fit)
         for name in out:  # a member a body fitting nearly as well puts elsewhere is not sure where it is
             angle = h.abs_now.get(name)
-            rival = min((r.cost for r in self._bodies if r.abs_now is not h.abs_now and angle is not None
+            if angle is None:
+                continue
+            rival = min((r.cost for r in self._bodies if r.abs_now is not h.abs_now
                          and r.abs_now.get(name) is not None and abs(wrap(r.abs_now[name] - angle)) > 45),
                         default=math.inf)
             out[name] = min(out[name], 0.3 + 0.7 * min(1.0, max(0.0, rival - h.cost) / RIVAL_MARGIN))
