@@ -95,7 +95,7 @@ class Publisher:
     subscribers: dict[str, int] = field(default_factory=dict)
     sent: int = 0
     waited_s: float = 0.0
-    last_seq: int = -1  # of the last sample published (the heartbeat's measure of what readers have yet to take)
+    last_seq: int = -1  # of the last sample sent (the heartbeat's measure of what readers have yet to take)
     expected: int = 0  # reliable subscribers a lossless stream waits for (a respawning one included)
     blocked_since: float = 0.0  # monotonic start of the back-pressure wait now under way (0: not waiting)
     ring: shm.Ring | None = None
@@ -171,7 +171,6 @@ class Publisher:
         if not live and self.count("reliable") < self.expected and not self.should_stop():
             self._wait_until(self._all_listening, eos=False)  # a lossless reader is restarting: wait for it
         frames = encode(self.topic, msg, origin_ns, live)
-        self.last_seq = msg.header.seq
         ring = self.ring
         big = ring.big_buffers(frames) if ring is not None else []
         whole = frames  # what tcp sockets carry: a ring never crosses a host
@@ -179,6 +178,9 @@ class Publisher:
             self._wait_until(lambda: ring.wait_for_credit(self.subscribers["reliable"], CREDIT_WAIT_S), eos=False)
             frames = ring.put(frames, big)
         self._send(frames, whole=whole)
+        # only now: the heartbeat (another thread) tells the watchdog what readers have yet to take, and a
+        # sample still being sent when the node froze (SIGSTOP) never reaches them, so they wait on nothing
+        self.last_seq = msg.header.seq
         self.sent += 1
 
     def end_of_stream(self) -> None:

@@ -92,6 +92,27 @@ def test_reliable_delivers_everything_in_order_to_a_slow_subscriber(endpoints):
     pub.close(), sub.close()
 
 
+def test_a_sample_counts_as_published_once_sent(endpoints):
+    """The heartbeat reads `last_seq` from another thread to tell the watchdog what readers have yet to take: a
+    sample still being sent (a node frozen mid-send, as SIGSTOP does) must not count, or its reader reads as
+    stalled with an input waiting that never comes (the watchdog test named components beside a stopped
+    segment)."""
+    pub, sub = pair(endpoints, "reliable")
+    seen_during_send = []
+    send = pub._send
+
+    def watched(*args, **kwargs):
+        seen_during_send.append(pub.last_seq)
+        send(*args, **kwargs)
+
+    pub._send = watched
+    pub.publish(img(7))
+    pub.publish(img(8))
+    assert seen_during_send == [-1, 7] and pub.last_seq == 8
+    assert drain(sub, until_eos=False, timeout=2.0) == [7, 8]
+    pub.close(), sub.close()
+
+
 def test_latest_keeps_only_the_newest(endpoints):
     pub, sub = pair(endpoints, "latest")
     for i in range(50):
