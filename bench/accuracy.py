@@ -2,8 +2,9 @@
 through segment -> components -> skeleton, once with the built-in `seed` filters and once with filters
 calibrated the way the README says (`python -m nodes.segment.calibrate calibration.png --out cal.yaml`, the
 actor standing in the same room with every fabric in view), for
-this tree's solver and, side by side in the same run, the session-4 solver (commit BASELINE: biggest
-blobs, torso taken as the biggest green one) read from git history.
+this tree's solver (`now`: both ways, as an offline run writes its motion files; `live`: the forward pass alone,
+as `/body/pose` and a live run have it) and, side by side in the same run, the session-4 solver (commit
+BASELINE: biggest blobs, torso taken as the biggest green one) read from git history.
 """
 
 from __future__ import annotations
@@ -26,6 +27,7 @@ from nodes.capture.sources import VideoSource
 from nodes.components.core import extract_markers
 from nodes.components.node import make_finder
 from nodes.segment.core import LabelLut, RoomModel, TableError, load_table
+from nodes.skeleton.bothways import both_ways
 from nodes.skeleton.core import SkeletonSolver
 
 BASELINE = "90664d5"  # the solver before the corpus (session 4)
@@ -50,7 +52,9 @@ def _baseline_solver_class() -> type | str:
     return module.SkeletonSolver
 
 
-Run = Callable[[np.ndarray, np.ndarray, int], tuple[dict, dict]]  # (labels, the room's still mask, stamp)
+Solved = list[tuple[dict, dict]]  # per frame: (abs angles, conf)
+# a clip's label images and the room's still masks -> what each of the pipeline's outputs solved
+Run = Callable[[list[np.ndarray], list[np.ndarray]], dict[str, Solved]]
 
 
 @dataclass
@@ -59,26 +63,35 @@ class Pipeline:
 
     name: str
     make: Callable[[BodyModel, list[str]], Run]
+    parts: tuple[str, ...] = ("",)  # the outputs `make`'s runs give ("": the pipeline's own name)
+
+
+def _stamp(i: int) -> int:
+    return int(i * 1e9 / 30)
 
 
 def current(body: BodyModel, colours: list[str]) -> Run:
+    """This tree's: `now` as an offline run writes its motion files (both ways), `live` the forward pass alone
+    (what `/body/pose` carries, and all a live run has)."""
     find = make_finder(body, colours)  # the components node's own
-    solver = SkeletonSolver(body)
 
-    def run(labels: np.ndarray, still: np.ndarray, stamp: int) -> tuple[dict, dict]:
-        sol = solver.solve(find(labels, still), stamp)
-        return sol.abs_deg, sol.conf
+    def run(labels: list[np.ndarray], stills: list[np.ndarray]) -> dict[str, Solved]:
+        frames = [(find(lab, still), _stamp(i)) for i, (lab, still) in enumerate(zip(labels, stills, strict=True))]
+        solver = SkeletonSolver(body)
+        forward = [solver.solve(boxes, stamp) for boxes, stamp in frames]
+        merged = both_ways(frames, forward, SkeletonSolver(body))
+        return {"now": [(s.abs_deg, s.conf) for s in merged], "live": [(s.abs_deg, s.conf) for s in forward]}
     return run
 
 
 def baseline(solver_class: type) -> Callable[[BodyModel, list[str]], Run]:
     def make(body: BodyModel, colours: list[str]) -> Run:
         keep = {c: n + 1 for c, n in body.marker_counts().items()}
-        solver = solver_class(body)
 
-        def run(labels: np.ndarray, _still: np.ndarray, stamp: int) -> tuple[dict, dict]:
-            sol = solver.solve(extract_markers(labels, colours, keep, 40), stamp)
-            return sol.abs_deg, sol.conf
+        def run(labels: list[np.ndarray], _stills: list[np.ndarray]) -> dict[str, Solved]:
+            solver = solver_class(body)
+            sols = [solver.solve(extract_markers(lab, colours, keep, 40), _stamp(i)) for i, lab in enumerate(labels)]
+            return {"": [(s.abs_deg, s.conf) for s in sols]}
         return run
     return make
 
@@ -124,17 +137,18 @@ def evaluate(spec: ClipSpec, folder: Path, pipelines: list[Pipeline], body: Body
         lut = LabelLut(table) if table is not None else None
         labels = [lut(f) for f in frames] if lut is not None else []
         for p in pipelines:
-            acc = AccuracyTracker(body)
             if table is None:
+                acc = AccuracyTracker(body)
                 for absd, vis in truth:  # no filters: nothing found, every visible member uncovered
                     acc.update(absd, {}, None, {}, vis)
-                out[f"{fname}/{p.name}"] = (acc, why)
+                for part in p.parts:
+                    out[f"{fname}/{part or p.name}"] = (acc, why)
                 continue
-            run = p.make(body, table.colours)
-            for i, (lab, still, (absd, vis)) in enumerate(zip(labels, stills, truth, strict=True)):
-                solved, conf = run(lab, still, int(i * 1e9 / 30))
-                acc.update(absd, solved, None, conf, vis)
-            out[f"{fname}/{p.name}"] = (acc, "")
+            for part, solved in p.make(body, table.colours)(labels, stills).items():
+                acc = AccuracyTracker(body)
+                for (angles, conf), (absd, vis) in zip(solved, truth, strict=True):
+                    acc.update(absd, angles, None, conf, vis)
+                out[f"{fname}/{part or p.name}"] = (acc, "")
     return out
 
 
@@ -148,7 +162,7 @@ def bench_corpus(table: Callable[[str, list[str], list[list[object]]], None], cl
     body = load_body("full_body")
     specs = build(folder, clips, log=lambda line: print("  corpus " + line, flush=True))
     s4 = _baseline_solver_class()
-    pipelines = [Pipeline("now", current)]
+    pipelines = [Pipeline("now", current, ("now", "live"))]
     if isinstance(s4, str):
         print(f"  (the session-4 solver is left out: {s4})")
     else:

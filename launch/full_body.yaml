@@ -66,7 +66,8 @@ launch:
       module: nodes.skeleton
       required: true
       delivery: $(if $(var realtime) latest reliable)
-      params: {body: $(var body), out: $(var out), actor_height: $(var height), skeleton: $(var skeleton)}
+      params: {body: $(var body), out: $(var out), actor_height: $(var height), skeleton: $(var skeleton),
+               both_ways: $(if $(var realtime) false true)}  # offline: the motion files from both passes
   - node:
       name: evaluate
       scheduling: $(if $(var realtime) normal batch)

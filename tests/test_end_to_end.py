@@ -12,9 +12,12 @@ import cv2
 import pytest
 
 from body.bvh import read_bvh
-from body.model import load_body, wrap
+from body.model import load_body, relative_from_absolute, wrap
 from body.motion_csv import read_motion_csv
 from nodes.record.mcap_io import read_all
+from nodes.skeleton.bothways import both_ways
+from nodes.skeleton.core import SkeletonSolver
+from nodes.skeleton.export import MotionFiles
 from tests.conftest import ROOT, graph_processes, launch
 from tests.pixels import clear_of, drawn, on_member
 
@@ -165,6 +168,29 @@ def test_blender_imports_motion_glb_the_character_skinned_to_the_motion(run):
             assert abs(diff) < 0.05, (name, row["frame"], diff)
     character = next(m for m in data["meshes"] if m["name"] == "gingy")
     assert character["vertices"] > 1000 and set(load_body("full_body").members) <= set(character["groups"])
+
+
+def test_an_offline_runs_motion_files_are_the_clip_solved_both_ways(run, tmp_path):
+    """Offline, the skeleton writes its motion files again at the end from both passes: exactly what the core
+    gives for the markers it was sent (read back from the log), and the forward pass is what /body/pose
+    carried."""
+    out, r = run
+    msgs, _ = read_all(out / "session.mcap", ["/markers", "/body/pose"])
+    markers = [m.message for m in msgs if m.topic == "/markers"]
+    poses = [m.message for m in msgs if m.topic == "/body/pose"]
+    body = load_body("full_body")
+    solver = SkeletonSolver(body)
+    forward = [solver.solve(m.boxes, m.header.stamp_ns) for m in markers]
+    assert [[p.abs_deg for p in pose.members] for pose in poses] == [[s.abs_deg[n] for n in body.members]
+                                                                      for s in forward]
+    merged = both_ways([(m.boxes, m.header.stamp_ns) for m in markers], forward, SkeletonSolver(body))
+    files = MotionFiles(tmp_path, body)
+    for m, sol in zip(markers, merged, strict=True):
+        files.write(m.header.seq, m.header.stamp_ns, m.fps, m.height, sol, relative_from_absolute(body, sol.abs_deg))
+    files.close()
+    assert (tmp_path / "motion.csv").read_bytes() == (out / "motion.csv").read_bytes()
+    assert (tmp_path / "motion.bvh").read_bytes() == (out / "motion.bvh").read_bytes()
+    assert not (out / ".both_ways").exists() and "(both ways)" in r.stdout + r.stderr
 
 
 def test_replaying_the_log_gives_an_identical_motion_csv(run, tmp_path):

@@ -16,6 +16,7 @@ from nodes.capture.synthetic import PRESETS
 from nodes.components.core import MarkerFinder, open_labels
 from nodes.components.node import make_finder
 from nodes.segment.core import LabelLut, RoomModel, load_table
+from nodes.skeleton.bothways import both_ways
 from nodes.skeleton.core import SkeletonSolver
 
 TABLE = load_table("seed")
@@ -158,3 +159,27 @@ def test_the_hard_preset_as_a_user_runs_it(tmp_path):
     assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-2000:]
     acc = json.loads((out / "summary.json").read_text())["accuracy"]
     assert acc["mean_deg"] <= 5.0 and acc["gross_pct"] <= 1.0 and acc["coverage"] >= 0.8, acc
+
+
+def test_an_offline_clip_solved_both_ways_recovers_what_the_forward_pass_lost():
+    """A spin (real motion capture, turned 30 deg) loses members for seconds in the forward pass, a wrong body
+    held by the motion so far; solved from the end too, each frame from the pass that fits better around it,
+    those frames come right (measured over its 133 frames: forward p95 94.8 deg, confidently gross 1.4 %; both ways
+    31.2 deg, 0.35 %)."""
+    src = SyntheticSource(BODY, "mocap:spin@30", 30, 640, 480, PRESETS["plain"], 0)
+    find, room, solver = make_finder(BODY, TABLE.colours), RoomModel(), SkeletonSolver(BODY)
+    frames, truths, forward = [], [], []
+    while (f := src.read()) is not None and len(frames) < 150:
+        frames.append((find(LUT(f.image), room.update(f.image)), int(len(frames) * 1e9 / 30)))
+        forward.append(solver.solve(*frames[-1]))
+        truths.append(f.truth)
+    reports = {}
+    for name, sols in (("forward", forward), ("both", both_ways(frames, forward, SkeletonSolver(BODY)))):
+        acc = AccuracyTracker(BODY)
+        for t, s in zip(truths, sols, strict=True):
+            acc.update(t.abs_deg, s.abs_deg, None, s.conf, t.visible)
+        reports[name] = acc.report()
+    fwd, both = reports["forward"], reports["both"]
+    assert len(frames) >= 120 and fwd["p95_deg"] > 60, fwd  # the case: the forward pass is lost for a while
+    assert both["p95_deg"] < 45 and both["mean_deg"] < 0.8 * fwd["mean_deg"], both
+    assert both["confident_gross_pct"] < fwd["confident_gross_pct"] and both["coverage"] >= fwd["coverage"], both

@@ -10,7 +10,8 @@ from nodes.capture.sources import SyntheticSource
 from nodes.capture.synthetic import PRESETS, Realism
 from nodes.components.core import extract_markers
 from nodes.segment.core import LabelLut, load_table
-from nodes.skeleton.core import BODY_FIT_GOOD, BODY_FIT_POOR, OneEuro, SkeletonSolver
+from nodes.skeleton.bothways import CLEARLY_BETTER, merge
+from nodes.skeleton.core import BODY_FIT_GOOD, BODY_FIT_POOR, OneEuro, SkeletonSolver, Solution
 
 TABLE = load_table("seed")
 LUT = LabelLut(TABLE)
@@ -156,3 +157,32 @@ def test_chains_group_members_that_share_colours():
     as_sets = sorted(sorted(c) for c in chains)
     assert ["forearm_left", "forearm_right", "upper_arm_left", "upper_arm_right"] in as_sets
     assert ["shin_left", "shin_right", "thigh_left", "thigh_right"] in as_sets
+
+
+def _solution(angle: float, cost: float, conf: float = 1.0) -> Solution:
+    return Solution({"torso": 0.0, "forearm_left": angle}, {"torso": 1.0, "forearm_left": conf}, {}, (0.0, 0.0), {},
+                    cost)
+
+
+def test_both_ways_takes_each_frame_from_the_pass_that_fits_better_around_it():
+    """The forward pass lost for frames 10-19 (a body costing 5, the forearm at 170 deg), the backward pass
+    right there (cost 1, at 10 deg); elsewhere the forward pass fits better. Each frame is taken by the mean
+    cost over WINDOW frames either side, so one frame's odd cost does not switch it."""
+    forward = [_solution(170.0 if 10 <= i < 20 else 0.0, 5.0 if 10 <= i < 20 else 0.5) for i in range(30)]
+    backward = [_solution(10.0 if 10 <= i < 20 else 0.0, 1.0) for i in range(30)]
+    forward[25] = _solution(0.0, 3.0)  # one odd frame inside a stretch the forward pass fits better
+    merged = merge(forward, backward)
+    angles = [s.abs_deg["forearm_left"] for s in merged]
+    assert angles[12:18] == [10.0] * 6 and angles[:5] == [0.0] * 5 and merged[25].cost == 3.0
+    assert [s.cost for s in merged[:5]] == [0.5] * 5 and all(s.cost == 1.0 for s in merged[12:18])
+    with pytest.raises(ValueError, match="same clip"):
+        merge(forward, backward[:-1])
+
+
+def test_both_ways_leaves_a_member_the_passes_disagree_on_unsure_unless_one_fits_clearly_better():
+    close = merge([_solution(170.0, 1.0)] * 3, [_solution(10.0, 1.2)] * 3)  # 160 deg apart, fitting alike
+    clear = merge([_solution(170.0, 0.5)] * 3, [_solution(10.0, 0.5 + CLEARLY_BETTER)] * 3)
+    agree = merge([_solution(20.0, 1.0)] * 3, [_solution(10.0, 1.2)] * 3)  # 10 deg apart: no rival
+    assert close[1].abs_deg["forearm_left"] == 170.0 and close[1].conf["forearm_left"] < 0.5
+    assert close[1].conf["torso"] == 1.0  # where they agree, the pass's own confidence
+    assert clear[1].conf["forearm_left"] == 1.0 and agree[1].conf["forearm_left"] == 1.0

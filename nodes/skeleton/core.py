@@ -146,6 +146,7 @@ class Solution:
     joints: dict[str, tuple[tuple[float, float], tuple[float, float]]]
     root: tuple[float, float]
     assigned: dict[str, int]  # member -> index into the frame's boxes
+    cost: float = 0.0  # how badly the chosen body fits the frame's blobs (0: perfectly; ~1 a member missing)
 
 
 @dataclass
@@ -502,7 +503,9 @@ class SkeletonSolver:
             self.actor_static = 0.5 * self.actor_static + 0.5 * sum(seen) / len(seen)
         sure = self._sureness(best, boxes)
         self._new_frame()  # what was kept holds for the state so far, which _finish moves on
-        return self._finish(best.raw, sure, best.assigned, best.joints, best.hips, best.scale, dt)
+        sol = self._finish(best.raw, sure, best.assigned, best.joints, best.hips, best.scale, dt)
+        sol.cost = best.cost
+        return sol
 
     def _new_frame(self) -> None:
         """Forget what was worked out once per frame (keyed on the frame's boxes and the solver's state)."""

@@ -3,12 +3,21 @@
     - node:
         name: skeleton
         module: nodes.skeleton
-        params: {body: full_body, out: runs/demo, actor_height: 1.75, skeleton: members, min_cutoff: 1.5, beta: 0.5}
+        params: {body: full_body, out: runs/demo, actor_height: 1.75, skeleton: members, min_cutoff: 1.5, beta: 0.5,
+                 both_ways: false}
+
+`both_ways` (offline runs: `full_body.yaml` sets it when not `realtime`): `/body/pose` is the forward pass as
+it streams, and so are the motion files until the end of the stream; then the clip is solved again from its
+end and the motion files are written anew, each frame from the pass that fits better around it
+(nodes/skeleton/bothways.py). The rewrite replaces whole files, so a run stopped before it keeps the forward
+pass's files whole.
 """
 
 from __future__ import annotations
 
 import math
+import os
+import shutil
 from pathlib import Path
 from typing import Literal
 
@@ -18,6 +27,7 @@ from body.model import BodyError, BodyModel, direction, load_body, relative_from
 from body.rig import RigError
 from graph import Node, NodeError, NodeParams, Port
 from messages import BodyPose, MarkerBox, MarkerSet, MemberPose
+from nodes.skeleton.bothways import both_ways
 from nodes.skeleton.core import SkeletonSolver, Solution, side_angles
 from nodes.skeleton.export import MotionFiles
 
@@ -31,6 +41,11 @@ class SkeletonParams(NodeParams):
     beta: float = 0.5  # One Euro: cutoff increase per deg/s
     d_cutoff: float = 2.0  # One Euro: derivative cutoff, Hz
     smoothing: bool = True
+    both_ways: bool = Field(False, description="offline: at the end, solve the clip again from its end and write "
+                                               "the motion files from the better pass around each frame")
+
+
+BOTH_WAYS_MAX_FRAMES = 54_000  # 30 min at 30 fps kept for the backward pass (~1 KB a frame); longer: forward only
 
 
 def fabric_segment(box: MarkerBox, abs_deg: float) -> tuple[tuple[float, float], tuple[float, float]]:
@@ -74,7 +89,12 @@ class SkeletonNode(Node):
             self.files = MotionFiles(Path(p.out), self.body, p.actor_height, p.skeleton) if p.out else None
         except (BodyError, RigError) as exc:
             raise NodeError(str(exc)) from None
-        self.solver = SkeletonSolver(self.body, p.min_cutoff, p.beta, p.d_cutoff, p.smoothing)
+        self.solver = self._solver()
+        self.clip: list[tuple[MarkerSet, Solution]] | None = [] if p.both_ways and self.files is not None else None
+
+    def _solver(self) -> SkeletonSolver:
+        p = self.params
+        return SkeletonSolver(self.body, p.min_cutoff, p.beta, p.d_cutoff, p.smoothing)
 
     def on_markers(self, msg: MarkerSet) -> None:
         sol = self.solver.solve(msg.boxes, msg.header.stamp_ns)
@@ -82,12 +102,42 @@ class SkeletonNode(Node):
         rel = {m.name: m.rel_deg for m in pose.members}
         self.publish("pose", pose)
         if self.files is not None:
-            try:
-                self.files.write(msg.header.seq, msg.header.stamp_ns, msg.fps, msg.height, sol, rel)
-            except OSError as exc:
-                raise NodeError(f"skeleton: cannot write into {self.params.out}: {exc.strerror}") from None
+            self._write(self.files, msg, sol, rel)
+        if self.clip is not None:
+            self.clip.append((msg, sol))
+            if len(self.clip) > BOTH_WAYS_MAX_FRAMES:
+                self.clip = None
+                self.log(f"warning: over {BOTH_WAYS_MAX_FRAMES} frames: the motion files keep the forward pass "
+                         "alone (both_ways needs the whole clip in memory)")
+
+    def _write(self, files: MotionFiles, msg: MarkerSet, sol: Solution, rel: dict[str, float | None]) -> None:
+        try:
+            files.write(msg.header.seq, msg.header.stamp_ns, msg.fps, msg.height, sol, rel)
+        except OSError as exc:
+            raise NodeError(f"skeleton: cannot write into {self.params.out}: {exc.strerror}") from None
 
     def on_end(self) -> None:
         if self.files is not None and self.files.rows:
             self.files.close()
-            self.log(f"wrote {self.files.rows} frames to {self.params.out}/motion.csv and motion.bvh")
+            if self.clip:
+                self._rewrite_both_ways(self.clip)
+            how = " (both ways)" if self.clip else ""
+            self.log(f"wrote {self.files.rows} frames{how} to {self.params.out}/motion.csv and motion.bvh")
+
+    def _rewrite_both_ways(self, clip: list[tuple[MarkerSet, Solution]]) -> None:
+        """The motion files again from both passes: written beside them, then each moved over its forward one."""
+        self.log(f"solving the {len(clip)} frames again from the end (both_ways) ...")
+        merged = both_ways([(m.boxes, m.header.stamp_ns) for m, _ in clip], [s for _, s in clip], self._solver())
+        out = Path(self.params.out)
+        side = out / ".both_ways"
+        files = MotionFiles(side, self.body, self.params.actor_height, self.params.skeleton)
+        try:
+            for (msg, _), sol in zip(clip, merged, strict=True):
+                self._write(files, msg, sol, relative_from_absolute(self.body, sol.abs_deg))
+            files.close()
+            for name in ("motion.csv", "motion.bvh"):
+                os.replace(side / name, out / name)
+        except OSError as exc:
+            raise NodeError(f"skeleton: cannot write into {out}: {exc.strerror}") from None
+        finally:
+            shutil.rmtree(side, ignore_errors=True)

@@ -1,0 +1,67 @@
+"""A clip solved both ways: forward as it streams, backward from its end, each frame taken from the pass that
+fits the blobs better around it (offline runs: the skeleton node's `both_ways`; `make bench-accuracy`).
+
+The solver commits each frame on the motion so far. After an occlusion, a fall, or a torso read across its
+square blob it can hold a wrong body for a second or more, until the fabrics show plainly again; solved from the
+clip's end, those same frames come after the plain ones instead. Each pass's body cost (`Solution.cost`),
+averaged over a few frames either side (one frame's is noisy), says which pass to take. Where the two passes put
+a member far apart, the member is not sure unless the pass taken fitted clearly better: the passes disagreeing is
+a rival that fits about as well, and a wrong answer must not read as sure.
+
+Live runs cannot wait for the clip's end: they keep the forward pass alone.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Sequence
+
+import numpy as np
+
+from body.model import wrap
+from messages import MarkerBox
+from nodes.skeleton.core import SkeletonSolver, Solution
+
+WINDOW = 5  # frames either side whose body costs choose a frame's pass (measured on the corpus: 2 and 10 worse)
+APART_DEG = 45.0  # a member the passes put this far apart ...
+APART_CONF = 0.4  # ... is this sure at most where both passes fit alike ...
+CLEARLY_BETTER = 4.0  # ... and fully sure only where the pass taken costs this much less around the frame
+
+
+def backward(frames: Sequence[tuple[list[MarkerBox], int]], solver: SkeletonSolver) -> list[Solution]:
+    """Each frame's solution by a fresh `solver` fed the clip from its last frame to its first, in the clip's
+    order. Its clock is the clip's mirrored, so time still moves forward for the smoothing."""
+    if not frames:
+        return []
+    mirror = frames[0][1] + frames[-1][1]
+    out = [solver.solve(boxes, mirror - stamp) for boxes, stamp in reversed(frames)]
+    return out[::-1]
+
+
+def merge(forward: Sequence[Solution], backward: Sequence[Solution]) -> list[Solution]:
+    """Per frame the pass with the lower mean body cost over the frames around it, its members' `conf` capped
+    where the other pass puts them elsewhere and fits nearly as well."""
+    if len(forward) != len(backward):
+        raise ValueError(f"the passes solved {len(forward)} and {len(backward)} frames: they must be the same clip")
+    n = len(forward)
+    sums = [np.concatenate([[0.0], np.cumsum([s.cost for s in sols])]) for sols in (forward, backward)]
+    out = []
+    for i in range(n):
+        lo, hi = max(0, i - WINDOW), min(n, i + WINDOW + 1)
+        f_cost, b_cost = ((c[hi] - c[lo]) / (hi - lo) for c in sums)
+        taken, other = (forward[i], backward[i]) if f_cost <= b_cost else (backward[i], forward[i])
+        sure_of_pass = APART_CONF + (1.0 - APART_CONF) * min(1.0, abs(f_cost - b_cost) / CLEARLY_BETTER)
+        conf = dict(taken.conf)
+        for name, angle in taken.abs_deg.items():
+            elsewhere = other.abs_deg.get(name)
+            if angle is not None and elsewhere is not None and abs(wrap(angle - elsewhere)) > APART_DEG:
+                conf[name] = round(min(conf.get(name, 0.0), sure_of_pass), 4)
+        out.append(dataclasses.replace(taken, conf=conf))
+    return out
+
+
+def both_ways(frames: Sequence[tuple[list[MarkerBox], int]], forward: Sequence[Solution],
+              solver: SkeletonSolver) -> list[Solution]:
+    """The clip's solutions from both passes: `forward` as the streaming solver gave them for `frames` (boxes,
+    stamp), the backward pass by `solver` (fresh, configured as the forward one)."""
+    return merge(forward, backward(frames, solver))
