@@ -12,7 +12,7 @@ summary: $(var out)/summary.json
 launch:
   - arg: {name: source, default: synthetic, description: "synthetic | camera | device index | video file | image folder | .mcap log (a split log: its _0 file or its folder)"}
   - arg: {name: out, default: "runs/$(now)", type: folder, description: output folder}
-  - arg: {name: realtime, default: false, type: bool, description: "true: pace at the source rate, keep only the latest frame; false: lossless, as fast as possible"}
+  - arg: {name: realtime, default: false, type: bool, description: "true: pace at the source rate, keep only the latest frame; false: lossless, as fast as possible, and the motion files solved both ways at the end"}
   - arg: {name: frames, default: 0, type: int, min: 0, description: "stop after N frames (0 = whole source; the fake camera: 300)"}
   - arg: {name: render, default: true, type: bool, description: write render.mp4 and overlay.mp4}
   - arg: {name: record, default: false, type: bool, description: "record every topic to session.mcap"}
