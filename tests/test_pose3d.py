@@ -205,6 +205,19 @@ def test_a_member_pointing_at_a_camera_and_one_hidden_in_a_view_are_carried():
     assert sol.direction["upper_arm_left"] is not None and sol.conf["upper_arm_left"] <= 0.5 * once  # seen nowhere
 
 
+def test_a_thigh_no_view_sees_runs_from_the_hip_to_the_knee_its_shin_puts():
+    """Hidden in both views for 20 frame sets of a spin, its shin seen by both: the thigh is said from its hip to
+    the knee the shin's fabric puts (the old core said its forecast, held in the world: 9 to 37 deg off), and
+    still honestly unsure (no view sees it)."""
+    solver = Pose3dSolver(BODY, RIG)
+    for k, world in enumerate(_clip_world("mocap:spin", 31)):
+        hide = {"thigh_left"} if k >= 10 else set()
+        sol = solver.solve(_exact_poses(world, hide={0: hide, 1: hide}))
+        if k >= 10:
+            assert sol.views["thigh_left"] == 0 and sol.conf["thigh_left"] < 0.5
+            assert angle_deg(sol.direction["thigh_left"], _truth(world)["thigh_left"]) < 5.0, k
+
+
 def test_views_that_disagree_are_not_confident():
     world = _clip_world("mocap:walk", 1)[0]
     poses = _exact_poses(world)

@@ -12,7 +12,8 @@ Per frame set:
    towards the forecast (the last direction, moved on by its last turn): what carries a fabric pointing at a
    camera (a round blob there) or lying in the cameras' epipolar plane; it points away from its joint;
 3. a member one view sees is placed on that view's ray through its blob's centre, half a bone from its joint;
-   one no view sees is the forecast;
+   one no view sees is said running from its joint to its child's where two views see that child, else turned
+   with its father (`_hidden`; the search's forecast is its own);
 4. `conf`: >= 0.5 where two views see the member, or one view does and its joint is sure (its father placed
    by two views; for a shoulder or hip, its place in the torso's frame learned) and the chain fits; below
    that a member one view carries on its own account, one whose two placements on its ray point more than
@@ -40,7 +41,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from body.model import MARKER_SPAN, BodyModel
-from body.rig import stature
+from body.rig import stature, swing
 from cameras import Camera
 from messages import BodyPose, MarkerBox
 from nodes.pose3d.identify import Layout, body_twins, cross3, search, side_of, unit, view_blobs
@@ -90,6 +91,7 @@ class Pose3dSolver:
         n = len(self.marked)
         self.dir = np.full((n, 3), np.nan)
         self.prev = np.full((n, 3), np.nan)
+        self.shown = np.full((n, 3), np.nan)  # the directions last said (a hidden member's as `_hidden` put it)
         self.centre = np.full((n, 3), np.nan)
         self.prev_centre = np.full((n, 3), np.nan)
         self.local = np.full((n, 3), np.nan)  # a root child's joint in the root's frame (identify.placed), as sure
@@ -148,7 +150,37 @@ class Pose3dSolver:
         said = np.where(self._either_way(found.pick, d, centre), np.minimum(conf, 0.4), conf)
         self._remember(d, centre, conf, views)
         self.alone = np.where(views >= 2, 0, self.alone + 1)
-        return self._chain(d, said, views, centre)
+        return self._chain(*self._hidden(views, d, centre, found.joint), said, views)
+
+    def _hidden(self, views: np.ndarray, d: np.ndarray, centre: np.ndarray, joint: np.ndarray
+                ) -> tuple[np.ndarray, np.ndarray]:
+        """What is said of a member no view sees (its direction and fabric centre, its joint kept): the forecast
+        held its last direction in the world, 67 deg off on average in `hard` (legs unseen for tens of frame
+        sets while the body turned). Where two views see a child of it, it runs from its joint to that child's
+        (a hidden thigh from the hip to the knee a shin's fabric puts); else it keeps its last said direction in
+        its father's frame (turned by the least turn its father made since). Only what is said: the search's
+        forecast goes on from its own (fed back, the better guesses steered what a reappearing member took and
+        raised `hard`'s confidently gross share)."""
+        hidden = (views == 0).tolist()
+        if any(hidden):
+            d, centre = d.copy(), centre.copy()
+            f = self.layout.father.tolist()
+            L = [self.lengths[n] for n in self.marked]
+            ok = (np.isfinite(d).all(-1) & np.isfinite(centre).all(-1)).tolist()
+            placed = np.isfinite(joint).all(-1).tolist()
+            for i in (i for i, h in enumerate(hidden) if h):
+                kids = [c for c, fc in enumerate(f) if fc == i and views[c] >= 2 and ok[c]]
+                if kids and placed[i]:
+                    c = kids[0]
+                    d[i] = _unit(centre[c] - 0.5 * L[c] * d[c] - joint[i])
+                elif f[i] >= 0 and np.isfinite(self.shown[[i, f[i]]]).all() and np.isfinite(d[f[i]]).all():
+                    d[i] = swing(self.shown[f[i]], d[f[i]]) @ self.shown[i]
+                else:
+                    continue
+                if placed[i]:
+                    centre[i] = joint[i] + 0.5 * L[i] * d[i]
+        self.shown = np.where(np.isfinite(d).all(-1)[:, None], d, self.shown)
+        return d, centre
 
     def _either_way(self, pick: np.ndarray, d: np.ndarray, centre: np.ndarray) -> np.ndarray:
         """(M,) bool: a member one view sees whose two placements half a bone from its joint (nearer and further
@@ -250,7 +282,7 @@ class Pose3dSolver:
             twin = self.twin.get(n, "")
             self.lengths[n] = own.get(n, own.get(twin, self.model_length[n] * scale))
 
-    def _chain(self, d: np.ndarray, conf: np.ndarray, views: np.ndarray, centre: np.ndarray) -> Solution3d:
+    def _chain(self, d: np.ndarray, centre: np.ndarray, conf: np.ndarray, views: np.ndarray) -> Solution3d:
         """Each member hung at its father (or at its own fabric, for one fixed to the torso's side)."""
         body = self.body
         root = body.root
