@@ -83,7 +83,7 @@ launch:
       nice: 10  # the heaviest node, off the pose latency path
       delivery: $(if $(var realtime) latest reliable)
       params: {body: $(var body), out: $(var out), preview: $(var preview), actor_height: $(var height),
-               skeleton: $(var skeleton)}
+               skeleton: $(var skeleton), glb_motion: $(var out)/motion.csv}  # motion.glb as the motion files
   - node:
       name: record
       scheduling: $(if $(var realtime) normal batch)

@@ -7,11 +7,15 @@
                  skeleton: members}
 
 With `out`, motion.glb too: the character skinned to the motion's rig (body.rig: `actor_height` metres tall,
-`skeleton`'s joint names), keyed at each pose's source time, written at the end of the stream.
+`skeleton`'s joint names), keyed at each pose's source time, written at the end of the stream. With
+`glb_motion` (full_body.yaml: the skeleton's motion.csv) its keys are that file's rows where they are the
+poses' frames: offline the skeleton rewrites it from the clip solved both ways before it ends its stream, so
+motion.glb moves as motion.csv and motion.bvh do.
 """
 
 from __future__ import annotations
 
+import csv
 from pathlib import Path
 from typing import Literal
 
@@ -21,6 +25,7 @@ from pydantic import Field
 
 from body.gltf import write_glb
 from body.model import BodyError, load_body
+from body.motion_csv import read_motion_csv
 from body.rig import Rig, RigError
 from graph import Node, NodeError, NodeParams, Port
 from messages import BodyPose, Image, MarkerSet, NodeStats
@@ -41,6 +46,7 @@ class RenderParams(NodeParams):
     snapshot_every: int = 0  # write render_<seq>.png every N frames (0 = never)
     actor_height: float = Field(1.75, gt=0)  # metres: motion.glb's scale
     skeleton: Literal["members", "mixamo"] = "members"  # motion.glb's joint names
+    glb_motion: str = ""  # a motion.csv to key motion.glb from, where its frames are the poses' (else the poses)
 
 
 class RenderNode(Node):
@@ -64,7 +70,7 @@ class RenderNode(Node):
         self.markers: dict[int, MarkerSet] = {}
         self.pending: list[BodyPose] = []
         self.videos: dict[str, VideoFile] = {}
-        self.motion: list[tuple[int, tuple[float, float], dict[str, float | None]]] = []  # for motion.glb
+        self.motion: list[tuple[int, int, tuple[float, float], dict[str, float | None]]] = []  # for motion.glb
         self.out = Path(p.out) if p.out else None
         if self.out:
             self.out.mkdir(parents=True, exist_ok=True)
@@ -99,7 +105,7 @@ class RenderNode(Node):
 
     def on_pose(self, msg: BodyPose) -> None:
         self.pending.append(msg)
-        self.motion.append((msg.header.stamp_ns, msg.root, {m.name: m.rel_deg for m in msg.members}))
+        self.motion.append((msg.header.seq, msg.header.stamp_ns, msg.root, {m.name: m.rel_deg for m in msg.members}))
         self._flush_pending()
 
     def _trim(self, buf: dict) -> None:
@@ -153,11 +159,27 @@ class RenderNode(Node):
             self.preview.close()
         self.renderer.release()
 
+    def _final_motion(self) -> list[tuple[int, int, tuple[float, float], dict[str, float | None]]]:
+        """The poses' motion, or `glb_motion`'s rows where they are the same frames (read once the skeleton,
+        upstream, has ended its stream: it wrote them before)."""
+        path = Path(self.params.glb_motion) if self.params.glb_motion else None
+        try:
+            rows = read_motion_csv(path) if path is not None and path.is_file() else []
+            if [int(r["frame"]) for r in rows] != [seq for seq, _, _, _ in self.motion]:
+                return self.motion
+            return [(seq, stamp, (float(r["root_x"]), float(r["root_y"])),
+                     {n: float(r[f"rel_{n}"]) if r.get(f"rel_{n}") else None for n in self.body.members})
+                    for (seq, stamp, _, _), r in zip(self.motion, rows, strict=True)]
+        except (OSError, ValueError, KeyError, csv.Error) as exc:
+            self.log(f"warning: motion.glb keyed from the poses: cannot read {path}: {exc}")
+            return self.motion
+
     def _write_glb(self) -> None:
-        start, origin = self.motion[0][0], self.motion[0][1]
-        times = np.array([(stamp - start) / 1e9 for stamp, _, _ in self.motion])
-        rotations = np.array([self.rig.rotations(rel) for _, _, rel in self.motion])
-        roots = np.array([self.rig.root_position(root, origin, self.rig.hip_height) for _, root, _ in self.motion])
+        motion = self._final_motion()
+        start, origin = motion[0][1], motion[0][2]
+        times = np.array([(stamp - start) / 1e9 for _, stamp, _, _ in motion])
+        rotations = np.array([self.rig.rotations(rel) for _, _, _, rel in motion])
+        roots = np.array([self.rig.root_position(root, origin, self.rig.hip_height) for _, _, root, _ in motion])
         path = self.out / "motion.glb"
         try:
             write_glb(path, self.rig, skin_data(self.renderer.skin, self.rig), times, rotations, roots,
