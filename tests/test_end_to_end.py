@@ -253,6 +253,29 @@ def test_sigkilled_recorder_leaves_a_readable_log(tmp_path):
         proc.wait(timeout=30)
 
 
+def test_an_offline_run_stopped_with_ctrl_c_keeps_the_forward_motion_files_whole(tmp_path):
+    """Ctrl-C before the clip's end: there is no end to solve back from, so the skeleton leaves the files the
+    forward pass wrote, every row whole, and says so in one line."""
+    proc = subprocess.Popen([sys.executable, "-m", "launch", "full_body.yaml", f"out:={tmp_path}", "render:=false",
+                             "frames:=5000"], cwd=ROOT, env=dict(os.environ, PYTHONPATH=str(ROOT)),
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        csv_path, deadline = tmp_path / "motion.csv", time.monotonic() + 90
+        while time.monotonic() < deadline and (not csv_path.exists() or len(csv_path.read_text().splitlines()) < 62):
+            time.sleep(0.2)
+        proc.send_signal(signal.SIGINT)
+        out, _ = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 130, out[-2000:]
+    rows = read_motion_csv(csv_path)
+    assert len(rows) >= 61 and [int(r["frame"]) for r in rows] == list(range(len(rows)))
+    assert read_bvh(tmp_path / "motion.bvh").motion.shape[0] == len(rows)
+    assert "stopped: the motion files keep the forward pass" in out and "(both ways)" not in out
+    assert not (tmp_path / ".both_ways").exists()
+
+
 def test_a_video_file_runs_the_whole_graph_and_the_pose_follows_the_actor(tmp_path):
     """The fake camera's frames as an MP4 (lossy, no truth attached): the graph still finds the actor."""
     frames = tmp_path / "frames"

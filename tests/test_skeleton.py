@@ -10,6 +10,7 @@ from nodes.capture.sources import SyntheticSource
 from nodes.capture.synthetic import PRESETS, Realism
 from nodes.components.core import extract_markers
 from nodes.segment.core import LabelLut, load_table
+from nodes.skeleton import bothways
 from nodes.skeleton.bothways import CLEARLY_BETTER, merge
 from nodes.skeleton.core import BODY_FIT_GOOD, BODY_FIT_POOR, OneEuro, SkeletonSolver, Solution
 
@@ -186,3 +187,15 @@ def test_both_ways_leaves_a_member_the_passes_disagree_on_unsure_unless_one_fits
     assert close[1].abs_deg["forearm_left"] == 170.0 and close[1].conf["forearm_left"] < 0.5
     assert close[1].conf["torso"] == 1.0  # where they agree, the pass's own confidence
     assert clear[1].conf["forearm_left"] == 1.0 and agree[1].conf["forearm_left"] == 1.0
+
+
+def test_the_backward_pass_reports_progress_and_stops_when_asked(monkeypatch):
+    """A long clip's backward pass says how far it is, and a run asked to stop gives up on it (the node then
+    keeps the forward pass's files, whole)."""
+    monkeypatch.setattr(bothways, "PROGRESS_EVERY", 2)
+    frames = [([], int(i * 1e9 / 30)) for i in range(7)]
+    calls: list[int] = []
+    assert bothways.backward(frames, SkeletonSolver(load_body("full_body")), lambda d: calls.append(d) or d < 4) is None
+    assert calls == [2, 4]
+    done = bothways.backward(frames, SkeletonSolver(load_body("full_body")), lambda d: calls.append(d) or True)
+    assert done is not None and len(done) == 7 and calls[2:] == [2, 4, 6]

@@ -14,7 +14,7 @@ Live runs cannot wait for the clip's end: they keep the forward pass alone.
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 import numpy as np
 
@@ -28,13 +28,22 @@ APART_CONF = 0.4  # ... is this sure at most where both passes fit alike ...
 CLEARLY_BETTER = 4.0  # ... and fully sure only where the pass taken costs this much less around the frame
 
 
-def backward(frames: Sequence[tuple[list[MarkerBox], int]], solver: SkeletonSolver) -> list[Solution]:
+PROGRESS_EVERY = 1000  # frames of the backward pass between calls of its `going_on`
+
+
+def backward(frames: Sequence[tuple[list[MarkerBox], int]], solver: SkeletonSolver,
+             going_on: Callable[[int], bool] = lambda _done: True) -> list[Solution] | None:
     """Each frame's solution by a fresh `solver` fed the clip from its last frame to its first, in the clip's
-    order. Its clock is the clip's mirrored, so time still moves forward for the smoothing."""
+    order. Its clock is the clip's mirrored, so time still moves forward for the smoothing. `going_on(done)`,
+    every PROGRESS_EVERY frames, may say stop (a long clip, the user asking the run to end): None then."""
     if not frames:
         return []
     mirror = frames[0][1] + frames[-1][1]
-    out = [solver.solve(boxes, mirror - stamp) for boxes, stamp in reversed(frames)]
+    out = []
+    for k, (boxes, stamp) in enumerate(reversed(frames)):
+        if k and k % PROGRESS_EVERY == 0 and not going_on(k):
+            return None
+        out.append(solver.solve(boxes, mirror - stamp))
     return out[::-1]
 
 
@@ -61,7 +70,8 @@ def merge(forward: Sequence[Solution], backward: Sequence[Solution]) -> list[Sol
 
 
 def both_ways(frames: Sequence[tuple[list[MarkerBox], int]], forward: Sequence[Solution],
-              solver: SkeletonSolver) -> list[Solution]:
+              solver: SkeletonSolver, going_on: Callable[[int], bool] = lambda _done: True) -> list[Solution] | None:
     """The clip's solutions from both passes: `forward` as the streaming solver gave them for `frames` (boxes,
-    stamp), the backward pass by `solver` (fresh, configured as the forward one)."""
-    return merge(forward, backward(frames, solver))
+    stamp), the backward pass by `solver` (fresh, configured as the forward one); None if `going_on` stopped it."""
+    back = backward(frames, solver, going_on)
+    return None if back is None else merge(forward, back)

@@ -18,6 +18,7 @@ from __future__ import annotations
 import math
 import os
 import shutil
+import time
 from pathlib import Path
 from typing import Literal
 
@@ -119,15 +120,28 @@ class SkeletonNode(Node):
     def on_end(self) -> None:
         if self.files is not None and self.files.rows:
             self.files.close()
-            if self.clip:
-                self._rewrite_both_ways(self.clip)
-            how = " (both ways)" if self.clip else ""
+            how = " (both ways)" if self.clip and self._rewrite_both_ways(self.clip) else ""
             self.log(f"wrote {self.files.rows} frames{how} to {self.params.out}/motion.csv and motion.bvh")
 
-    def _rewrite_both_ways(self, clip: list[tuple[MarkerSet, Solution]]) -> None:
-        """The motion files again from both passes: written beside them, then each moved over its forward one."""
+    def _rewrite_both_ways(self, clip: list[tuple[MarkerSet, Solution]]) -> bool:
+        """The motion files again from both passes: written beside them, then each moved over its forward one
+        (False: left as the forward pass wrote them, the run being stopped)."""
+        if self.stopping:
+            self.log("stopped: the motion files keep the forward pass (both_ways needs the clip's end)")
+            return False
         self.log(f"solving the {len(clip)} frames again from the end (both_ways) ...")
-        merged = both_ways([(m.boxes, m.header.stamp_ns) for m, _ in clip], [s for _, s in clip], self._solver())
+        started = time.monotonic()
+
+        def going_on(done: int) -> bool:
+            rate = done / max(time.monotonic() - started, 1e-9)
+            self.log(f"  both_ways: {done}/{len(clip)} frames, {(len(clip) - done) / rate:.0f} s to go")
+            return not self.stopping
+
+        merged = both_ways([(m.boxes, m.header.stamp_ns) for m, _ in clip], [s for _, s in clip], self._solver(),
+                           going_on)
+        if merged is None:
+            self.log("stopped: the motion files keep the forward pass")
+            return False
         out = Path(self.params.out)
         side = out / ".both_ways"
         files = MotionFiles(side, self.body, self.params.actor_height, self.params.skeleton)
@@ -141,3 +155,4 @@ class SkeletonNode(Node):
             raise NodeError(f"skeleton: cannot write into {out}: {exc.strerror}") from None
         finally:
             shutil.rmtree(side, ignore_errors=True)
+        return True
