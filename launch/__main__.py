@@ -45,7 +45,7 @@ def _split_args(items: list[str]) -> tuple[list[str], dict[str, str]]:
 
 def node_summary(s: dict[str, Any]) -> dict[str, Any]:
     """One node's final NodeStats (as JSON) in the form of summary.json."""
-    extra = {k: v for k, v in s.get("extra", {}).items() if k != "accuracy_json"}
+    extra = {k: v for k, v in s.get("extra", {}).items() if k not in ("accuracy_json", "accuracy_files_json")}
     return {
         "frames_in": sum(i["received"] for i in s["inputs"].values()),
         "frames_out": sum(v for k, v in s["published"].items() if k != "stats"),
@@ -76,11 +76,11 @@ def summary_table(nodes: dict[str, dict[str, Any]]) -> str:
     return "\n".join(rows)
 
 
-def accuracy_line(acc: dict[str, Any]) -> str:
-    """The error against the source's truth, under the table."""
+def accuracy_line(acc: dict[str, Any], whose: str = "") -> str:
+    """The error against the source's truth (of /body/pose, or `whose`), under the table."""
     from body.accuracy import describe
 
-    return "error against the source's truth " + describe(acc)
+    return f"{whose}error against the source's truth " + describe(acc)
 
 
 def watchdog_line(wd: dict[str, Any]) -> str:
@@ -99,6 +99,9 @@ def build_summary(stats: dict[str, dict[str, Any]], wall_s: float, code: int) ->
     accuracy = [s["extra"]["accuracy_json"] for s in stats.values() if "accuracy_json" in s.get("extra", {})]
     if accuracy:
         out["accuracy"] = json.loads(accuracy[0])
+    files = [s["extra"]["accuracy_files_json"] for s in stats.values() if "accuracy_files_json" in s.get("extra", {})]
+    if files:
+        out["accuracy_motion_files"] = json.loads(files[0])
     return out
 
 
@@ -240,6 +243,8 @@ def _run(desc: LaunchDescription, graph: Plan, run_dir: Path, log_dir: Path, qui
         print(line, flush=True)
     if "accuracy" in summary:
         print(accuracy_line(summary["accuracy"]), flush=True)
+    if "accuracy_motion_files" in summary:
+        print(accuracy_line(summary["accuracy_motion_files"], "the motion files' "), flush=True)
     refused = {k: v for k, v in summary.get("security", {}).get("refused", {}).items() if v}
     if refused:
         print("security: refused " + ", ".join(f"{v} by {k}" for k, v in refused.items())

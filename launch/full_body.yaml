@@ -74,7 +74,7 @@ launch:
       module: nodes.skeleton.evaluator
       if: $(var evaluate)
       nice: 5  # off the latency path: yields the CPU to capture -> skeleton
-      params: {body: $(var body)}
+      params: {body: $(var body), motion_file: $(var out)/motion.csv}
   - node:
       name: render
       scheduling: $(if $(var realtime) normal batch)

@@ -59,6 +59,9 @@ def test_every_output_lands_and_is_valid(run):
     assert acc["frames"] == 60 and acc["mean_deg"] <= 1.0 and acc["identity_swaps"] == 0
     assert "summary" in r.stdout and "skeleton" in r.stdout
     assert f"error against the source's truth over 60 frames: mean {acc['mean_deg']:.2f} deg" in r.stdout
+    files = summary["accuracy_motion_files"]  # motion.csv's rows (both ways) against the same truths
+    assert files["frames"] == 60 and files["mean_deg"] <= 1.0 and files["identity_swaps"] == 0
+    assert f"the motion files' error against the source's truth over 60 frames: mean {files['mean_deg']:.2f}" in r.stdout
 
 
 def test_the_rendered_character_follows_the_solved_pose(run):

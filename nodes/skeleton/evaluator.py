@@ -5,16 +5,20 @@
     - node: {name: evaluate3d, module: nodes.skeleton.evaluator, params: {space: 3d},
              remap: {/camera/truth3d: /cam0/camera/truth3d}}
 
-Its final stats carry the accuracy report, which the launcher puts in summary.json.
+Its final stats carry the accuracy report, which the launcher puts in summary.json. With `motion_file`
+(full_body.yaml: the skeleton's motion.csv, read once the skeleton has ended its stream, so offline it is the
+clip solved both ways) the report of that file's rows against the same truths too (`accuracy_motion_files`).
 """
 
 from __future__ import annotations
 
 import json
+from pathlib import Path
 from typing import Literal
 
 from body.accuracy import AccuracyTracker, describe
 from body.model import BodyError, load_body
+from body.motion_csv import read_motion_csv
 from graph import Node, NodeError, NodeParams, Port
 from messages import BodyPose, BodyPose3d, GroundTruth, GroundTruth3d
 
@@ -22,6 +26,10 @@ from messages import BodyPose, BodyPose3d, GroundTruth, GroundTruth3d
 class EvaluatorParams(NodeParams):
     body: str = "full_body"
     space: Literal["2d", "3d"] = "2d"
+    motion_file: str = ""  # a motion.csv (2-D) to judge against the truths too, at the end
+
+
+KEPT_TRUTHS = 108_000  # for the motion file's report: an hour at 30 fps of the fake camera's truths
 
 
 class EvaluatorNode(Node):
@@ -41,9 +49,12 @@ class EvaluatorNode(Node):
             raise NodeError(str(exc)) from None
         self.truths: dict[int, GroundTruth | GroundTruth3d] = {}
         self.poses: dict[int, BodyPose | BodyPose3d] = {}
+        self.kept: dict[int, GroundTruth] = {}  # every 2-D truth, for the motion file's report
 
     def on_truth(self, msg: GroundTruth | GroundTruth3d) -> None:
         self.truths[msg.header.seq] = msg
+        if self.params.motion_file and isinstance(msg, GroundTruth) and len(self.kept) < KEPT_TRUTHS:
+            self.kept[msg.header.seq] = msg
         self._match(msg.header.seq)
 
     def on_pose(self, msg: BodyPose | BodyPose3d) -> None:
@@ -76,6 +87,30 @@ class EvaluatorNode(Node):
         if self.tracker.frames:
             r = self.tracker.report()
             self.log(f"accuracy{' 3-D' if self.params.space == '3d' else ''} " + describe(r))
+        files = self._motion_file_report()
+        if files is not None:
+            self.set_stat("accuracy_files_json", json.dumps(files))
+
+    def _motion_file_report(self) -> dict[str, object] | None:
+        """`motion_file`'s rows against the truths of their frames (None: no file, or no frame in common)."""
+        path = Path(self.params.motion_file)
+        if not self.kept or not path.is_file():
+            return None
+        tracker = AccuracyTracker(self.tracker.body)
+        try:
+            for row in read_motion_csv(path):
+                truth = self.kept.get(int(row["frame"]))
+                if truth is None:
+                    continue
+                angles = {m.name: float(row[f"abs_{m.name}"]) if row.get(f"abs_{m.name}") else None
+                          for m in truth.members}
+                conf = {m.name: float(row.get(f"conf_{m.name}") or 0.0) for m in truth.members}
+                tracker.update({m.name: m.abs_deg for m in truth.members}, angles, truth.occluded, conf,
+                               truth.visible)
+        except (OSError, ValueError, KeyError) as exc:
+            self.log(f"warning: cannot judge {path}: {exc}")
+            return None
+        return tracker.report() if tracker.frames else None
 
 
 NODE = EvaluatorNode
