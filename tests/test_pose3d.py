@@ -23,7 +23,20 @@ from messages import BodyPose, Header, MarkerBox, MemberPose
 from nodes.capture.sources import SyntheticSource
 from nodes.capture.synthetic import PRESETS
 from nodes.pose3d.core import ALONE_FRAMES, PLACINGS, Pose3dSolver
-from nodes.pose3d.identify import VISIBLE_PX, Blobs, Layout, _lookouts, _missed, _Options, _views, unit, view_blobs
+from nodes.pose3d.identify import (
+    STRETCH_COST,
+    VISIBLE_PX,
+    Blobs,
+    Layout,
+    _lookouts,
+    _missed,
+    _Options,
+    _options,
+    _prior,
+    _views,
+    unit,
+    view_blobs,
+)
 from nodes.pose3d.node import pose3d_message
 from tests.conftest import launch
 
@@ -572,11 +585,37 @@ def _seen_from_camera_1(world: dict, points: np.ndarray) -> np.ndarray:
                  np.ones(len(points)), np.zeros(len(points)), np.full(len(points), -1), np.zeros(len(points)))
     views, _ = _views(RIG, [mine, view_blobs(layout, poses[1], _boxes(poses[1]))])
     n = len(points)
-    opt = _Options(*[np.zeros(n)] * 13, np.zeros(n, dtype=int), np.zeros(n))._replace(
+    opt = _Options(*[np.zeros(n)] * 13, np.zeros(n, dtype=int), np.zeros(n), np.zeros((n, 2, 2, 3)))._replace(
         pick=np.stack([np.arange(n), np.full(n, -1)], axis=1))
     with np.errstate(divide="ignore", invalid="ignore"):  # as in `search`
         look = _lookouts(RIG, views, opt, np.ones(n, dtype=bool))
     return _missed(look, np.linalg.norm(points - RIG[0].centre, axis=-1)[None])[0]
+
+
+def test_a_reading_whose_views_stretches_disagree_costs_more_than_one_whose_agree():
+    """Camera 1's box of the left forearm is wide, so its short side is a reading too: with camera 0's, it puts
+    the axis ~86 deg off, where the two views' blob ends fall on different stretches of it. That reading of the
+    pair costs `STRETCH_COST` more than the right one, whose stretches agree (and which costs nothing more)."""
+    world = _clip_world("mocap:walk", 1)[0]
+    poses = _exact_poses(world)
+    boxes = [_boxes(p) for p in poses]
+    centre = np.mean(next(m.fabric for m in poses[1].members if m.name == "forearm_left"), axis=0)
+    k = next(i for i, b in enumerate(boxes[1]) if np.allclose(b.center, centre))
+    boxes[1][k] = boxes[1][k].model_copy(update={"size": (boxes[1][k].size[0], 0.7 * boxes[1][k].size[0])})
+    layout = Layout.of(BODY)
+    views, _ = _views(RIG, [view_blobs(layout, p, b) for p, b in zip(poses, boxes, strict=True)])
+    order = [m for group in layout.levels for m in group]
+    opt, sizes = _options(RIG, views, layout, order)
+    M = len(layout.names)
+    lengths = np.array([np.linalg.norm(np.subtract(*world[n][::-1])) for n in layout.names])
+    with np.errstate(divide="ignore", invalid="ignore"):  # as in `search`
+        opt, prior = _prior(layout, opt, sizes, order, lengths, np.full((M, 3), np.nan), np.full((M, 3), np.nan),
+                            np.zeros((M, 2)), np.stack([c.centre for c in RIG]))
+        added = prior.alone - (opt.base - prior.mine.sum(axis=1))  # BONUS is 1 (inf - inf: not one fabric)
+    mine = np.repeat(order, sizes) == layout.names.index("forearm_left")
+    pair = mine & (opt.n == 2) & (opt.flat == opt.flat[mine & (opt.n == 2)][0]).all(axis=1)
+    off = np.degrees(np.arccos(np.minimum(1.0, np.abs(opt.axis[pair] @ _truth(world)["forearm_left"]))))
+    assert sorted(zip(off.round(), added[pair], strict=True)) == [(0.0, 0.0), (86.0, STRETCH_COST)]
 
 
 def test_a_placement_the_other_camera_would_have_seen_is_told_from_one_behind_its_blobs():

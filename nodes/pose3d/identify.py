@@ -62,6 +62,9 @@ OPTIONS = 16  # a member's options searched: the likeliest on their own (views m
 BEAM = 24  # partial bodies kept from one level to the next
 VISIBLE_COST = 1.0  # for a placement of a member one view sees where another view would have seen its fabric ...
 VISIBLE_PX = 6.0  # ... this far inside its frame and off its boxes
+STRETCH_COST = 3.0  # for a reading of blobs two views see whose stretches along its axis agree worse than another's ...
+STRETCH_IOU = 0.3  # ... by this much (their intersection over their union): the whole of it, in proportion below
+STEEP = np.cos(np.radians(20.0))  # a view's end rays meet an axis at least this steeply: its stretch on it is known
 ON_SCREEN = 0.75  # a member one view sees: the share of its tilt along the ray its length on screen says (the rest:
 # the line from its joint)
 _EYE = np.eye(3)
@@ -453,6 +456,7 @@ class _Options(NamedTuple):
     chord: np.ndarray  # (O, V, 3) each view's blob axis, joint side to free end where a chain gave it, as rays
     view: np.ndarray  # (O,) int: the view that sees it (the first, if several; -1 none)
     spread: np.ndarray  # (O,) seen once: the angle (rad) between the rays through its fabric's two ends, else NaN
+    ends: np.ndarray  # (O, V, 2, 3) each view's unit rays through its blob's axis's two ends (unseen: its row 0's)
 
 
 def _combinations(views: list[_View], colours: int) -> tuple[np.ndarray, np.ndarray, list[np.ndarray]]:
@@ -528,7 +532,7 @@ def _options(cameras: Sequence[Camera], views: list[_View], layout: Layout, orde
                     np.where(one[:, None], origins.take(first, axis=0), np.nan),
                     np.where(one[:, None], rays[np.arange(len(k)), first, 0], np.nan), depth.take(k), ints[..., 1],
                     conf.take(k, axis=0), chord, np.where(n > 0, first, -1),
-                    np.where(one, np.sqrt((mine * mine).sum(-1)), np.nan)), [len(i) for i in chosen]
+                    np.where(one, np.sqrt((mine * mine).sum(-1)), np.nan), rays[:, :, 1:]), [len(i) for i in chosen]
 
 
 class _Prior(NamedTuple):
@@ -568,8 +572,9 @@ class _Prior(NamedTuple):
 
 
 def _prior(layout: Layout, opt: _Options, sizes: Sequence[int], order: Sequence[int], lengths: np.ndarray,
-           forecast: np.ndarray, centre: np.ndarray, trust: np.ndarray) -> tuple[_Options, _Prior]:
-    """The options with their planes' own axes, and what each option is whatever the partial body."""
+           forecast: np.ndarray, centre: np.ndarray, trust: np.ndarray, origins: np.ndarray) -> tuple[_Options, _Prior]:
+    """The options with their planes' own axes, and what each option is whatever the partial body (`origins`
+    (V, 3): the cameras' centres)."""
     mem = np.repeat(np.asarray(order, dtype=int), sizes)
     mine = np.where(opt.member == mem[:, None], opt.conf, 0.0)
     h, f, g, free = 0.5 * lengths[mem], forecast[mem], centre[mem], layout.father[mem] < 0
@@ -594,13 +599,46 @@ def _prior(layout: Layout, opt: _Options, sizes: Sequence[int], order: Sequence[
         loose[at] = 2 * (1 - alike) * np.where(has_f[at], 1.0, 0.25)
         bare[at] = d[len(at):]
     slot = np.repeat([j for group in layout.levels for j in range(len(group))], sizes)
+    alone = opt.base - BONUS * mine.sum(axis=1) + np.where(free, 0.0, _disagreeing(opt, axis, origins))
     return opt._replace(axis=axis), _Prior(
-        slot, mine, opt.base - BONUS * mine.sum(axis=1), h, h * h, 0.15 * h, np.maximum(h, 1e-3), f,
+        slot, mine, alone, h, h * h, 0.15 * h, np.maximum(h, 1e-3), f,
         np.where(has_f[:, None], f, 0.0), ref, pull, bare, np.where(has_g[:, None], g, 0.0), has_f, has_g, free, loose,
         np.where(free, 0.0, CHAIN_UNKNOWN), n > 0, n == 0, n == 1, nearer, opt.depth.astype(float),
         np.where(nearer, np.einsum("oi,oi->o", g - opt.origin, opt.ray), np.nan),
         np.where((n == 0)[:, None], g, opt.centre), trust[mem, 0], trust[mem, 1],
         np.where(n >= 2, JOINT_M, np.where(n == 1, ONE_M, HIDDEN_M)), (MARKER_SPAN[1] - MARKER_SPAN[0]) * (2 * h))
+
+
+def stretches(opt: _Options, axis: np.ndarray, origins: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(O, V) each view's stretch of the option's axis (through its centre along `axis` (O, 3)): where the rays
+    through its blob's ends pass nearest it, from and to (metres from the centre); NaN where the view does not
+    see it, or its rays meet the axis too shallowly (`STEEP`) for where to be known."""
+    a = np.einsum("ovei,oi->ove", opt.ends, axis)
+    rel = origins[:, None] - opt.centre[:, None, None]  # (O, V, 1, 3)
+    t = (np.einsum("ovei,oi->ove", rel, axis) - a * np.einsum("ovei,ovei->ove", rel, opt.ends)) / (1 - a * a)
+    ok = (opt.pick >= 0) & (np.abs(a) <= STEEP).all(-1) & np.isfinite(t).all(-1)
+    return np.where(ok, t.min(-1), np.nan), np.where(ok, t.max(-1), np.nan)
+
+
+def _disagreeing(opt: _Options, axis: np.ndarray, origins: np.ndarray) -> np.ndarray:
+    """(O,) what an option two views see costs for its views' stretches of its axis agreeing worse than those
+    of another reading of the same blobs (their boxes' other sides, the 2-D chains' axes): read right, both
+    views' blob ends fall on the fabric's two ends; a box read along a wrong side puts the axis where they do
+    not. The 2-D chain is the better judge alone (its reading was wrong in 8 % of the bench's blob pairs that some
+    reading held; the stretches' best agreement picked wrong in 16 %), so only a clear difference counts, and
+    only among one pair of blobs: a fabric partly hidden in one view shortens every reading's stretch
+    there alike. Not for the root (`_prior`): counted there too, the bench's torso went to one view more often
+    (`hard` coverage 64.2 against 64.6 %, plain 3.66 against 3.58 deg mean)."""
+    lo, hi = stretches(opt, axis, origins)
+    ok = np.isfinite(lo)
+    two = ok.sum(-1) >= 2
+    inter = np.where(ok, hi, np.inf).min(-1) - np.where(ok, lo, -np.inf).max(-1)
+    union = np.where(ok, hi, -np.inf).max(-1) - np.where(ok, lo, np.inf).min(-1)
+    iou = np.where(two, np.maximum(inter, 0.0) / np.maximum(union, 1e-9), -np.inf)
+    group = np.unique(opt.flat, axis=0, return_inverse=True)[1].ravel()
+    best = np.full(len(opt.flat), -np.inf)
+    np.maximum.at(best, group, iou)
+    return np.where(two, STRETCH_COST * np.minimum((best.take(group) - iou) / STRETCH_IOU, 1.0), 0.0)
 
 
 def foreshortened(d: np.ndarray, ray: np.ndarray, s: np.ndarray) -> np.ndarray:
@@ -683,7 +721,8 @@ def _search(cameras: Sequence[Camera], blobs: Sequence[Blobs], layout: Layout, l
     V, M = len(views), len(layout.names)
     order = [m for group in layout.levels for m in group]
     every, sizes = _options(cameras, views, layout, order)
-    every, prior = _prior(layout, every, sizes, order, lengths, forecast, centre, trust)
+    every, prior = _prior(layout, every, sizes, order, lengths, forecast, centre, trust,
+                          np.stack([c.centre for c in cameras]))
     look = _lookouts(cameras, views, every, prior.once)
     # where each root child's joint sits in the root's frame: its own place, or its twin's mirrored (NaN: unknown)
     known = np.isfinite(local).all(-1)
