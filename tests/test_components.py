@@ -8,14 +8,21 @@ from hypothesis import strategies as st
 
 from nodes.components.core import (
     BLOCK,
+    Component,
     MarkerFinder,
     _block_counts,
     _coloured_blocks,
+    _components_of,
+    _few_pieces,
     _group_pixels,
+    _label_image,
+    _label_type,
+    _principal_moments,
     canonical,
     extract_markers,
     fast_partition,
     find_components,
+    oriented_box,
     union_find_partition,
 )
 
@@ -133,3 +140,50 @@ def test_the_rooms_mask_at_full_size_repeats_each_cell(shape):
     ref = np.zeros(shape, np.uint8)
     ref[inside] = static[ys[inside] // step, xs[inside] // step]
     assert np.array_equal(MarkerFinder._room_at(static, shape), ref)
+
+
+def _random_masks(seed: int) -> list[np.ndarray]:
+    """0/1 masks: speckle, blobs, thin lines, a full frame, and crops (not contiguous) of them."""
+    rng = np.random.default_rng(seed)
+    masks = [(rng.random((480, 640)) < 0.6).view(np.uint8)]
+    for _ in range(60):
+        h, w = rng.integers(1, 120, 2)
+        m = rng.random((h, w)) < rng.random()
+        if rng.random() < 0.5:
+            m = cv2.GaussianBlur(m.astype(np.float32), (0, 0), 3) > 0.5
+        m = m.view(np.uint8)
+        masks += [m, m[h // 3:, w // 4:]]
+    return [m for m in masks if m.any()]
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_principal_moments_are_those_of_the_binary_moments(seed):
+    """The grey-level moments of a 0/1 mask with the central ones taken from them give, to the last bit, what
+    OpenCV's binary moments give; a mask of other values (or another area) goes the binary way."""
+    for m in _random_masks(seed):
+        b = cv2.moments(m, binaryImage=True)
+        want = (b["m00"], b["m10"], b["m01"], b["mu20"], b["mu11"], b["mu02"])
+        assert _principal_moments(m, cv2.countNonZero(m)) == want
+        assert _principal_moments(m * 255, cv2.countNonZero(m)) == want
+
+
+def test_oriented_box_of_a_0_255_mask_is_that_of_its_0_1_mask():
+    for m in _random_masks(2)[:40]:
+        comp = Component(1, cv2.countNonZero(m), 3, 4, m)
+        wide = Component(1, comp.area, 3, 4, m * 255)
+        assert oriented_box(comp, "red", 0) == oriented_box(wide, "red", 0)
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_few_pieces_are_the_labelled_components(seed):
+    """The pieces read from a labelling without stats are those of the labelling with stats, in its order."""
+    rng = np.random.default_rng(seed)
+    for _ in range(40):
+        h, w = rng.integers(2, 90, 2)
+        img = (cv2.GaussianBlur(rng.random((h, w)).astype(np.float32), (0, 0), 1.5) > 0.55).view(np.uint8)
+        n, cc = cv2.connectedComponentsWithAlgorithm(img, 8, _label_type(img), cv2.CCL_GRANA)
+        for min_area in (1, 5, 40):
+            mine = list(_few_pieces(cc, n, min_area))
+            ref = list(_components_of(*_label_image(img), min_area))
+            assert [p[:3] for p in mine] == [p[:3] for p in ref]
+            assert all(np.array_equal(a[3], b[3]) and a[3].dtype == b[3].dtype for a, b in zip(mine, ref, strict=True))

@@ -88,13 +88,17 @@ class Component:
     static: float = 0.0  # share of its pixels showing the room's own colour, unchanged for seconds (MarkerFinder)
 
 
-def _label_image(labels: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """8-connected components with stats; 16-bit ids when they cannot overflow (measured 0.1 ms cheaper per VGA
-    frame): an image of fewer than 65535 2x2 blocks holds fewer components (and provisional labels)."""
+def _label_type(labels: np.ndarray) -> int:
+    """16-bit ids where they cannot overflow (measured 0.1 ms cheaper per VGA frame than 32-bit): an image of
+    fewer than 65535 2x2 blocks holds fewer components (and provisional labels)."""
     height, width = labels.shape
     small = ((height + 1) // 2) * ((width + 1) // 2) < 65535
-    ltype = cv2.CV_16U if small or cv2.countNonZero(labels) < 65535 else cv2.CV_32S
-    _n, cc, stats, _ = cv2.connectedComponentsWithStatsWithAlgorithm(labels, 8, ltype, cv2.CCL_GRANA)
+    return cv2.CV_16U if small or cv2.countNonZero(labels) < 65535 else cv2.CV_32S
+
+
+def _label_image(labels: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """8-connected components with stats."""
+    _n, cc, stats, _ = cv2.connectedComponentsWithStatsWithAlgorithm(labels, 8, _label_type(labels), cv2.CCL_GRANA)
     return cc, stats
 
 
@@ -191,6 +195,8 @@ def _regions(labels: np.ndarray, min_area: int) -> list[tuple[int, int, np.ndarr
 
 
 PROBE_FILL = 0.35  # a colour's pixels filling this share of their box are probed for being one piece first
+PROBE_PIECES = 3  # a probed colour in at most this many pieces is read from the probe's labels (measured
+# 91 vs 139 us a failed probe)
 
 
 def find_components(labels: np.ndarray, min_area: int = 1, open_px: int = 0) -> list[Component]:
@@ -198,29 +204,57 @@ def find_components(labels: np.ndarray, min_area: int = 1, open_px: int = 0) -> 
     `open_px` first: done per region, which gives the same as opening the whole image, at a fraction)."""
     out: list[Component] = []
     for ox, oy, part in _regions(labels, min_area):
-        part = open_labels(part, open_px)
-        for x, y, area, mask in _components_of(*_label_image(part), min_area):
+        # the opened pixels are labelled; a component's colours are read under its mask, where the opened
+        # labels are the labels, so the opened label image itself is never made
+        for x, y, area, mask in _components_of(*_label_image(_solid(part, open_px)), min_area):
             roi = part[y:y + mask.shape[0], x:x + mask.shape[1]]
             lo, hi, _, _ = cv2.minMaxLoc(roi, mask)
             if lo == hi:
                 out.append(Component(int(lo), area, ox + x, oy + y, mask))
                 continue
             # fabrics touch: split by colour (only colours with enough pixels to matter)
-            counts = cv2.calcHist([roi], [0], mask, [int(hi) + 1], [0, int(hi) + 1]).ravel()
-            for c in np.flatnonzero(counts >= min_area).tolist():
-                sub = cv2.bitwise_and(cv2.inRange(roi, c, c), mask)
-                sx, sy, sw, sh = cv2.boundingRect(sub)
-                sub = sub[sy:sy + sh, sx:sx + sw]
-                # filling its box, usually still one piece: the labelling without stats says so at a third of
-                # the cost; sparse (speckled grain, measured: 1 in 4 or fewer) it is labelled with stats at once
-                if counts[c] >= PROBE_FILL * sw * sh:
-                    n, _cc = cv2.connectedComponentsWithAlgorithm(sub, 8, cv2.CV_32S, cv2.CCL_GRANA)
-                    if n == 2:
-                        out.append(Component(c, int(counts[c]), ox + x + sx, oy + y + sy, sub))
-                        continue
-                out.extend(Component(c, a, ox + x + sx + px, oy + y + sy + py, m)
-                           for px, py, a, m in _components_of(*_label_image(sub), min_area))
+            out.extend(_split_by_colour(roi, mask, int(lo), int(hi), min_area, ox + x, oy + y))
     return out
+
+
+def _split_by_colour(roi: np.ndarray, mask: np.ndarray, lo: int, hi: int, min_area: int, ox: int, oy: int
+                     ) -> Iterator[Component]:
+    """The single-colour components of one component of several colours (`mask` 0/1 over its box `roi`, its
+    labels `lo` to `hi`). The component's labels are taken out once (0 elsewhere): each colour's pixels are
+    then one comparison of them, counted (not a range check and a mask per colour, and a masked histogram)."""
+    own = cv2.multiply(roi, mask)
+    for c in range(lo, hi + 1):
+        sub = np.equal(own, c).view(np.uint8)
+        count = cv2.countNonZero(sub)
+        if count < min_area:  # too few to matter (or none: a label between the two)
+            continue
+        sx, sy, sw, sh = cv2.boundingRect(sub)
+        sub = sub[sy:sy + sh, sx:sx + sw]
+        # filling its box, usually still one piece: the labelling without stats says so at a third of
+        # the cost; sparse (speckled grain, measured: 1 in 4 or fewer) it is labelled with stats at once
+        if count >= PROBE_FILL * sw * sh:
+            n, cc = cv2.connectedComponentsWithAlgorithm(sub, 8, _label_type(sub), cv2.CCL_GRANA)
+            if n == 2:
+                yield Component(c, count, ox + sx, oy + sy, sub)
+                continue
+            # a few pieces: each found in the probe's labels (a comparison, a count, and for a big one its box)
+            # costs less than labelling again with stats
+            few = n <= PROBE_PIECES + 1
+            pieces = _few_pieces(cc, n, min_area) if few else _components_of(*_label_image(sub), min_area)
+        else:
+            pieces = _components_of(*_label_image(sub), min_area)
+        for px, py, a, m in pieces:
+            yield Component(c, a, ox + sx + px, oy + sy + py, m)
+
+
+def _few_pieces(cc: np.ndarray, n: int, min_area: int) -> Iterator[tuple[int, int, int, np.ndarray]]:
+    """What `_components_of` yields for labels `cc` of `n` ids (0 the background), without their stats."""
+    for k in range(1, n):
+        piece = cv2.compare(cc, k, cv2.CMP_EQ)
+        area = cv2.countNonZero(piece)
+        if area >= min_area:
+            x, y, w, h = cv2.boundingRect(piece)
+            yield x, y, area, (cc[y:y + h, x:x + w] == k).view(np.uint8)
 
 
 def fast_partition(labels: np.ndarray) -> np.ndarray:
@@ -251,14 +285,31 @@ def biggest(components: list[Component], keep: dict[int, int], still_too: int = 
     return out
 
 
+def _principal_moments(mask: np.ndarray, area: int) -> tuple[float, float, float, float, float, float]:
+    """(m00, m10, m01, mu20, mu11, mu02) of a mask, as `cv2.moments(mask, binaryImage=True)` gives them. A 0/1
+    mask's raw moments are its pixel sums either way (exact integers), and OpenCV's grey-level path finds them
+    at a third of the binary path's cost (no thresholded copy); the central ones are then taken from them as
+    OpenCV's binary path does (completeMomentState), operation for operation. Any other mask (m00 is not its
+    pixel count) goes the binary way."""
+    m = cv2.moments(mask)
+    m00 = m["m00"]
+    if m00 != area:
+        m = cv2.moments(mask, binaryImage=True)
+        return m["m00"], m["m10"], m["m01"], m["mu20"], m["mu11"], m["mu02"]
+    m10, m01 = m["m10"], m["m01"]
+    inv = 1.0 / m00
+    cx, cy = m10 * inv, m01 * inv
+    return m00, m10, m01, m["m20"] - m10 * cx, m["m11"] - m10 * cy, m["m02"] - m01 * cy
+
+
 def oriented_box(comp: Component, colour: str, rank: int) -> MarkerBox:
     contours, _ = cv2.findContours(comp.mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
     # the box and the extents depend only on the hull; ragged fabric edges make it far smaller than the contour
     hull = cv2.convexHull(contours[0] if len(contours) == 1 else np.concatenate(contours))
     (cx, cy), (bw, bh), angle = cv2.minAreaRect(hull)
-    m = cv2.moments(comp.mask, binaryImage=True)
-    mx, my = m["m10"] / m["m00"], m["m01"] / m["m00"]
-    theta = 0.5 * math.atan2(2 * m["mu11"], m["mu20"] - m["mu02"])
+    m00, m10, m01, mu20, mu11, mu02 = _principal_moments(comp.mask, comp.area)
+    mx, my = m10 / m00, m01 / m00
+    theta = 0.5 * math.atan2(2 * mu11, mu20 - mu02)
     ax, ay = math.cos(theta), math.sin(theta)
     # in plain floats, the same IEEE operations numpy does on the hull's few points, without its per-call cost
     pts = hull.reshape(-1, 2).tolist()
@@ -269,7 +320,8 @@ def oriented_box(comp: Component, colour: str, rank: int) -> MarkerBox:
         centroid=(comp.x + mx, comp.y + my),
         center=(comp.x + cx, comp.y + cy), size=(bw + 1, bh + 1), angle_deg=angle,
         axis=(ax, ay),
-        length=float(extent[0]) + 1.0, width=float(extent[1]) + 1.0, static=round(comp.static, 3),
+        length=float(extent[0]) + 1.0, width=float(extent[1]) + 1.0,
+        static=round(comp.static, 3) if comp.static else comp.static,  # a float's round costs a string conversion
     )
 
 
@@ -287,15 +339,19 @@ def _ellipse(size: int) -> np.ndarray:
     return cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (size, size))
 
 
-def open_labels(labels: np.ndarray, size: int) -> np.ndarray:
-    """Labels less the specks and threads thinner than `size` pixels: a textured background (fur, wood, a
-    print) speckles in marker colours, and its specks would merge with a fabric that touches them."""
+def _solid(labels: np.ndarray, size: int) -> np.ndarray:
+    """Nonzero where `open_labels` keeps a label (the labels themselves when nothing is opened)."""
     if size <= 1:
         return labels
     # beyond the edge is background (not OpenCV's default for erosion), so a crop opens as the whole image does
-    solid = cv2.morphologyEx(cv2.compare(labels, 0, cv2.CMP_GT), cv2.MORPH_OPEN, _ellipse(size),
-                             borderType=cv2.BORDER_CONSTANT, borderValue=0)
-    return cv2.bitwise_and(labels, solid)
+    return cv2.morphologyEx(cv2.compare(labels, 0, cv2.CMP_GT), cv2.MORPH_OPEN, _ellipse(size),
+                            borderType=cv2.BORDER_CONSTANT, borderValue=0)
+
+
+def open_labels(labels: np.ndarray, size: int) -> np.ndarray:
+    """Labels less the specks and threads thinner than `size` pixels: a textured background (fur, wood, a
+    print) speckles in marker colours, and its specks would merge with a fabric that touches them."""
+    return labels if size <= 1 else cv2.bitwise_and(labels, _solid(labels, size))
 
 
 STILL_KEEP = 4  # per colour, the biggest blobs by whole area kept as well as those by moving area (biggest)
@@ -339,16 +395,23 @@ class MarkerFinder:
     def __call__(self, labels: np.ndarray, still: np.ndarray | None = None) -> list[MarkerBox]:
         """`still`: the segment's RoomModel mask (half resolution, 255 = the room's colour, unchanged)."""
         comps = find_components(labels, self.min_area, self.open_px)
-        room_at = self._room_at(still, labels.shape) if comps and still is not None and still.any() else None
+        # hasNonZero stops at the first still pixel (a sixth of numpy's any on the half-size mask)
+        seen = comps and still is not None and still.size > 0 and cv2.hasNonZero(still)
+        room_at = self._room_at(still, labels.shape) if seen else None
         scored: list[Component] = []
         for comp in comps:
             parts = [comp]
             h, w = comp.mask.shape
             if comp.area < RAGGED_FILL * w * h and comp.area >= 3 * self.min_area:
-                # a fabric caught in a patch of speckled fur or grain: its solid core is a candidate too
-                solid = cv2.morphologyEx(comp.mask, cv2.MORPH_OPEN, _CORE_KERNEL)
-                parts += [Component(comp.label, a, comp.x + x, comp.y + y, m)
-                          for x, y, a, m in _components_of(*_label_image(solid), self.min_area)]
+                # a fabric caught in a patch of speckled fur or grain: its solid core is a candidate too. The
+                # opening's two steps taken apart (as morphologyEx takes them): where nothing survives the
+                # erosion (a third to a half of them on the hard preset and the corpus) there is no core to
+                # dilate and label
+                core = cv2.erode(comp.mask, _CORE_KERNEL)
+                if cv2.hasNonZero(core):
+                    solid = cv2.dilate(core, _CORE_KERNEL)
+                    parts += [Component(comp.label, a, comp.x + x, comp.y + y, m)
+                              for x, y, a, m in _components_of(*_label_image(solid), self.min_area)]
             for part in parts:
                 if room_at is not None:
                     h, w = part.mask.shape

@@ -240,26 +240,23 @@ class LutGather:
     """Looks every pixel of a BGR image up in a 2^24-entry table (`LabelLut`'s, or a followed copy of it).
 
     Per band of rows, the BGRA pixel read as little-endian uint32 is A<<24 | the index B|G<<8|R<<16; masked
-    into int64 (which np.take uses without a conversion pass) and gathered. cvtColor's copy is vectorised,
-    mixChannels' (into 8 bytes a pixel) is not; bands of LUT_BAND_PX pixels keep both buffers in L2: 0.1-0.2
-    ms per VGA frame less."""
+    in place (uint32, vectorised) and gathered (np.take widens the index itself, in one pass). cvtColor's copy
+    is vectorised, mixChannels' (into 8 bytes a pixel) is not; bands of LUT_BAND_PX pixels keep the buffers
+    in L2: 0.1-0.2 ms per VGA frame less."""
 
     def __init__(self) -> None:
-        self._bgra = np.empty(0, np.uint8)  # per band of rows: the BGRA pixels, the int64 index
-        self._index = np.empty(0, np.int64)
+        self._bgra = np.empty((0, 0, 4), np.uint8)  # per band of rows: the BGRA pixels, then the index
 
     def __call__(self, lut: np.ndarray, bgr: np.ndarray) -> np.ndarray:
         height, width = bgr.shape[:2]
         rows = max(1, LUT_BAND_PX // max(width, 1))
-        if self._index.shape != (rows, width):
+        if self._bgra.shape[:2] != (rows, width):
             self._bgra = np.empty((rows, width, 4), np.uint8)
-            self._index = np.empty((rows, width), np.int64)
         out = np.empty((height, width), np.uint8)
         for y in range(0, height, rows):
             n = min(rows, height - y)
-            bgra = cv2.cvtColor(bgr[y:y + n], cv2.COLOR_BGR2BGRA, dst=self._bgra[:n])
-            index = np.bitwise_and(bgra.view(np.uint32)[..., 0], 0xFFFFFF, out=self._index[:n])
-            np.take(lut, index, out=out[y:y + n])
+            index = cv2.cvtColor(bgr[y:y + n], cv2.COLOR_BGR2BGRA, dst=self._bgra[:n]).view(np.uint32)[..., 0]
+            np.take(lut, np.bitwise_and(index, 0xFFFFFF, out=index), out=out[y:y + n])
         return out
 
 
@@ -303,12 +300,15 @@ class RoomModel:
         if self.background is None or self.background.shape[:2] != (h, w):
             self.background = small
             self.count = np.zeros((h, w), np.uint8)
-        # a channel off by more than the tolerance: grey of the 3-channel verdict is nonzero (a threshold
-        # gives compare's verdict at a third of its cost on 3 channels)
+        # a channel off by more than the tolerance: the 3-channel verdict (a threshold gives compare's at a third
+        # of its cost on 3 channels) packed as BGR565 is a nonzero 16-bit word (each 255 keeps its top bits): half
+        # the cost of its grey, which said the same
         off = cv2.cvtColor(cv2.threshold(cv2.absdiff(small, self.background), self.tolerance, 255,
-                                         cv2.THRESH_BINARY)[1], cv2.COLOR_BGR2GRAY)
-        same = cv2.compare(off, 0, cv2.CMP_EQ)
-        cv2.add(self.count, 1, dst=self.count, mask=same)
-        cv2.subtract(self.count, 2, dst=self.count, mask=off)
-        cv2.copyTo(small, cv2.compare(self.count, 0, cv2.CMP_EQ), self.background)
-        return cv2.bitwise_and(same, cv2.compare(self.count, self.settle, cv2.CMP_GE))
+                                         cv2.THRESH_BINARY)[1], cv2.COLOR_BGR2BGR565)
+        same = cv2.compare(off.view(np.uint16).reshape(h, w), 0, cv2.CMP_EQ)
+        # down by two everywhere, then up by one from the old count where the same: no mask of the others
+        count = cv2.subtract(self.count, 2)
+        cv2.add(self.count, 1, dst=count, mask=same)
+        self.count = count
+        cv2.copyTo(small, cv2.compare(count, 0, cv2.CMP_EQ), self.background)
+        return cv2.bitwise_and(same, cv2.compare(count, self.settle, cv2.CMP_GE))
