@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 import yaml
 
+from bench.corpus import clip_source, load_corpus
 from body.model import load_body
 from nodes.capture.sources import SyntheticSource
 from nodes.capture.synthetic import FABRIC_BGR, PRESETS, Realism
@@ -29,16 +30,21 @@ def room(background: str, seed: int, motion: str = "wave", frames: int = 1, body
     drawn plain, with the seed's flat fabric colours and nothing else, so each colour is found by its value)."""
     realism = PRESETS["hard"].model_copy(update={"background": f"photo:{background}", "jpeg": jpeg})
     cam = SyntheticSource(body, motion, 30, 640, 480, realism, seed)
-    plain = SyntheticSource(body, motion, 30, 640, 480, Realism(foreshorten=realism.foreshorten,
-                                                                 occlusion=realism.occlusion), seed)
-    out = []
-    for i in range(frames):
-        img, truth = cam.read().image, {}
-        if i in truth_at:
-            flat = plain.renderer.draw(plain.motion.pose(i / plain.fps), i)[0].astype(np.int16)
-            truth = {c: np.abs(flat - FABRIC_BGR[c]).max(axis=2) < 40 for c in FABRIC_BGR}
-        out.append((img, truth))
-    return out
+    plain = plain_source(body, motion, seed)
+    return [(cam.read().image, plain_truth(plain, i) if i in truth_at else {}) for i in range(frames)]
+
+
+def plain_source(body, motion: str, seed: int) -> SyntheticSource:
+    """The same poses drawn plain: the seed's flat fabric colours and nothing else."""
+    hard = PRESETS["hard"]
+    return SyntheticSource(body, motion, 30, 640, 480, Realism(foreshorten=hard.foreshorten, occlusion=hard.occlusion),
+                           seed)
+
+
+def plain_truth(plain: SyntheticSource, i: int) -> dict[str, np.ndarray]:
+    """Frame i's fabric pixels per colour, each found by its flat value."""
+    flat = plain.renderer.draw(plain.motion.pose(i / plain.fps), i)[0].astype(np.int16)
+    return {c: np.abs(flat - FABRIC_BGR[c]).max(axis=2) < 40 for c in FABRIC_BGR}
 
 
 def measure(img: np.ndarray, truth: dict[str, np.ndarray], table: ColourTable) -> dict[str, dict[str, float]]:
@@ -148,3 +154,22 @@ def test_a_missing_fabric_is_named_in_one_line_and_nothing_is_written(tmp_path, 
     assert sorted(p.name for p in tmp_path.iterdir()) == ["cal.yaml", "frame.png"]
     assert main([str(tmp_path / "nosuch.png")]) == 2
     assert "nosuch.png" in capsys.readouterr().err
+
+
+def test_frame_0_of_a_run_with_a_fabric_out_of_view_gives_the_colour_from_its_twin(tmp_path, capsys):
+    """The corpus's run_rocket frame 0 (what a user calibrates from: the clip's first frame): the left shin runs
+    behind the right leg, so one pink fabric of two is in view. The rest of the body is whole, so pink comes from
+    the thigh alone, with a warning (the old calibrator refused: no pink found)."""
+    spec = next(s for s in load_corpus() if s.name == "run_rocket")
+    img = clip_source(spec, BODY).read().image
+    analysed, colours = find_fabrics(img)
+    assert len(analysed[0].unseen) == 1 and not analysed[0].hidden
+    assert len(analysed[0].found["pink"]) == 1 and all(len(analysed[0].found[c]) == 2 for c in ("red", "blue",
+                                                                                                 "yellow"))
+    table = fit_table(analysed, colours)
+    assert sorted(table.colours) == COLOURS
+    check_filters([(img, plain_truth(plain_source(BODY, spec.motion, spec.seed), 0))], table)
+    frame = tmp_path / "frame0.png"
+    cv2.imwrite(str(frame), img)
+    assert main([str(frame)]) == 0
+    assert "one pink fabric is out of view: pink learnt from the other alone" in capsys.readouterr().out

@@ -28,7 +28,9 @@ the torso's, where each limb joins the torso and which fabric hangs from which
    of its colour reaches where it would be: a pink shin in front of a pink
    sofa is one blob with it, so pink is learnt from the thigh alone (the merged
    blob is no sample, and the sofa stays room for the fit), and the command
-   line says so.
+   line says so. One fabric of the body may be out of view (a shin behind the
+   other leg in a clip's first frame) where all the others are found: its
+   colour then comes from its twin alone, at a cost (UNSEEN_PEN), with a warning.
 3. Several frames must agree on each colour's hue; the fabrics' pixels of the
    frames that found all of them then give each colour the H, S and V box
    that best separates it (F1) from everything else in those frames, the
@@ -71,6 +73,10 @@ ANALYSE_SIDE = 400  # blobs are found on the frame shrunk to this (longest side)
 # are fitted on the full frame
 PART = 1.0  # penalty for taking a part of a blob rather than the whole: only where the whole does not fit
 HIDDEN = -1  # in a group: this member's fabric is merged with a thing of its colour, left out
+UNSEEN = -2  # in a group: this member's fabric is out of view (behind the body, edge-on, too small), left out
+UNSEEN_PEN = 3.5  # penalty for that: one frame often hides one fabric of a pair, but a colour taken from one
+# blob must fit well (its penalty under 2 * MISSING - UNSEEN_PEN), a pair that fits is preferred, and the rest of
+# the body must be whole
 HIDE_HUE = 20.0  # how far from a fabric's hue the blob that hides its twin may be
 MISSING = 2.5  # penalty per fabric not found: a candidate must fit the body better than this to be taken
 LOOSE = 1.8  # a colour's fabrics cost more than this (the right ones rarely do): the command line warns
@@ -218,6 +224,7 @@ class Frame:
     small: tuple[int, int] | None = None  # the size the blobs were found at, when smaller than the frame
     pens: dict[str, float] = field(default_factory=dict)  # colour -> what its find cost (0: a perfect fit)
     hidden: list[str] = field(default_factory=list)  # members left out: merged with a thing of their colour
+    unseen: list[str] = field(default_factory=list)  # members left out: their fabric is out of view
 
     def pixels(self, i: int) -> np.ndarray:
         """Blob i's flat pixel indices in the full frame."""
@@ -628,6 +635,7 @@ class Found:
     groups: dict[str, tuple[int, ...]]  # colour -> blobs, in the order of layout.pieces[colour] (HIDDEN: none)
     pens: dict[str, float] = field(default_factory=dict)  # colour -> what its group cost (torso: the torso)
     hidden: list[str] = field(default_factory=list)  # members whose fabric is merged with a thing of its colour
+    unseen: list[str] = field(default_factory=list)  # members whose fabric is out of view
 
 
 def _gap_matrix(blobs: list[Blob], use: list[int], cap: float) -> np.ndarray:
@@ -770,24 +778,28 @@ def _search_frame(blobs: list[Blob], layout: Layout, pairs: _Pairs, ti: int, nea
         hide = hiders or {}
         hideable = [k for k, p in enumerate(pieces) if hide.get(p.member)]
         opts = []
-        for n in range(len(pieces), max(1, len(pieces) - len(hideable)) - 1, -1):
+        # a fabric may be left out where a blob hides it (MISSING) or, one per colour, out of view (UNSEEN_PEN)
+        for n in range(len(pieces), max(1, len(pieces) - len(hideable) - 1) - 1, -1):
             for combo in itertools.combinations(chosen, n):
                 if any(pairs.conflict[a, b] or pairs.alike[a, b] > 1.0 for a, b in itertools.combinations(combo, 2)):
                     continue
                 bs = [blobs[i] for i in combo]
                 like = max((pairs.alike[a, b] for a, b in itertools.combinations(combo, 2)), default=0.0)
                 hue = _group_hue(bs)
-                base = _hue_prior(c, hue) + 2 * like ** 2 + MISSING * (len(pieces) - n)
+                base = _hue_prior(c, hue) + 2 * like ** 2
                 for slots in itertools.permutations(range(len(pieces)), n):
-                    # each left-out fabric is hidden by a blob that is not one of the group
-                    if not all(k in hideable and _hiding(hide[pieces[k].member], combo, hue)
-                               for k in range(len(pieces)) if k not in slots):
+                    # each left-out fabric is hidden by a blob that is not one of the group, or out of view
+                    out = [k for k in range(len(pieces)) if k not in slots]
+                    hid = [k in hideable and bool(_hiding(hide[pieces[k].member], combo, hue)) for k in out]
+                    if len(out) - sum(hid) > 1:
                         continue
-                    pen = base + sum(static[combo[k], pieces[s].member] + _place_pen(bs[k], pieces[s], frame)
-                                     + _gap_pen(_attach(pieces[s], combo[k]), pieces[s], scale)
-                                     for k, s in enumerate(slots))
+                    pen = base + sum(MISSING if h else UNSEEN_PEN for h in hid)
+                    pen += sum(static[combo[k], pieces[s].member] + _place_pen(bs[k], pieces[s], frame)
+                               + _gap_pen(_attach(pieces[s], combo[k]), pieces[s], scale) for k, s in enumerate(slots))
                     if pen < MISSING * len(pieces):
                         ids = [HIDDEN] * len(pieces)
+                        for k, h in zip(out, hid, strict=True):
+                            ids[k] = HIDDEN if h else UNSEEN
                         for k, s in enumerate(slots):
                             ids[s] = combo[k]
                         opts.append((pen, tuple(ids), hue))
@@ -825,17 +837,22 @@ def _search_frame(blobs: list[Blob], layout: Layout, pairs: _Pairs, ti: int, nea
             return
         if k == len(names):
             state["bound"] = pen
+            left = [(p.member, i) for g, o in groups.items() for p, i in zip(layout.pieces[g], o[1], strict=True)]
             state["found"] = Found(pen, ti, {c: o[1] for c, o in groups.items()},
                                    {root_colour: t_pen, **{g: pens[g] for g in groups}},
-                                   [p.member for g, o in groups.items() for p, i in zip(layout.pieces[g], o[1],
-                                                                                        strict=True) if i == HIDDEN])
+                                   [m for m, i in left if i == HIDDEN], [m for m, i in left if i == UNSEEN])
             return
         c = names[k]
         for o in options[c]:
-            mine = [b for b in o[1] if b != HIDDEN]
-            if any(pairs.conflict[a, b] for g in groups.values() for a in g[1] if a != HIDDEN for b in mine):
+            mine = [b for b in o[1] if b >= 0]
+            if any(pairs.conflict[a, b] for g in groups.values() for a in g[1] if a >= 0 for b in mine):
                 continue
-            if any(not pairs.distinct[next(a for a in g[1] if a != HIDDEN), mine[0]] for g in groups.values()):
+            if any(not pairs.distinct[next(a for a in g[1] if a >= 0), mine[0]] for g in groups.values()):
+                continue
+            # a fabric out of view only in a body that shows all the others: a body missing more is likelier
+            # a wrong one (a room thing taken for the torso, a crouch the model does not fit)
+            left = [i for g in (*groups.values(), o) for i in g[1] if i < 0]
+            if UNSEEN in left and len(left) > 1:
                 continue
             off = (o[2] - torso.hue) % 360
             if any((order_pos[d] < order_pos[c]) != (((g[2] - torso.hue) % 360) < off) for d, g in groups.items()):
@@ -848,7 +865,7 @@ def _search_frame(blobs: list[Blob], layout: Layout, pairs: _Pairs, ti: int, nea
             added = [(p.colour, _link_pen(p, groups[p.colour][1][slot[p.member]], fp,
                                           groups[fp.colour][1][slot[fp.member]], blobs, gaps, at, attached, frame))
                      for p, fp in links[c] if p.colour in groups and fp.colour in groups
-                     and HIDDEN not in (groups[p.colour][1][slot[p.member]], groups[fp.colour][1][slot[fp.member]])]
+                     and min(groups[p.colour][1][slot[p.member]], groups[fp.colour][1][slot[fp.member]]) >= 0]
             added.append((c, o[0]))
             for col, e in added:
                 pens[col] = pens.get(col, 0.0) + e
@@ -871,7 +888,7 @@ def _hidden_link_ok(p: Piece, fp: Piece, groups: dict[str, tuple[float, tuple[in
     """A left-out shin is hidden where its thigh's fabric ends: the blob said to hide it reaches the knee."""
     group, hue = groups[p.colour][1], groups[p.colour][2]
     fi = groups[fp.colour][1][slot[fp.member]]
-    if group[slot[p.member]] != HIDDEN or fi == HIDDEN or not fp.on_root:
+    if group[slot[p.member]] != HIDDEN or fi < 0 or not fp.on_root:
         return True
     joint = frame.joint(fp)
     far = np.array(max(blobs[fi].ends, key=lambda e: math.dist(e, joint)))
@@ -1018,7 +1035,7 @@ def find_fabrics(frames: np.ndarray | Sequence[np.ndarray], body: BodyModel | st
         if all(x is not None for x in laid):
             for f, x in zip(analysed, laid, strict=True):
                 f.found = {c: [i] for c, i in x.items()}  # type: ignore[union-attr]
-                f.hidden = []
+                f.hidden, f.unseen = [], []
         else:
             raise CalibrationError(_missing_line(missing, layout))
     return analysed, colours
@@ -1028,8 +1045,8 @@ def _take(fr: Frame, found: Found | None, layout: Layout) -> None:
     """Record a body search's find in its frame."""
     if found is not None:
         fr.found = {layout.root.colour: [found.root],
-                    **{c: [i for i in g if i != HIDDEN] for c, g in found.groups.items()}}
-        fr.score, fr.pens, fr.hidden = found.score, found.pens, found.hidden
+                    **{c: [i for i in g if i >= 0] for c, g in found.groups.items()}}
+        fr.score, fr.pens, fr.hidden, fr.unseen = found.score, found.pens, found.hidden, found.unseen
 
 
 def _missing(analysed: list[Frame], colours: list[str]) -> list[str]:
@@ -1199,6 +1216,14 @@ def _read_image(path: Path) -> np.ndarray:
     return img
 
 
+def _often_left_out(analysed: list[Frame], body: BodyModel, why: str) -> list[str]:
+    """The members left out (`why`: hidden or unseen) in at least half the frames that found their colour: one
+    frame of a clip may misjudge."""
+    left = {m for f in analysed for m in getattr(f, why)}
+    return sorted(m for m in left if 2 * sum(m in getattr(f, why) for f in analysed)
+                  >= sum(body.members[m].colour in f.found for f in analysed))
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m nodes.segment.calibrate", description=__doc__.split("\n\n")[0])
     ap.add_argument("inputs", type=Path, nargs="+", metavar="FRAME|VIDEO|FOLDER",
@@ -1237,17 +1262,17 @@ def main(argv: list[str] | None = None) -> int:
               f"{counts[f.colour]:>7} px in the first frame")
     frame = ns.inputs[0] if ns.inputs[0].suffix.lower() in IMAGE_EXTENSIONS else "FRAME"
     check = f"python -m nodes.segment {frame} --filters {ns.out or 'TABLE'} --out check.png"
-    # left out in at least half the frames that found its colour (one frame of a clip may misjudge)
-    hidden = sorted(m for m in {m for f in analysed for m in f.hidden}
-                    if 2 * sum(m in f.hidden for f in analysed) >= sum(body.members[m].colour in f.found
-                                                                        for f in analysed))
+    hidden, unseen = _often_left_out(analysed, body, "hidden"), _often_left_out(analysed, body, "unseen")
     for m in hidden:  # its colour came from its twin alone: the filter may take the thing too
         c = body.members[m].colour
         twins = [n.replace("_", " ") for n, o in body.members.items() if o.colour == c and n not in hidden]
         print(f"warning: the {m.replace('_', ' ')} fabric is merged with a {c} thing of the room: {c} learnt "
               f"from the {' and '.join(twins)} alone; check it with {check}")
-    hidden_colours = {body.members[m].colour for m in hidden}
-    loose = [c for c in colours if c not in hidden_colours
+    unseen_colours = sorted({body.members[m].colour for m in unseen})
+    for c in unseen_colours:  # a single blob gave the colour: it may be a thing of the room
+        print(f"warning: one {c} fabric is out of view: {c} learnt from the other alone; check it with {check}")
+    left_colours = {body.members[m].colour for m in hidden} | set(unseen_colours)
+    loose = [c for c in colours if c not in left_colours
              and np.median([f.pens[c] for f in analysed if c in f.pens] or [0.0]) > LOOSE]
     if loose:  # a fabric of this colour may be missing and a thing of the room taken for it
         print(f"warning: the {' and '.join(loose)} fabrics fit the body loosely: check them with {check}")
