@@ -231,6 +231,21 @@ def test_a_thigh_no_view_sees_runs_from_the_hip_to_the_knee_its_shin_puts():
             assert angle_deg(sol.direction["thigh_left"], _truth(world)["thigh_left"]) < 5.0, k
 
 
+def test_a_shin_both_views_see_stays_seen_while_its_thigh_is_hidden_for_long():
+    """Its thigh hidden in both views for 50 frame sets of a spin: the shin, seen by both, hangs in the search
+    from the hip (`identify._joints`: its father lost), not from the end of the thigh's forecast, held in the
+    world while the body turned: the old core dropped the shin after 24 frame sets and 37 in said it 158-171 deg
+    off (its thigh 86-140). It stays seen, and the thigh runs to the knee it puts."""
+    solver = Pose3dSolver(BODY, RIG)
+    for k, world in enumerate(_clip_world("mocap:spin", 60)):
+        hide = {"thigh_left"} if k >= 10 else set()
+        sol = solver.solve(_exact_poses(world, hide={0: hide, 1: hide}))
+        truth = _truth(world)
+        if k >= 10:
+            assert sol.views["shin_left"] == 2 and angle_deg(sol.direction["shin_left"], truth["shin_left"]) < 5.0, k
+            assert angle_deg(sol.direction["thigh_left"], truth["thigh_left"]) < 25.0, k
+
+
 def test_views_that_disagree_are_not_confident():
     world = _clip_world("mocap:walk", 1)[0]
     poses = _exact_poses(world)

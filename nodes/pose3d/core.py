@@ -130,7 +130,8 @@ class Pose3dSolver:
         L = np.array([self.lengths[n] for n in self.marked])
         forecast, ahead = self._forecast()
         trust = np.clip(2 * self.conf, 0, 1)[:, None] * np.where(self.views[:, None] >= 2, 1.0, [1.0, PLACED_ONCE])
-        found = search(self.cameras, blobs, self.layout, L, forecast, ahead, trust, self.local, self.side)
+        found = search(self.cameras, blobs, self.layout, L, forecast, ahead, trust, self.local, self.side,
+                       (self.views == 0) & (self.alone >= ALONE_FRAMES))
         d, centre = found.direction, found.centre
         views = (found.pick >= 0).sum(axis=1)
         sure = found.cost <= SURE_FIT
@@ -141,6 +142,11 @@ class Pose3dSolver:
         joined = np.where(np.isfinite(share), self.placings >= PLACINGS, True)
         chained = (f >= 0) & joined & (views[f] >= 2) & (conf[f] >= 0.5) & sure
         conf = np.where(views == 1, np.where(chained, 0.55, 0.4), conf)
+        # two views, hung from a lost father's joint (`identify._joints`), no chain checks them: sure only where their
+        # planes fix the axis and their stretches agree as a whole fabric's do (else 5 % of them were gross in `hard`)
+        if found.guessed.any():
+            iou, _ = self._extents(found.ends, d, centre)
+            conf = np.where(found.guessed & (found.loose | ~(iou >= WHOLE_IOU)), np.minimum(conf, 0.4), conf)
         known = np.isfinite(d).all(-1)
         hidden = (views == 0) & known
         conf = np.where(hidden, 0.5 * self.conf, conf)

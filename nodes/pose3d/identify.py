@@ -196,6 +196,8 @@ class Found:
     joint: np.ndarray  # (M, 3) where it hangs, as the search placed it (NaN: the root, or unknown)
     cost: np.ndarray  # (M,) its option's cost beyond the views it misses and the priors: how well it fits
     ends: np.ndarray  # (M, V, 2, 3) the world rays through the ends of each view's blob's axis (NaN: none)
+    guessed: np.ndarray  # (M,) bool: two views see it, hung from a lost father's joint (`_joints`): no chain checks it
+    loose: np.ndarray  # (M,) bool: ... and its planes leave its axis free (the forecast, held since, turned it)
 
 
 def unit(v: np.ndarray) -> np.ndarray:
@@ -701,22 +703,26 @@ def _columns(counts: tuple[int, ...]) -> np.ndarray:
 
 
 def search(cameras: Sequence[Camera], blobs: Sequence[Blobs], layout: Layout, lengths: np.ndarray,
-           forecast: np.ndarray, centre: np.ndarray, trust: np.ndarray, local: np.ndarray, side: np.ndarray) -> Found:
+           forecast: np.ndarray, centre: np.ndarray, trust: np.ndarray, local: np.ndarray, side: np.ndarray,
+           lost: np.ndarray | None = None) -> Found:
     """The likeliest assignment of the views' blobs to the members. `lengths` (M,) metres; `forecast` (M, 3)
     each member's forecast direction and `centre` its fabric's forecast centre (NaN: unknown), `trust` (M, 2)
     how much to hold to each (0..1: what was sure a moment ago; a place one view gave, hardly); `local` (M, 3)
     where each root child's joint sits in the root's frame (`placed`; NaN: not known yet) and `side` (3,) the
-    root frame's side axis a moment ago (NaN: unknown). The members of a level (`Layout.levels`: the hips,
-    the shoulders, the forearms and shins) hang from members placed before, so they are scored together:
+    root frame's side axis a moment ago (NaN: unknown); `lost` (M,) bool: no view saw it a moment ago (None:
+    none). The members of a level (`Layout.levels`: the hips, the shoulders, the forearms and shins) hang from
+    members placed before, so they are scored together:
     each one's `TOP` likeliest options in each partial body, every combination of those. What an option is
     alone is worked out once a frame (`_prior`), and its score once per joint its member has in the partial
     bodies (`_distinct`), not once per body: the search's cost is its numpy calls, not their sizes."""
     with np.errstate(invalid="ignore", divide="ignore"):
-        return _search(cameras, blobs, layout, lengths, forecast, centre, trust, local, side)
+        return _search(cameras, blobs, layout, lengths, forecast, centre, trust, local, side,
+                       np.zeros(len(layout.names), dtype=bool) if lost is None else lost)
 
 
 def _search(cameras: Sequence[Camera], blobs: Sequence[Blobs], layout: Layout, lengths: np.ndarray,
-            forecast: np.ndarray, centre: np.ndarray, trust: np.ndarray, local: np.ndarray, side: np.ndarray) -> Found:
+            forecast: np.ndarray, centre: np.ndarray, trust: np.ndarray, local: np.ndarray, side: np.ndarray,
+            lost: np.ndarray) -> Found:
     views, total = _views(cameras, blobs)
     V, M = len(views), len(layout.names)
     order = [m for group in layout.levels for m in group]
@@ -733,6 +739,7 @@ def _search(cameras: Sequence[Camera], blobs: Sequence[Blobs], layout: Layout, l
     pick = np.full((1, M, V), -1)
     cen, dirn, joint = (np.full((1, M, 3), np.nan) for _ in range(3))
     fit, doubt = np.zeros((1, M)), np.zeros((1, M))  # each member's cost; how far off its free end may be
+    guessed, loose = np.zeros((1, M), dtype=bool), np.zeros((1, M), dtype=bool)  # (`Found`)
     turned = np.zeros((1, 3))  # the root frame's side axis as the root children two views placed say (a sum)
     lo, first = 0, 0
     for group, hang in zip(layout.levels, layout.hangs, strict=True):
@@ -743,13 +750,13 @@ def _search(cameras: Sequence[Camera], blobs: Sequence[Blobs], layout: Layout, l
         lk = _Lookout._make([x[lo:hi] for x in look])
         width, lo = hi - lo, hi
         who = p.slot  # each option's member, in the group
-        Js, sjs = _joints(hang, lengths, cen, dirn, doubt, turned, own, side)  # (S, G, 3), (S, G)
+        Js, sjs, gs = _joints(hang, lengths, cen, dirn, doubt, turned, own, side, joint, lost)  # (S, G, 3), (S, G) x 2
         alike = _distinct(Js, sjs)
         if alike is None:
-            J, sj = Js.take(who, axis=1), sjs.take(who, axis=1)  # (U = S, O, ...)
+            J, sj, gj = Js.take(who, axis=1), sjs.take(who, axis=1), gs.take(who, axis=1)  # (U = S, O, ...)
         else:
             at = alike[0].take(who, axis=1)
-            J, sj = Js[at, who], sjs[at, who]  # (U, O, ...)
+            J, sj, gj = Js[at, who], sjs[at, who], gs[at, who]  # (U, O, ...)
         c, u, u0, dist, ok, fit_m, alone, along = _score(opt, p, J, sj)
         if lk.asked.any():
             alone = alone + _missed(lk, along)
@@ -775,6 +782,7 @@ def _search(cameras: Sequence[Camera], blobs: Sequence[Blobs], layout: Layout, l
         at = (sb if alike is None else alike[1][sb, who.take(o)]) * width + o  # its row of the (U, O) arrays
         cs, Jb, seen = c.reshape(-1, 3).take(at, axis=0), J.reshape(-1, 3).take(at, axis=0), ok.ravel().take(at)
         d = opt.axis.take(o, axis=0)
+        off_lost = (opt.n.take(o) >= 2) & gj.ravel().take(at)
         weak = np.isnan(d[:, 0]).nonzero()[0]
         if len(weak) and not hang.hung.any():  # hanging from nothing: from its planes and the forecast (`_prior`)
             d[weak] = p.bare.take(o.take(weak), axis=0)
@@ -800,13 +808,16 @@ def _search(cameras: Sequence[Camera], blobs: Sequence[Blobs], layout: Layout, l
             tilt = foreshortened(d, ray, far * opt.spread.take(o) / p.span.take(o))
             d = np.where(once[:, None] & np.isfinite(tilt), tilt, d)
         cs = np.where((unseen & ~np.isfinite(cs[:, 0]))[:, None], Jb + p.h.take(o)[:, None] * d, cs)
-        pick, cen, dirn, joint, fit, doubt = (x.take(s, axis=0) for x in (pick, cen, dirn, joint, fit, doubt))
+        pick, cen, dirn, joint, fit, doubt, guessed, loose = (
+            x.take(s, axis=0) for x in (pick, cen, dirn, joint, fit, doubt, guessed, loose))
         B = len(s)
         ms = (slice(None), hang.members)
         pick[ms] = opt.pick.take(o, axis=0).reshape(B, G, V)
         cen[ms], dirn[ms], joint[ms] = cs.reshape(B, G, 3), d.reshape(B, G, 3), Jb.reshape(B, G, 3)
         fit[ms] = fit_m.ravel().take(at).reshape(B, G)
         doubt[ms] = p.doubt.take(o).reshape(B, G)
+        guessed[ms] = off_lost.reshape(B, G)
+        loose[ms] = (off_lost & np.isnan(opt.axis.take(o, axis=0)[:, 0])).reshape(B, G)
         used = used.take(s, axis=0)
         if hang.shared:
             used[np.arange(B)[:, None], opt.flat.take(o, axis=0).reshape(B, G * V)] = True
@@ -820,7 +831,7 @@ def _search(cameras: Sequence[Camera], blobs: Sequence[Blobs], layout: Layout, l
         seen = rows[:, v] >= 0
         ends_[seen, v] = view.rays[rows[seen, v], 1:]
         blob[seen, v] = view.blobs.blob[rows[seen, v]]
-    return Found(blob, cen[0], dirn[0], joint[0], fit[0], ends_)
+    return Found(blob, cen[0], dirn[0], joint[0], fit[0], ends_, guessed[0], loose[0])
 
 
 def _score(opt: _Options, p: _Prior, J: np.ndarray, sj: np.ndarray) -> tuple[np.ndarray, ...]:
@@ -885,18 +896,27 @@ def _side_of(off: np.ndarray, axis: np.ndarray, local: np.ndarray) -> np.ndarray
 
 
 def _joints(hang: _Hang, lengths: np.ndarray, cen: np.ndarray, dirn: np.ndarray, doubt: np.ndarray,
-            turned: np.ndarray, own: np.ndarray, side: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+            turned: np.ndarray, own: np.ndarray, side: np.ndarray, joint: np.ndarray, lost: np.ndarray
+            ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Where each member of a level hangs in each partial body (S, G, 3) (NaN: unknown) and how far off that may
     be (S, G): at its father's free end, or for a root child where its place in the root's frame puts it (`own`
     (M, 3): or its twin's on the other side, the shoulders being alike; NaN: not known yet), the frame turned as
     the root children two views placed in this body say (`turned`; else as a moment ago); without any of that,
-    on the root's axis."""
+    on the root's axis. A member whose father no view sees now nor saw a moment ago (`lost`) hangs from that
+    father's own joint (`joint`, as placed), as far off as the father's bone (S, G bool: these): the father's
+    forecast end, held since, is tens of cm off where the body turned (`hard`'s legs), and the chain from it
+    outbid its fabric plainly seen in both views. Not from a father only now unseen: a body that dropped a
+    father its views see would win looser chains for its children (`hard`: each shin on the other leg's thigh)."""
     S, G, fs, rooted = len(cen), len(hang.members), hang.fathers, hang.rooted
     if not hang.hung.any():
-        return np.full((S, G, 3), np.nan), np.zeros((S, G))
+        return np.full((S, G, 3), np.nan), np.zeros((S, G)), np.zeros((S, G), dtype=bool)
     at = cen.take(fs, axis=1) + (hang.along * lengths.take(fs))[:, None] * dirn.take(fs, axis=1)
     J = np.where(hang.hung[:, None], at, np.nan)
     sj = np.where(hang.hung, doubt.take(fs, axis=1), 0.0)
+    fj = joint.take(fs, axis=1)
+    guess = hang.hung & (sj >= HIDDEN_M) & lost.take(fs) & np.isfinite(fj[..., 0])
+    J = np.where(guess[..., None], fj, J)
+    sj = np.where(guess, lengths.take(fs) + HIDDEN_M, sj)
     if len(rooted):
         s = np.where(np.einsum("si,si->s", turned, turned)[:, None] > 0.25, turned, side)
         there = at.take(rooted, axis=1) + placed(dirn.take(fs[rooted], axis=1), s[:, None],
@@ -904,7 +924,8 @@ def _joints(hang: _Hang, lengths: np.ndarray, cen: np.ndarray, dirn: np.ndarray,
         known = np.isfinite(there[..., 0])
         J[:, rooted] = np.where(known[..., None], there, at.take(rooted, axis=1))
         sj[:, rooted] = np.where(known, ATTACH_M[0], ATTACH_M[1])
-    return J, sj
+        guess[:, rooted] = False
+    return J, sj, guess
 
 
 def _turned(layout: Layout, hang: _Hang, lengths: np.ndarray, local: np.ndarray, known: Sequence[bool], cen: np.ndarray,
