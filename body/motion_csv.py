@@ -10,6 +10,7 @@ from __future__ import annotations
 import csv
 import os
 from collections.abc import Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import IO
 
@@ -90,3 +91,31 @@ class Motion3dCsvWriter(_Rows):
 def read_motion_csv(path: Path) -> list[dict[str, str]]:
     with open(path, newline="") as fh:
         return list(csv.DictReader(fh))
+
+
+@dataclass(frozen=True)
+class MotionRow:
+    """A motion.csv row as numbers: angles None where the cell is empty (or the member has no column)."""
+
+    frame: int
+    time_s: float
+    root: tuple[float, float]
+    abs_deg: dict[str, float | None]
+    rel_deg: dict[str, float | None]
+    conf: dict[str, float]
+
+
+def motion_rows(rows: Sequence[dict[str, str]], body: BodyModel) -> list[MotionRow]:
+    """`read_motion_csv`'s rows as numbers, for `body`'s members; ValueError or KeyError on a malformed row."""
+    def num(cell: str | None) -> float | None:
+        return float(cell) if cell else None
+
+    return [MotionRow(int(r["frame"]), float(r["time_s"]), (float(r["root_x"]), float(r["root_y"])),
+                      {m: num(r.get(f"abs_{m}")) for m in body.members},
+                      {m: num(r.get(f"rel_{m}")) for m in body.members},
+                      {m: num(r.get(f"conf_{m}")) or 0.0 for m in body.members})
+            for r in rows]
+
+
+def read_motion_rows(path: Path, body: BodyModel) -> list[MotionRow]:
+    return motion_rows(read_motion_csv(path), body)

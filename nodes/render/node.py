@@ -25,7 +25,7 @@ from pydantic import Field
 
 from body.gltf import write_glb
 from body.model import BodyError, load_body
-from body.motion_csv import read_motion_csv
+from body.motion_csv import read_motion_rows
 from body.rig import Rig, RigError
 from graph import Node, NodeError, NodeParams, Port
 from messages import BodyPose, Image, MarkerSet, NodeStats
@@ -164,12 +164,10 @@ class RenderNode(Node):
         upstream, has ended its stream: it wrote them before)."""
         path = Path(self.params.glb_motion) if self.params.glb_motion else None
         try:
-            rows = read_motion_csv(path) if path is not None and path.is_file() else []
-            if [int(r["frame"]) for r in rows] != [seq for seq, _, _, _ in self.motion]:
+            rows = read_motion_rows(path, self.body) if path is not None and path.is_file() else []
+            if [r.frame for r in rows] != [seq for seq, _, _, _ in self.motion]:
                 return self.motion
-            return [(seq, stamp, (float(r["root_x"]), float(r["root_y"])),
-                     {n: float(r[f"rel_{n}"]) if r.get(f"rel_{n}") else None for n in self.body.members})
-                    for (seq, stamp, _, _), r in zip(self.motion, rows, strict=True)]
+            return [(seq, stamp, r.root, r.rel_deg) for (seq, stamp, _, _), r in zip(self.motion, rows, strict=True)]
         except (OSError, ValueError, KeyError, csv.Error) as exc:
             self.log(f"warning: motion.glb keyed from the poses: cannot read {path}: {exc}")
             return self.motion

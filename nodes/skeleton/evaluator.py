@@ -18,7 +18,7 @@ from typing import Literal
 
 from body.accuracy import AccuracyTracker, describe
 from body.model import BodyError, load_body
-from body.motion_csv import read_motion_csv
+from body.motion_csv import read_motion_rows
 from graph import Node, NodeError, NodeParams, Port
 from messages import BodyPose, BodyPose3d, GroundTruth, GroundTruth3d
 
@@ -98,15 +98,11 @@ class EvaluatorNode(Node):
             return None
         tracker = AccuracyTracker(self.tracker.body)
         try:
-            for row in read_motion_csv(path):
-                truth = self.kept.get(int(row["frame"]))
-                if truth is None:
-                    continue
-                angles = {m.name: float(row[f"abs_{m.name}"]) if row.get(f"abs_{m.name}") else None
-                          for m in truth.members}
-                conf = {m.name: float(row.get(f"conf_{m.name}") or 0.0) for m in truth.members}
-                tracker.update({m.name: m.abs_deg for m in truth.members}, angles, truth.occluded, conf,
-                               truth.visible)
+            for row in read_motion_rows(path, tracker.body):
+                truth = self.kept.get(row.frame)
+                if truth is not None:
+                    tracker.update({m.name: m.abs_deg for m in truth.members}, row.abs_deg, truth.occluded,
+                                   row.conf, truth.visible)
         except (OSError, ValueError, KeyError) as exc:
             self.log(f"warning: cannot judge {path}: {exc}")
             return None

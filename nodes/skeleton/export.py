@@ -15,6 +15,8 @@ from body.motion_csv import MotionCsvWriter
 from body.rig import Rig
 from nodes.skeleton.core import Solution
 
+NAMES = ("motion.csv", "motion.bvh")  # what MotionFiles writes into its folder
+
 
 class MotionFiles:
     """Opened on the first pose (its frame rate fixes the BVH header, its hips the BVH's origin); flushed
@@ -34,8 +36,8 @@ class MotionFiles:
         """Raises OSError when the folder cannot be written."""
         if self.csv is None or self.bvh is None:
             self.out.mkdir(parents=True, exist_ok=True)
-            self.csv = MotionCsvWriter(self.out / "motion.csv", self.body, flush_every=max(1, int(fps)))
-            self.bvh = BvhWriter(self.out / "motion.bvh", self.body, 1.0 / fps, height, self.rig)
+            self.csv = MotionCsvWriter(self.out / NAMES[0], self.body, flush_every=max(1, int(fps)))
+            self.bvh = BvhWriter(self.out / NAMES[1], self.body, 1.0 / fps, height, self.rig)
             self.first_stamp = stamp_ns
         self.csv.write(seq, (stamp_ns - self.first_stamp) / 1e9, sol.root, sol.abs_deg, rel, sol.conf)
         self.bvh.write(sol.root, rel)

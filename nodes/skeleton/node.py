@@ -30,7 +30,7 @@ from graph import Node, NodeError, NodeParams, Port
 from messages import BodyPose, MarkerBox, MarkerSet, MemberPose
 from nodes.skeleton.bothways import both_ways
 from nodes.skeleton.core import SkeletonSolver, Solution, side_angles
-from nodes.skeleton.export import MotionFiles
+from nodes.skeleton.export import NAMES, MotionFiles
 
 
 class SkeletonParams(NodeParams):
@@ -149,7 +149,7 @@ class SkeletonNode(Node):
             for (msg, _), sol in zip(clip, merged, strict=True):
                 self._write(files, msg, sol, relative_from_absolute(self.body, sol.abs_deg))
             files.close()
-            for name in ("motion.csv", "motion.bvh"):
+            for name in NAMES:
                 os.replace(side / name, out / name)
         except OSError as exc:
             raise NodeError(f"skeleton: cannot write into {out}: {exc.strerror}") from None
