@@ -44,9 +44,8 @@ from body.model import MARKER_SPAN, BodyModel
 from body.rig import stature, swing
 from cameras import Camera
 from messages import BodyPose, MarkerBox
-from nodes.pose3d.identify import Layout, body_twins, cross3, search, side_of, unit, view_blobs
+from nodes.pose3d.identify import Layout, body_twins, cross3, search, side_of, stretches, unit, view_blobs
 
-CONDITIONED_DEG = 20.0  # a view's rays meet the axis at least this steeply: where its ends fall on it is known
 STRONG = 0.2  # a blob's plane weight from which its ends tell the fabric's extent
 WHOLE_IOU = 0.75  # both views saw the whole fabric: its extent is the fabric's length
 SURE_FIT = 6.0  # an option costing more than this (joint, planes, motion) is not sure of itself
@@ -105,7 +104,7 @@ class Pose3dSolver:
         self.samples: dict[str, list[float]] = {k: [] for k in self.marked}
         self.lengths = dict(self.model_length)
         self.twin = body_twins(body)
-        self._origins = np.stack([cam.centre for cam in self.cameras])[:, None, None, :]  # (V, 1, 1, 3)
+        self._origins = np.stack([cam.centre for cam in self.cameras])  # (V, 3)
         self._median: dict[str, float] = {}  # each member's samples' median, as they last changed
 
     @property
@@ -193,7 +192,7 @@ class Pose3dSolver:
         along the ray) point more than `EITHER_DEG` apart, long after two views last placed it: the forecast
         that chose between them has followed one view for a while, and was wrong about as often as right."""
         once = (pick >= 0).sum(axis=1) == 1
-        ray = _unit(centre - self._origins[:, 0, 0].take(np.argmax(pick >= 0, axis=1), axis=0))
+        ray = _unit(centre - self._origins.take(np.argmax(pick >= 0, axis=1), axis=0))
         along = np.abs(np.einsum("mi,mi->m", np.where(np.isfinite(d), d, 0.0), np.where(np.isfinite(ray), ray, 0.0)))
         return once & (along >= np.sin(np.radians(0.5 * EITHER_DEG))) & (self.alone >= ALONE_FRAMES)
 
@@ -245,24 +244,11 @@ class Pose3dSolver:
             self.placings[k] += 1
 
     def _extents(self, ends: np.ndarray, d: np.ndarray, centre: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Where each view's blob ends fall on the member's axis: the views' stretches' IoU (M,) and the longest
-        stretch (M,, metres), from the views whose rays meet the axis steeply (NaN: fewer than two)."""
-        rays = np.moveaxis(ends, 1, 0)  # (V, M, 2, 3)
-        a = np.einsum("vmei,mi->vme", rays, d)
-        rel = self._origins - centre[None, :, None, :]
-        b = np.einsum("vmei,mi->vme", np.broadcast_to(rel, rays.shape), d)
-        e = np.einsum("vmei,vmei->vme", np.broadcast_to(rel, rays.shape), rays)
+        """Where each view's blob ends fall on the member's axis (`stretches`): the views' stretches' IoU (M,) and
+        the longest stretch (M,, metres); NaN where fewer than two views' rays meet the axis steeply."""
         with np.errstate(invalid="ignore", divide="ignore"):
-            t = (b - a * e) / (1 - a * a)
-            steep = np.degrees(np.arccos(np.clip(np.abs(a), 0, 1))).min(axis=-1) >= CONDITIONED_DEG
-            ok = np.isfinite(t).all(-1) & steep
-            lo, hi = t.min(axis=-1), t.max(axis=-1)
-            two = ok.sum(axis=0) >= 2
-            inter = np.where(ok, hi, np.inf).min(axis=0) - np.where(ok, lo, -np.inf).max(axis=0)
-            union = np.where(ok, hi, -np.inf).max(axis=0) - np.where(ok, lo, np.inf).min(axis=0)
-            iou = np.where(two, np.clip(inter, 0, None) / union, np.nan)
-        extent = np.where(two, np.where(ok, hi - lo, -np.inf).max(axis=0), np.nan)
-        return iou, extent
+            lo, hi, iou = stretches(ends, d, centre, self._origins)
+        return iou, np.where(np.isfinite(iou), np.where(np.isfinite(lo), hi - lo, -np.inf).max(-1), np.nan)
 
     def _learn(self, views: np.ndarray, ends: np.ndarray, d: np.ndarray, centre: np.ndarray) -> None:
         """Samples of each member's length from whole sightings; a member not sighted whole yet takes its twin's

@@ -611,15 +611,23 @@ def _prior(layout: Layout, opt: _Options, sizes: Sequence[int], order: Sequence[
         np.where(n >= 2, JOINT_M, np.where(n == 1, ONE_M, HIDDEN_M)), (MARKER_SPAN[1] - MARKER_SPAN[0]) * (2 * h))
 
 
-def stretches(opt: _Options, axis: np.ndarray, origins: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(O, V) each view's stretch of the option's axis (through its centre along `axis` (O, 3)): where the rays
-    through its blob's ends pass nearest it, from and to (metres from the centre); NaN where the view does not
-    see it, or its rays meet the axis too shallowly (`STEEP`) for where to be known."""
-    a = np.einsum("ovei,oi->ove", opt.ends, axis)
-    rel = origins[:, None] - opt.centre[:, None, None]  # (O, V, 1, 3)
-    t = (np.einsum("ovei,oi->ove", rel, axis) - a * np.einsum("ovei,ovei->ove", rel, opt.ends)) / (1 - a * a)
-    ok = (opt.pick >= 0) & (np.abs(a) <= STEEP).all(-1) & np.isfinite(t).all(-1)
-    return np.where(ok, t.min(-1), np.nan), np.where(ok, t.max(-1), np.nan)
+def stretches(ends: np.ndarray, axis: np.ndarray, centre: np.ndarray, origins: np.ndarray,
+              seen: np.ndarray | bool = True) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Each view's stretch of an axis (through `centre` (N, 3) along the unit `axis` (N, 3)): (N, V) from and to,
+    metres from the centre, where the rays `ends` (N, V, 2, 3) from the cameras at `origins` (V, 3) through its
+    blob's two ends pass nearest it; NaN where the view is not `seen` (N, V), or its rays meet the axis too
+    shallowly (`STEEP`) for where to be known. And (N,) the views' stretches' intersection over their union, NaN
+    where fewer than two have one. One function for the search's readings (`_disagreeing`) and the solver's
+    whole sightings (`Pose3dSolver._extents`): both judge the same geometry by the same rule. Under the caller's
+    np.errstate (a shallow or unseen view divides by zero)."""
+    a = np.einsum("ovei,oi->ove", ends, axis)
+    rel = origins[:, None] - centre[:, None, None]  # (N, V, 1, 3)
+    t = (np.einsum("ovei,oi->ove", rel, axis) - a * np.einsum("ovei,ovei->ove", rel, ends)) / (1 - a * a)
+    ok = seen & (np.abs(a) <= STEEP).all(-1) & np.isfinite(t).all(-1)
+    lo, hi = np.where(ok, t.min(-1), np.nan), np.where(ok, t.max(-1), np.nan)
+    inter = np.where(ok, hi, np.inf).min(-1) - np.where(ok, lo, -np.inf).max(-1)
+    union = np.where(ok, hi, -np.inf).max(-1) - np.where(ok, lo, np.inf).min(-1)
+    return lo, hi, np.where(ok.sum(-1) >= 2, np.maximum(inter, 0.0) / np.maximum(union, 1e-9), np.nan)
 
 
 def _disagreeing(opt: _Options, axis: np.ndarray, origins: np.ndarray) -> np.ndarray:
@@ -631,12 +639,9 @@ def _disagreeing(opt: _Options, axis: np.ndarray, origins: np.ndarray) -> np.nda
     only among one pair of blobs: a fabric partly hidden in one view shortens every reading's stretch
     there alike. Not for the root (`_prior`): counted there too, the bench's torso went to one view more often
     (`hard` coverage 64.2 against 64.6 %, plain 3.66 against 3.58 deg mean)."""
-    lo, hi = stretches(opt, axis, origins)
-    ok = np.isfinite(lo)
-    two = ok.sum(-1) >= 2
-    inter = np.where(ok, hi, np.inf).min(-1) - np.where(ok, lo, -np.inf).max(-1)
-    union = np.where(ok, hi, -np.inf).max(-1) - np.where(ok, lo, np.inf).min(-1)
-    iou = np.where(two, np.maximum(inter, 0.0) / np.maximum(union, 1e-9), -np.inf)
+    iou = stretches(opt.ends, axis, opt.centre, origins, opt.pick >= 0)[2]
+    two = np.isfinite(iou)
+    iou = np.where(two, iou, -np.inf)
     group = np.unique(opt.flat, axis=0, return_inverse=True)[1].ravel()
     best = np.full(len(opt.flat), -np.inf)
     np.maximum.at(best, group, iou)
