@@ -23,6 +23,7 @@ launch:
   - arg: {name: evaluate, default: true, type: bool, description: "compare the pose with the source's truth (the fake camera, a log of it) in summary.json"}
   - arg: {name: preview, default: "off", description: "port for the live browser preview on 127.0.0.1, or off"}
   - arg: {name: foxglove, default: "off", description: "port for the live Foxglove bridge (Foxglove app: open connection ws://127.0.0.1:PORT; layout launch/foxglove_layout.json), or off"}
+  - arg: {name: foxglove_idle, default: true, type: bool, description: "the bridge runs only on CPU the graph leaves over (SCHED_IDLE); false: at nice 10, for a machine busy with other work, where an idle viewer gets no frames"}
   - arg: {name: motion, default: wave, description: "fake camera motion: wave, arms_up_down, jumping_jack, walk, cross_arms, squat, turn, a .bvh file, or real 3-D motion capture mocap:NAME[@YAW] (DeepMimic clips: walk, run, jump, dance_a, kick, getup_faceup, ...; FILE.bvh@YAW)"}
   - arg: {name: preset, default: plain, description: "fake camera realism: plain, mild, studio (grey clutter, a hidden forearm), hard (a user's room: a photo behind, marker-coloured things, shop fabrics, room light, webcam; calibrate the filters)"}
   - arg: {name: filters, default: seed, description: "colour table: seed, seed-demo, or a YAML file (python -m nodes.segment.calibrate)"}
@@ -97,4 +98,4 @@ launch:
       unless: $(eq $(var foxglove) off)
       nice: 10  # a viewer: off the pose latency path, and `latest` so it never holds the graph up
       delivery: latest
-      params: {port: $(var foxglove)}
+      params: {port: $(var foxglove), idle: $(var foxglove_idle)}

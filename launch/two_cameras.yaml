@@ -37,6 +37,7 @@ launch:
   - arg: {name: view, default: cam0, choices: [cam0, cam1, orbit], description: "the character's virtual camera in render.mp4: cam0 (the first camera's view), cam1, or orbit (circling the actor)"}
   - arg: {name: preview, default: "off", description: "port for the live browser preview on 127.0.0.1 (cam0's overlay and the character), or off"}
   - arg: {name: foxglove, default: "off", description: "port for the live Foxglove bridge (Foxglove app: open connection ws://127.0.0.1:PORT; layout launch/foxglove_layout_3d.json), or off"}
+  - arg: {name: foxglove_idle, default: true, type: bool, description: "the bridge runs only on CPU the graph leaves over (SCHED_IDLE); false: at nice 10, for a machine busy with other work, where an idle viewer gets no frames"}
   - arg: {name: height, default: 1.75, type: float, min: 0.3, max: 3.0, description: "the actor's height in metres: the scale of motion.bvh, motion.glb and the character"}
   - arg: {name: skeleton, default: members, choices: [members, mixamo], description: "joint names of motion.bvh and motion.glb: members or mixamo"}
   - include:
@@ -87,4 +88,4 @@ launch:
       unless: $(eq $(var foxglove) off)
       nice: 10  # a viewer: off the pose latency path, and `latest` so it never holds the graph up
       delivery: latest
-      params: {port: $(var foxglove), views: [cam0, cam1]}
+      params: {port: $(var foxglove), idle: $(var foxglove_idle), views: [cam0, cam1]}

@@ -329,11 +329,14 @@ def check_layout_against_log(layout: dict, log) -> None:
             assert cfg["followTf"] in frames, (pid, cfg["followTf"], frames)
 
 
-def live_run(out, launch_file: str, args: list[str], wanted: set[str], seconds: float):
-    """Run a launch file live with the bridge on a free port and a client subscribed to `wanted`: what the
-    client got, the server's name, and the launcher's output."""
+def live_run(out, launch_file: str, args: list[str], wanted: set[str]):
+    """Run a launch file live with the bridge on a free port and a client subscribed to `wanted` until the graph
+    ends (the bridge's server closes: not a fixed time, which a loaded machine's slow start eats into): what the
+    client got, the server's name, and the launcher's output. The bridge at nice 10, not SCHED_IDLE: on a machine
+    busy with other work (the suite's neighbours) an idle bridge gets no CPU at all and the client nothing, and
+    what is checked here is what it serves, not its priority."""
     proc = subprocess.Popen([sys.executable, "-m", "launch", launch_file, f"out:={out}", "realtime:=true",
-                             "record:=true", "foxglove:=0", *args], cwd=ROOT,
+                             "record:=true", "foxglove:=0", "foxglove_idle:=false", *args], cwd=ROOT,
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     got, name = [], None
     try:
@@ -345,7 +348,7 @@ def live_run(out, launch_file: str, args: list[str], wanted: set[str], seconds: 
             url = found and found.group(1)
         assert url, "no bridge address within 60 s"
         client = FoxgloveClient(url, wanted)
-        got = list(client.messages(seconds=seconds))
+        got = list(client.messages(seconds=120))
         name = client.server_info.get("name")
         client.close()
         text, _ = proc.communicate(timeout=90)
@@ -362,7 +365,7 @@ def one_camera_live(tmp_path_factory):
     """full_body.yaml live (render on: its stats plots), recorded, a client on the image and pose channels."""
     out = tmp_path_factory.mktemp("live")
     wanted = {"/foxglove/camera/image", "/foxglove/body/pose/scene", "/foxglove/body/pose/annotations", "/body/pose"}
-    got, name = live_run(out, "full_body.yaml", ["frames:=150"], wanted, seconds=10)
+    got, name = live_run(out, "full_body.yaml", ["frames:=150"], wanted)
     return out, got, name, wanted
 
 
@@ -371,8 +374,7 @@ def two_cameras_live(tmp_path_factory):
     """two_cameras.yaml live, recorded, a client on the 3-D pose's channels."""
     out = tmp_path_factory.mktemp("live3d")
     wanted = {"/foxglove/body/pose3d/scene", "/foxglove/body/pose3d/tf", "/body/pose3d"}
-    got, _ = live_run(out, "two_cameras.yaml", ["frames:=120", "render:=false", "evaluate:=false"], wanted,
-                      seconds=12)
+    got, _ = live_run(out, "two_cameras.yaml", ["frames:=120", "render:=false", "evaluate:=false"], wanted)
     return out, got
 
 
