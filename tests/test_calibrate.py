@@ -173,3 +173,18 @@ def test_frame_0_of_a_run_with_a_fabric_out_of_view_gives_the_colour_from_its_tw
     cv2.imwrite(str(frame), img)
     assert main([str(frame)]) == 0
     assert "one pink fabric is out of view: pink learnt from the other alone" in capsys.readouterr().out
+
+
+def test_a_body_in_view_with_a_colour_missing_is_not_taken_for_fabrics_laid_out(tmp_path, capsys):
+    """The corpus's crawl_astronaut frame 0: the actor crouches small behind an orange suit, a red ball, a blue
+    sign; a blue fabric is lost, the rest of the body is found. The old calibrator then took the room's things
+    for one fabric of each colour (as if laid out on a table: every filter on the room, none on the body); a
+    body in view, the missing colour is named instead, and nothing is written."""
+    spec = next(s for s in load_corpus() if s.name == "crawl_astronaut")
+    frame = tmp_path / "frame0.png"
+    cv2.imwrite(str(frame), clip_source(spec, BODY).read().image)
+    out = tmp_path / "cal.yaml"
+    assert main([str(frame), "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert len(err.strip().splitlines()) == 1 and "no blue (forearm left, upper arm right) fabric found" in err
+    assert not out.exists()

@@ -37,7 +37,8 @@ the torso's, where each limb joins the torso and which fabric hangs from which
    other fabrics counting extra, so no filter takes another fabric's colour.
 
 Without a body in view (fabrics laid out, one of each colour: the seed's own
-real frame) it takes one solid blob per colour. A fabric not found is named in
+real frame) it takes one solid blob per colour; never where a body is seen with
+some of its fabrics (the room's things would be taken for the rest). A fabric not found is named in
 one line (exit 2) and nothing is written; the table is written whole or not.
 """
 
@@ -79,6 +80,7 @@ UNSEEN_PEN = 3.5  # penalty for that: one frame often hides one fabric of a pair
 # the body must be whole
 HIDE_HUE = 20.0  # how far from a fabric's hue the blob that hides its twin may be
 MISSING = 2.5  # penalty per fabric not found: a candidate must fit the body better than this to be taken
+BODY_SEEN = 3  # limb fabrics found around a torso: a body is in view, so no fabrics laid out
 LOOSE = 1.8  # a colour's fabrics cost more than this (the right ones rarely do): the command line warns
 
 
@@ -1030,9 +1032,10 @@ def find_fabrics(frames: np.ndarray | Sequence[np.ndarray], body: BodyModel | st
     _agree(analysed, colours)
     missing = _missing(analysed, colours)
     if missing:
-        # no body? fabrics laid out one per colour (the seed's real frame)
+        # no body? fabrics laid out one per colour (the seed's real frame); not where a body stands with some of
+        # its fabrics found: the room's things would be taken for the rest
         laid = [swatches(f.blobs, colours, shape) for f in analysed]
-        if all(x is not None for x in laid):
+        if all(x is not None for x in laid) and not any(_a_body(f, layout) for f in analysed):
             for f, x in zip(analysed, laid, strict=True):
                 f.found = {c: [i] for c, i in x.items()}  # type: ignore[union-attr]
                 f.hidden, f.unseen = [], []
@@ -1047,6 +1050,12 @@ def _take(fr: Frame, found: Found | None, layout: Layout) -> None:
         fr.found = {layout.root.colour: [found.root],
                     **{c: [i for i in g if i >= 0] for c, g in found.groups.items()}}
         fr.score, fr.pens, fr.hidden, fr.unseen = found.score, found.pens, found.hidden, found.unseen
+
+
+def _a_body(fr: Frame, layout: Layout) -> bool:
+    """A body is in view: its torso's search found BODY_SEEN limb fabrics around it (laid-out swatches give a
+    search one or two by chance; the corpus's first frames that miss a colour have three to five)."""
+    return sum(len(ids) for c, ids in fr.found.items() if c != layout.root.colour) >= BODY_SEEN
 
 
 def _missing(analysed: list[Frame], colours: list[str]) -> list[str]:
