@@ -9,7 +9,8 @@ from body.model import load_body, wrap
 from nodes.capture.sources import SyntheticSource
 from nodes.capture.synthetic import PRESETS, Realism
 from nodes.components.core import extract_markers
-from nodes.segment.core import LabelLut, load_table
+from nodes.components.node import make_finder
+from nodes.segment.core import LabelLut, RoomModel, load_table
 from nodes.skeleton import bothways
 from nodes.skeleton.bothways import CLEARLY_BETTER, merge
 from nodes.skeleton.core import BODY_FIT_GOOD, BODY_FIT_POOR, OneEuro, SkeletonSolver, Solution
@@ -100,6 +101,25 @@ def test_a_limb_its_father_may_end_short_of_is_not_sure_of_its_way():
     forearm = r["members"]["forearm_right"]
     assert forearm["confident_gross_pct"] == 0.0, forearm
     assert r["confident_gross_pct"] == 0.0 and r["coverage"] >= 0.8, r
+
+
+def test_a_forearm_hanging_on_is_not_read_folded_back_along_its_upper_arm():
+    """Real motion capture (the punch's end): the left upper arm points down and at the camera, its fabric a
+    stub 0.36-0.42 of its length, so the elbow hangs a model's length below it, past the forearm's fabric;
+    read from there the forearm points back up along the upper arm (a fold of 170 deg and more, which motion
+    capture shows in 0.5 % of forearm frames). The fold's cost (`_fold_weight`) reads it hanging on down in
+    the three frames it first shows in (it was 180 deg off at conf 1.0; from the fourth, the stub longer,
+    it folds again: still weak)."""
+    body = load_body("full_body")
+    src, find, room = SyntheticSource(body, "mocap:punch", 30, 640, 480, PRESETS["plain"], 0), make_finder(
+        body, TABLE.colours), RoomModel()
+    solver, errors = SkeletonSolver(body), []
+    for i in range(61):
+        f = src.read()
+        sol = solver.solve(find(LUT(f.image), room.update(f.image)), int(i * 1e9 / 30))  # the components node's
+        if i >= 58:
+            errors.append(abs(wrap(sol.abs_deg["forearm_left"] - f.truth.abs_deg["forearm_left"])))
+    assert max(errors) < 10, [round(e) for e in errors]
 
 
 def test_spurious_blobs_of_marker_colours_are_rejected():

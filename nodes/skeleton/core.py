@@ -70,6 +70,8 @@ _SEEN_ALONG_SIN = math.sin(math.radians(SEEN_ALONG))
 SEEN_SHORTEST, SEEN_LONGEST = 0.4, 1.3  # of the model's length: the range a member is taken to have from its fabric
 OTHER_END_APART = 0.2  # of its length: a limb's other possible end this far from the one taken, which turns...
 OTHER_END_CONF = 0.4  # ...its child round, leaves the child this sure at most
+FOLD_COST, FOLD_LEG_COST, FOLD_FROM = 0.5, 0.5, 160.0  # an arm's, a leg's limb folded back along its father past
+# this angle: at 180 (`_fold_weight`)
 RIVAL_MARGIN = 0.5  # by which every body putting a member elsewhere must fit worse for the member to be sure
 TORSO_TURN_COST = 1.0  # for turning the torso 90 degrees or more within a frame
 TURN_ROUND_COST = 0.5  # for the actor turning its back (or front) to the camera
@@ -219,6 +221,11 @@ def _other_end(box: MarkerBox, way: tuple[float, float], joint: tuple[float, flo
         if not SEEN_SHORTEST * length <= reach <= length:
             return None
     return other if math.dist(other, seen or model_end) > OTHER_END_APART * length else None
+
+
+def _fold(angle: float, father: float) -> float:
+    """How far a limb is folded back along its father past FOLD_FROM: 0 below, 1 lying along it."""
+    return min(1.0, max(0.0, (abs(wrap(angle - father)) - FOLD_FROM) / (180.0 - FOLD_FROM)))
 
 
 def _fit_conf(cost: float, good: float, poor: float) -> float:
@@ -393,6 +400,19 @@ class SkeletonSolver:
             out.append((cost + shared, angle, dx, dy))
         return out
 
+    def _fold_weight(self, name: str) -> float:
+        """The cost of a limb lying folded back along its father (`_fold`): an elbow or knee bent past FOLD_FROM
+        in the picture is rare in motion capture (the corpus's visible forearms 0.3-1.1 % of frames past 160 deg,
+        shins 2 %: kneeling, a kick), a fold read wrong common (the solver's forearms past 150 deg were wrong in
+        3 of 4). Arms (a father hung from the root's upper half) pay FOLD_COST, legs FOLD_LEG_COST. Measured
+        both ways against none: calibrated 18.49 -> 17.65 deg, built-in 25.96 -> 25.00, the plain mocap clips
+        5.74 -> 5.68 (the kick 9.8 -> 13.6: its folds are real); from 150 deg: 17.05, but built-in 28.70."""
+        father = self.body.members[name].father
+        if father is None or father == self.body.root:
+            return 0.0
+        arm = self.body.members[father].fixation > 0.5 * self.body.members[self.body.root].length
+        return FOLD_COST if arm else FOLD_LEG_COST
+
     def _prior(self, name: str, father_now: float | None) -> float | None:
         """The angle a sighting of `name` is judged continuing: none for a member long unseen, or for a body
         found afresh (its motion so far belongs to what was tracked)."""
@@ -419,11 +439,15 @@ class SkeletonSolver:
                 ends = (joint, (joint[0] + dx * length, joint[1] + dy * length))
             return (MISSING_COST if idx is None else 2.0), angle, ends, False
         predicted = self._prior(name, father_now)
-        key = (name, idx, joint, scale, predicted)
+        fold = self._fold_weight(name) if father_now is not None else 0.0
+        key = (name, idx, joint, scale, predicted, father_now if fold else None)
         got = self._sightings.get(key)
         if got is None:
             box = boxes[idx]
-            cost, angle, dx, dy = min(self._direction_costs(name, box, joint, scale, predicted), key=_first)
+            costs = self._direction_costs(name, box, joint, scale, predicted)
+            if fold:
+                costs = [(c + fold * _fold(angle, father_now), angle, dx, dy) for c, angle, dx, dy in costs]
+            cost, angle, dx, dy = min(costs, key=_first)
             length = self.body.members[name].length * scale
             end = _seen_end(box, (dx, dy), joint, length)
             got = self._sightings[key] = (cost, angle, (joint, end or (joint[0] + dx * length, joint[1] + dy * length)),
