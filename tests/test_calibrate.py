@@ -154,6 +154,16 @@ def test_a_missing_fabric_is_named_in_one_line_and_nothing_is_written(tmp_path, 
     assert sorted(p.name for p in tmp_path.iterdir()) == ["cal.yaml", "frame.png"]
     assert main([str(tmp_path / "nosuch.png")]) == 2
     assert "nosuch.png" in capsys.readouterr().err
+    clip = tmp_path / "clip.avi"  # from a clip, the line asks for more of its frames, not for a clip
+    writer = cv2.VideoWriter(str(clip), cv2.VideoWriter_fourcc(*"MJPG"), 30, (640, 480))
+    for _ in range(3):
+        writer.write(img)
+    writer.release()
+    assert main([str(clip), "--analyse", "3", "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert len(err.strip().splitlines()) == 1 and "no pink (shin left, thigh right) fabric found" in err
+    assert "search more of its frames than 3 (--analyse 6)" in err and "calibrate clip.avi" not in err
+    assert yaml.safe_load(out.read_text()) == {"old": "table"}
 
 
 def test_frame_0_of_a_run_with_a_fabric_out_of_view_gives_the_colour_from_its_twin(tmp_path, capsys):

@@ -975,14 +975,19 @@ def _still_mask(bgr: np.ndarray, background: np.ndarray) -> np.ndarray:
     return cv2.resize(still, (bgr.shape[1], bgr.shape[0]), interpolation=cv2.INTER_NEAREST)
 
 
-def _missing_line(colours: list[str], layout: Layout) -> str:
-    """One line: which fabric was not found (by colour and member) and what to do."""
+def _missing_line(colours: list[str], layout: Layout, searched: int = 1) -> str:
+    """One line: which fabric was not found (by colour and member) and what to do: from one frame, give a clip;
+    from a clip (`searched` frames of it), search more of its frames."""
     def what(c: str) -> str:
         members = [layout.root.member] if c == layout.root.colour else [p.member for p in layout.pieces[c]]
         return f"{c} ({', '.join(m.replace('_', ' ') for m in members)})"
 
-    fix = ("have every fabric wholly in view and lit, none in front of a thing of its colour, or calibrate from a "
-           "few seconds of you moving (calibrate clip.avi --frames 60)")
+    if searched > 1:
+        fix = (f"have every fabric in view and lit in most of the clip, none in front of a thing of its colour, or "
+               f"search more of its frames than {searched} (--analyse {2 * searched})")
+    else:
+        fix = ("have every fabric wholly in view and lit, none in front of a thing of its colour, or calibrate from "
+               "a few seconds of you moving (calibrate clip.avi --frames 60)")
     root = layout.root.colour
     others = [c for c in colours if c != root]
     if root in colours or len(others) >= 2:  # no body at all: most likely no torso to hang the rest from
@@ -1040,7 +1045,7 @@ def find_fabrics(frames: np.ndarray | Sequence[np.ndarray], body: BodyModel | st
                 f.found = {c: [i] for c, i in x.items()}  # type: ignore[union-attr]
                 f.hidden, f.unseen = [], []
         else:
-            raise CalibrationError(_missing_line(missing, layout))
+            raise CalibrationError(_missing_line(missing, layout, len(analysed)))
     return analysed, colours
 
 
