@@ -16,7 +16,7 @@ from nodes.capture.synthetic import PRESETS
 from nodes.components.core import MarkerFinder, open_labels
 from nodes.components.node import make_finder
 from nodes.segment.core import LabelLut, RoomModel, load_table
-from nodes.skeleton.bothways import both_ways
+from nodes.skeleton.bothways import backward, both_ways, fill_gaps, merge
 from nodes.skeleton.core import SkeletonSolver
 
 TABLE = load_table("seed")
@@ -185,3 +185,25 @@ def test_an_offline_clip_solved_both_ways_recovers_what_the_forward_pass_lost():
     assert len(frames) >= 120 and fwd["p95_deg"] > 60, fwd  # the case: the forward pass is lost for a while
     assert both["p95_deg"] < 45 and both["mean_deg"] < 0.8 * fwd["mean_deg"], both
     assert both["confident_gross_pct"] < fwd["confident_gross_pct"] and both["coverage"] >= fwd["coverage"], both
+
+
+def test_gaps_between_sure_frames_come_closer_to_the_truth_than_the_solvers_guesses():
+    """The plain punch (real motion capture) solved both ways: where a member is unsure between two sure frames
+    the line between them beats the solver's guesses (measured: 56 visible member-frames filled, guessed 57.6
+    deg off on average, filled 26.0)."""
+    src = SyntheticSource(BODY, "mocap:punch", 30, 640, 480, PRESETS["plain"], 0)
+    find, room, solver = make_finder(BODY, TABLE.colours), RoomModel(), SkeletonSolver(BODY)
+    frames, truths, forward = [], [], []
+    while (f := src.read()) is not None:
+        frames.append((find(LUT(f.image), room.update(f.image)), int(len(frames) * 1e9 / 30)))
+        forward.append(solver.solve(*frames[-1]))
+        truths.append(f.truth)
+    merged = merge(forward, backward(frames, SkeletonSolver(BODY)))
+    guessed, filled = [], []
+    for t, old, new in zip(truths, merged, fill_gaps(merged, [stamp for _, stamp in frames]), strict=True):
+        for m, angle in new.abs_deg.items():
+            if angle != old.abs_deg.get(m) and t.abs_deg.get(m) is not None and t.visible.get(m, 1.0) >= 0.45:
+                assert new.conf == old.conf
+                guessed.append(180.0 if old.abs_deg.get(m) is None else abs(wrap(old.abs_deg[m] - t.abs_deg[m])))
+                filled.append(abs(wrap(angle - t.abs_deg[m])))
+    assert len(filled) >= 20 and np.mean(filled) < 0.6 * np.mean(guessed), (len(filled), np.mean(guessed), np.mean(filled))

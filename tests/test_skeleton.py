@@ -12,7 +12,7 @@ from nodes.components.core import extract_markers
 from nodes.components.node import make_finder
 from nodes.segment.core import LabelLut, RoomModel, load_table
 from nodes.skeleton import bothways
-from nodes.skeleton.bothways import CLEARLY_BETTER, merge
+from nodes.skeleton.bothways import CLEARLY_BETTER, GAP_S, fill_gaps, merge
 from nodes.skeleton.core import BODY_FIT_GOOD, BODY_FIT_POOR, OneEuro, SkeletonSolver, Solution
 
 TABLE = load_table("seed")
@@ -207,6 +207,23 @@ def test_both_ways_leaves_a_member_the_passes_disagree_on_unsure_unless_one_fits
     assert close[1].abs_deg["forearm_left"] == 170.0 and close[1].conf["forearm_left"] < 0.5
     assert close[1].conf["torso"] == 1.0  # where they agree, the pass's own confidence
     assert clear[1].conf["forearm_left"] == 1.0 and agree[1].conf["forearm_left"] == 1.0
+
+
+def test_a_member_unsure_between_two_sure_frames_is_drawn_between_them_the_shorter_way_round():
+    """Sure at 170 deg in frame 0 and at -170 in frame 4, lost (a guess at 20, then nothing) in between: the
+    gap is drawn across 180, not back through 0; its conf stays unsure. A gap longer than GAP_S, and the
+    frames before the first sure one, keep what the solver said."""
+    angles = [170.0, 20.0, None, 20.0, -170.0]
+    sols = [_solution(a, 1.0, 1.0 if i in (0, 4) else 0.1) for i, a in enumerate(angles)]
+    filled = fill_gaps(sols, [int(i * 1e9 / 30) for i in range(5)])
+    got = [s.abs_deg["forearm_left"] for s in filled]
+    assert got[0] == 170.0 and got[4] == -170.0 and [round(abs(a), 4) for a in got[1:4]] == [175.0, 180.0, 175.0]
+    assert [s.conf["forearm_left"] for s in filled] == [1.0, 0.1, 0.1, 0.1, 1.0]
+    assert [s.abs_deg["torso"] for s in filled] == [0.0] * 5
+    slow = fill_gaps(sols, [int(i * GAP_S * 1e9 / 3.9) for i in range(5)])  # frames 0 and 4 over GAP_S apart
+    assert [s.abs_deg["forearm_left"] for s in slow] == angles
+    late = fill_gaps(sols[1:], [int(i * 1e9 / 30) for i in range(4)])  # no sure frame before the guesses
+    assert [s.abs_deg["forearm_left"] for s in late] == angles[1:]
 
 
 def test_the_backward_pass_reports_progress_and_stops_when_asked(monkeypatch):

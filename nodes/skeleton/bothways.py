@@ -8,6 +8,10 @@ averaged over a few frames either side (one frame's is noisy), says which pass t
 a member far apart, the member is not sure unless the pass taken fitted clearly better: the passes disagreeing is
 a rival that fits about as well, and a wrong answer must not read as sure.
 
+A member still unsure between two sure frames at most GAP_S apart (hidden, or lost to a rival blob) is then
+drawn between them, as a mocap tool fills a gap: the guesses the solver makes alone there are 34-66 deg off on
+the corpus, the line between the sure ends less than that; its `conf` stays as unsure as it was.
+
 Live runs cannot wait for the clip's end: they keep the forward pass alone.
 """
 
@@ -26,6 +30,8 @@ WINDOW = 5  # frames either side whose body costs choose a frame's pass (measure
 APART_DEG = 45.0  # a member the passes put this far apart ...
 APART_CONF = 0.4  # ... is this sure at most where both passes fit alike ...
 CLEARLY_BETTER = 4.0  # ... and fully sure only where the pass taken costs this much less around the frame
+SURE = 0.5  # a member's conf from which its angle is an end of a gap (what a user reads as sure)
+GAP_S = 2.0  # the longest gap between sure frames drawn across (corpus: 0.7 s worse, 5 s within 0.1 deg)
 
 
 PROGRESS_EVERY = 1000  # frames of the backward pass between calls of its `going_on`
@@ -69,9 +75,29 @@ def merge(forward: Sequence[Solution], backward: Sequence[Solution]) -> list[Sol
     return out
 
 
+def fill_gaps(sols: Sequence[Solution], stamps: Sequence[int]) -> list[Solution]:
+    """Each member's unsure frames between two sure ones at most GAP_S apart get the angle interpolated between
+    them (the shorter way round); everything else, `conf` included, as it was."""
+    t = np.asarray(stamps, dtype=np.float64) / 1e9
+    filled: list[dict[str, float | None]] = [dict(s.abs_deg) for s in sols]
+    for name in {n for s in sols for n in s.abs_deg}:
+        angle = np.array([np.nan if (a := s.abs_deg.get(name)) is None else a for s in sols])
+        sure = np.flatnonzero(~np.isnan(angle) & (np.array([s.conf.get(name, 0.0) for s in sols]) >= SURE))
+        if len(sure) < 2:
+            continue
+        after = np.searchsorted(sure, np.arange(len(sols)))  # the first sure frame at or after each frame
+        for i in np.flatnonzero((after > 0) & (after < len(sure))):
+            lo, hi = sure[after[i] - 1], sure[after[i]]
+            if lo < i < hi and t[hi] - t[lo] <= GAP_S:
+                turn = wrap(angle[hi] - angle[lo])
+                filled[i][name] = round(wrap(angle[lo] + turn * (t[i] - t[lo]) / (t[hi] - t[lo])), 4)
+    return [dataclasses.replace(s, abs_deg=a) for s, a in zip(sols, filled, strict=True)]
+
+
 def both_ways(frames: Sequence[tuple[list[MarkerBox], int]], forward: Sequence[Solution],
               solver: SkeletonSolver, going_on: Callable[[int], bool] = lambda _done: True) -> list[Solution] | None:
     """The clip's solutions from both passes: `forward` as the streaming solver gave them for `frames` (boxes,
-    stamp), the backward pass by `solver` (fresh, configured as the forward one); None if `going_on` stopped it."""
+    stamp), the backward pass by `solver` (fresh, configured as the forward one), gaps filled; None if
+    `going_on` stopped it."""
     back = backward(frames, solver, going_on)
-    return None if back is None else merge(forward, back)
+    return None if back is None else fill_gaps(merge(forward, back), [stamp for _, stamp in frames])
