@@ -166,6 +166,29 @@ def test_a_missing_fabric_is_named_in_one_line_and_nothing_is_written(tmp_path, 
     assert yaml.safe_load(out.read_text()) == {"old": "table"}
 
 
+def test_a_clip_whose_fabric_shows_in_few_frames_is_searched_again_in_twice_as_many(tmp_path, capsys):
+    """A clip of 60 frames whose pink fabrics are hidden in the 6 frames searched by default (0, 12, 24, 35, 47,
+    59) and show in the others: the command searches 12 and finds them; asked for 6, it says to ask for 12."""
+    members = {n: m.model_copy(update={"colour": None}) if m.colour == "pink" else m for n, m in BODY.members.items()}
+    realism = PRESETS["hard"].model_copy(update={"background": "photo:chelsea"})
+    cams = [SyntheticSource(b, "wave", 30, 640, 480, realism, 1)
+            for b in (BODY, BODY.model_copy(update={"members": members}))]
+    clip = tmp_path / "clip.avi"
+    writer = cv2.VideoWriter(str(clip), cv2.VideoWriter_fourcc(*"MJPG"), 30, (640, 480))
+    for i in range(60):
+        images = [cam.read().image for cam in cams]
+        writer.write(images[i in (0, 12, 24, 35, 47, 59)])
+    writer.release()
+    out = tmp_path / "cal.yaml"
+    assert main([str(clip), "--analyse", "6", "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert "no pink (shin left, thigh right) fabric found" in err and "than 6 (--analyse 12)" in err
+    assert not out.exists()
+    assert main([str(clip), "--out", str(out)]) == 0
+    assert "searching 12" in capsys.readouterr().err
+    assert sorted(load_table(str(out)).colours) == COLOURS
+
+
 def test_frame_0_of_a_run_with_a_fabric_out_of_view_gives_the_colour_from_its_twin(tmp_path, capsys):
     """The corpus's run_rocket frame 0 (what a user calibrates from: the clip's first frame): the left shin runs
     behind the right leg, so one pink fabric of two is in view. The rest of the body is whole, so pink comes from

@@ -80,12 +80,18 @@ UNSEEN_PEN = 3.5  # penalty for that: one frame often hides one fabric of a pair
 # the body must be whole
 HIDE_HUE = 20.0  # how far from a fabric's hue the blob that hides its twin may be
 MISSING = 2.5  # penalty per fabric not found: a candidate must fit the body better than this to be taken
+ANALYSE = 6  # frames of a clip searched for the body (twice as many on the command line where a fabric is missing:
+# the corpus's clips calibrated from 10 frames fit 0.6 deg worse than from 6, over the 41 of 42 that 6 find)
 BODY_SEEN = 3  # limb fabrics found around a torso: a body is in view, so no fabrics laid out
 LOOSE = 1.8  # a colour's fabrics cost more than this (the right ones rarely do): the command line warns
 
 
 class CalibrationError(ValueError):
     """Calibration failed: one line saying which fabric was not found and what to do."""
+
+
+class FabricMissing(CalibrationError):
+    """A fabric of the body's was not found in the frames searched (more frames of a clip may find it)."""
 
 
 # -- what the body model says ------------------------------------------------------------
@@ -997,7 +1003,7 @@ def _missing_line(colours: list[str], layout: Layout, searched: int = 1) -> str:
 
 
 def calibrate(frames: np.ndarray | Sequence[np.ndarray], body: BodyModel | str = "full_body", *,
-              clusters: int = 16, min_fraction: float = 0.0005, analyse: int = 6, seed: int = 0) -> ColourTable:
+              clusters: int = 16, min_fraction: float = 0.0005, analyse: int = ANALYSE, seed: int = 0) -> ColourTable:
     """A colour table with exactly the body's colours, from one frame or a clip of the actor (see module doc)."""
     analysed, colours = find_fabrics(frames, body, clusters=clusters, min_fraction=min_fraction, analyse=analyse,
                                      seed=seed)
@@ -1005,7 +1011,7 @@ def calibrate(frames: np.ndarray | Sequence[np.ndarray], body: BodyModel | str =
 
 
 def find_fabrics(frames: np.ndarray | Sequence[np.ndarray], body: BodyModel | str = "full_body", *,
-                 clusters: int = 16, min_fraction: float = 0.0005, analyse: int = 6,
+                 clusters: int = 16, min_fraction: float = 0.0005, analyse: int = ANALYSE,
                  seed: int = 0) -> tuple[list[Frame], list[str]]:
     """The analysed frames, each with the blobs found per colour, and the body's colours."""
     if isinstance(frames, np.ndarray) and frames.ndim == 3:
@@ -1045,7 +1051,7 @@ def find_fabrics(frames: np.ndarray | Sequence[np.ndarray], body: BodyModel | st
                 f.found = {c: [i] for c, i in x.items()}  # type: ignore[union-attr]
                 f.hidden, f.unseen = [], []
         else:
-            raise CalibrationError(_missing_line(missing, layout, len(analysed)))
+            raise FabricMissing(_missing_line(missing, layout, len(analysed)))
     return analysed, colours
 
 
@@ -1245,8 +1251,9 @@ def main(argv: list[str] | None = None) -> int:
                          "video of the actor moving (better: what moves with the body is fabric)")
     ap.add_argument("--out", type=Path, help="write the table here (YAML), for filters:=FILE")
     ap.add_argument("--frames", type=int, default=60, help="frames read from each video or folder (default 60)")
-    ap.add_argument("--analyse", type=int, default=6, help="frames, spread over the clip, searched for the body "
-                    "(default 6; the filters are fitted on those that agree)")
+    ap.add_argument("--analyse", type=int, help=f"frames, spread over the clip, searched for the body (default "
+                    f"{ANALYSE}, and {2 * ANALYSE} where a fabric was not found in those; the filters are fitted on "
+                    "those that agree)")
     ap.add_argument("--body", default="full_body", help="body model (full_body, upper_body or a YAML file): "
                     "how many fabrics of each colour to find")
     ap.add_argument("--min-fraction", type=float, default=0.0005, help="smallest fabric, as a fraction of the frame")
@@ -1255,16 +1262,26 @@ def main(argv: list[str] | None = None) -> int:
     cv2.setNumThreads(1)
     where = ns.inputs[0] if len(ns.inputs) == 1 else f"{ns.inputs[0]} (+{len(ns.inputs) - 1})"
     try:
-        if ns.frames < 1 or ns.analyse < 1:
+        if ns.frames < 1 or (ns.analyse is not None and ns.analyse < 1):
             raise CalibrationError("--frames and --analyse must be at least 1")
         body = load_body(ns.body)
         frames = read_frames(ns.inputs, ns.frames)  # its lines name the file
     except (CalibrationError, BodyError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
+    def find(analyse: int) -> tuple[list[Frame], list[str]]:
+        return find_fabrics(frames, body, clusters=ns.clusters, min_fraction=ns.min_fraction, analyse=analyse)
+
     try:
-        analysed, colours = find_fabrics(frames, body, clusters=ns.clusters, min_fraction=ns.min_fraction,
-                                         analyse=ns.analyse)
+        try:
+            analysed, colours = find(ns.analyse or ANALYSE)
+        except FabricMissing:
+            if ns.analyse is not None or len(frames) <= ANALYSE:
+                raise
+            # a getting-up actor, a fabric behind the other leg: more of the clip may show it
+            print(f"{where}: a fabric not found in {ANALYSE} of the clip's frames; searching {2 * ANALYSE} ...",
+                  file=sys.stderr)
+            analysed, colours = find(2 * ANALYSE)
     except CalibrationError as exc:
         print(f"error: {where}: {exc}", file=sys.stderr)
         return 2
