@@ -13,7 +13,7 @@ from bench.corpus import clip_source, load_corpus
 from body.model import load_body
 from nodes.capture.sources import SyntheticSource
 from nodes.capture.synthetic import FABRIC_BGR, PRESETS, Realism
-from nodes.segment.calibrate import Blob, Frame, calibrate, find_fabrics, fit_table, main
+from nodes.segment.calibrate import RECALL_WEIGHT, Blob, Frame, calibrate, find_fabrics, fit_table, main
 from nodes.segment.core import ColourTable, load_table, method2, seed_hsv
 
 BODY = load_body("full_body")
@@ -48,7 +48,7 @@ def plain_truth(plain: SyntheticSource, i: int) -> dict[str, np.ndarray]:
 
 
 def measure(img: np.ndarray, truth: dict[str, np.ndarray], table: ColourTable) -> dict[str, dict[str, float]]:
-    """Per colour: recall of its fabric (edges aside), pixels taken off the fabric (a ragged edge aside), F1, and
+    """Per colour: recall of its fabric (edges aside), pixels taken off the fabric (a ragged edge aside), F2, and
     the share of the other fabrics it takes."""
     labels = method2(img, table)
     out = {}
@@ -58,7 +58,8 @@ def measure(img: np.ndarray, truth: dict[str, np.ndarray], table: ColourTable) -
         near = cv2.dilate(m.astype(np.uint8), np.ones((9, 9), np.uint8)) > 0
         others = np.logical_or.reduce([t for o, t in truth.items() if o != c])
         tp, off = np.count_nonzero(mine & core), np.count_nonzero(mine & ~near)
-        out[c] = {"recall": tp / core.sum(), "off": off, "f1": 2 * tp / (core.sum() + tp + off),
+        b2 = RECALL_WEIGHT**2  # the fit's own measure: a fabric pixel missed costs more than the room's taken
+        out[c] = {"recall": tp / core.sum(), "off": off, "f": (1 + b2) * tp / (b2 * core.sum() + tp + off),
                   "others": np.count_nonzero(mine & others & ~near) / others.sum()}
     return out
 
@@ -84,8 +85,8 @@ def check_filters(shots: list[tuple[np.ndarray, dict[str, np.ndarray]]], table: 
     got = [measure(img, truth, table) for img, truth in shots]
     best = [measure(img, truth, best_table) for img, truth in shots]
     for c in COLOURS:
-        f1, best_f1 = np.mean([g[c]["f1"] for g in got]), np.mean([b[c]["f1"] for b in best])
-        assert f1 >= best_f1 - slack, (c, got, best)
+        f, best_f = np.mean([g[c]["f"] for g in got]), np.mean([b[c]["f"] for b in best])
+        assert f >= best_f - slack, (c, got, best)
         assert min(g[c]["recall"] for g in got) >= 0.4, (c, got)
         assert max(g[c]["others"] for g in got) < 0.02, (c, got)
     assert np.mean([g[c]["recall"] for g in got for c in COLOURS]) >= 0.8, got

@@ -33,8 +33,9 @@ the torso's, where each limb joins the torso and which fabric hangs from which
    colour then comes from its twin alone, at a cost (UNSEEN_PEN), with a warning.
 3. Several frames must agree on each colour's hue; the fabrics' pixels of the
    frames that found all of them then give each colour the H, S and V box
-   that best separates it (F1) from everything else in those frames, the
-   other fabrics counting extra, so no filter takes another fabric's colour.
+   that best separates it (F2: a fabric pixel missed costs four of the
+   room's taken) from everything else in those frames, the other fabrics
+   counting extra, so no filter takes another fabric's colour.
 
 Without a body in view (fabrics laid out, one of each colour: the seed's own
 real frame) it takes one solid blob per colour; never where a body is seen with
@@ -1092,6 +1093,11 @@ def _agree(analysed: list[Frame], colours: list[str]) -> None:
 
 
 # -- the filters --------------------------------------------------------------------------------
+# a fabric's pixels missed count this many times more than the room's taken (F-beta): the room's things of its
+# colour are told apart later (the room model, the body's choice of blobs), a fabric cut to a fragment is lost.
+# The corpus's calibration.png tables, fabric pixels labelled / member-frames covered: F1 (1) red 70 % / 67.3 %,
+# 2: 81 % / 71.8 % (mean both ways 15.30 -> 14.28 deg); 3: 86 % / 73.8 % but confidently gross 1.09 -> 1.38 %
+RECALL_WEIGHT = 2.0
 S_BIN, V_BIN = 4, 8  # histogram bins of the fit: S finer (a pink and a red can differ in S alone)
 
 
@@ -1102,7 +1108,7 @@ def _codes(f: Frame) -> np.ndarray:
 
 
 def fit_table(analysed: list[Frame], colours: list[str], other_weight: float = 4.0) -> ColourTable:
-    """Per colour, the H/S/V box that best separates its fabrics' pixels from the rest of the frames (F1)."""
+    """Per colour, the H/S/V box that best separates its fabrics' pixels from the rest of the frames (F-beta)."""
     used = [f for f in analysed if f.found]
     complete = [f for f in used if all(c in f.found for c in colours)]
     if complete:
@@ -1188,11 +1194,11 @@ def _best_box(colour: str, pos: np.ndarray, neg: np.ndarray, span: int = 70) -> 
         fp_c = np.concatenate([[0], np.cumsum(fp_h)])
         tp = tp_c[hi + 1] - tp_c[lo]
         fp = fp_c[hi + 1] - fp_c[lo]
-        f1 = 2 * tp / (total + tp + fp)
-        k = int(np.argmax(f1))
-        if f1.flat[k] > best[0] + 1e-4:
-            li, hj = divmod(k, f1.shape[1])
-            best = (float(f1.flat[k]), (int(rolled[li]), int(rolled[span + hj]), a, b, lo_v, hi_v))
+        score = (1 + RECALL_WEIGHT**2) * tp / (RECALL_WEIGHT**2 * total + tp + fp)  # F-beta
+        k = int(np.argmax(score))
+        if score.flat[k] > best[0] + 1e-4:
+            li, hj = divmod(k, score.shape[1])
+            best = (float(score.flat[k]), (int(rolled[li]), int(rolled[span + hj]), a, b, lo_v, hi_v))
     h0, h1, a, b, lo_v, hi_v = best[1]
     return Filter(colour=colour, draw=1, h=(h0, h1), s=(a * S_BIN, min(255, b * S_BIN + S_BIN - 1)),
                   v=(lo_v * V_BIN, min(255, hi_v * V_BIN + V_BIN - 1)))
