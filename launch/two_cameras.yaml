@@ -57,7 +57,8 @@ launch:
       required: true
       delivery: $(if $(var realtime) latest reliable)
       params: {views: [cam0, cam1], cameras: $(var cameras), body: $(var body), out: $(var out),
-               actor_height: $(var height), skeleton: $(var skeleton)}
+               actor_height: $(var height), skeleton: $(var skeleton),
+               fill_gaps: $(if $(var realtime) false true)}  # offline: short unsure gaps filled in the files
   - node:
       name: render
       scheduling: $(if $(var realtime) normal batch)
@@ -66,7 +67,8 @@ launch:
       nice: 10  # the heaviest node, off the pose latency path
       delivery: $(if $(var realtime) latest reliable)
       params: {views: [cam0, cam1], cameras: $(var cameras), view: $(var view), body: $(var body), out: $(var out),
-               preview: $(var preview), actor_height: $(var height), skeleton: $(var skeleton)}
+               preview: $(var preview), actor_height: $(var height), skeleton: $(var skeleton),
+               fill_gaps: $(if $(var realtime) false true)}  # motion.glb as pose3d's files
   - node:
       name: evaluate3d
       scheduling: $(if $(var realtime) normal batch)

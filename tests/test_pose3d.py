@@ -14,12 +14,13 @@ import pytest
 from bench.pose3d import film, solve_take
 from body.accuracy import angle_deg
 from body.bvh import read_bvh
+from body.gaps import GAP3D_S, fill_directions, filled_directions
 from body.model import MARKER_SPAN, load_body
 from body.rig import Attachments, Rig, Take3d
 from cameras import save_cameras
 from cameras.fake import make_rig
 from graph.join import StampJoin
-from messages import BodyPose, Header, MarkerBox, MemberPose
+from messages import BodyPose, BodyPose3d, Header, MarkerBox, MemberPose, MemberPose3d
 from nodes.capture.sources import SyntheticSource
 from nodes.capture.synthetic import PRESETS
 from nodes.pose3d.core import ALONE_FRAMES, PLACINGS, Pose3dSolver
@@ -37,7 +38,7 @@ from nodes.pose3d.identify import (
     unit,
     view_blobs,
 )
-from nodes.pose3d.node import pose3d_message
+from nodes.pose3d.node import Pose3dNode, pose3d_message
 from tests.conftest import launch
 
 BODY = load_body("full_body")
@@ -320,6 +321,97 @@ def test_the_fake_rig_through_each_cameras_2d_chain():
         assert r["mean_deg"] < mean and r["p95_deg"] < p95 and r["coverage"] >= coverage, (motion, r)
 
 
+# -- offline gap filling (body/gaps.py) ---------------------------------------------------------------
+def _arc(deg: float) -> list[float]:
+    return [float(np.cos(np.radians(deg))), float(np.sin(np.radians(deg))), 0.0]
+
+
+def test_an_unsure_gap_between_sure_frame_sets_is_drawn_along_the_great_circle():
+    """Member 0: sure at frame sets 0 and 4 (90 deg apart), a guess between (one of them none at all): the guesses
+    become the slerp by time; its sure ends, its conf, and member 1 (never sure twice) as they were."""
+    d = np.array([[_arc(0), _arc(0)], [[0, 0, -1], _arc(10)], [[np.nan] * 3, _arc(20)], [[0, 0, 1], _arc(30)],
+                  [_arc(90), _arc(40)]])
+    conf = np.array([[0.9, 0.2], [0.3, 0.2], [0.0, 0.2], [0.45, 0.9], [0.8, 0.2]])
+    before = conf.copy()
+    filled = fill_directions(d, conf, np.arange(5) / 30)
+    for k in range(5):
+        assert filled[k, 0] == pytest.approx(_arc(22.5 * k), abs=1e-6), k
+    assert np.array_equal(filled[:, 1], d[:, 1]) and np.array_equal(conf, before)
+
+
+def test_a_gap_longer_than_gap_s_and_the_frame_sets_outside_the_sure_ones_are_left_alone():
+    d = np.array([[[0, 0, 1]], [_arc(0)], [[0, 0, -1]], [_arc(90)], [[0, 1.0, 0]]])
+    conf = np.array([[0.2], [0.9], [0.3], [0.9], [0.2]])  # before the first sure one, a gap, after the last
+    long = fill_directions(d, conf, np.arange(5) * 0.51 * GAP3D_S)  # sets 1 and 3: over GAP3D_S apart
+    assert np.array_equal(long, d)
+    short = fill_directions(d, conf, np.arange(5) / 30)
+    assert short[2, 0] == pytest.approx(_arc(45), abs=1e-6)
+    assert np.array_equal(short[[0, 1, 3, 4]], d[[0, 1, 3, 4]])
+    opposite = d.copy()
+    opposite[3, 0] = [-1.0, 0, 0]  # no shorter way round
+    assert np.array_equal(fill_directions(opposite, conf, np.arange(5) / 30), opposite)
+
+
+def test_a_member_without_a_marker_follows_its_fathers_filled_direction():
+    def pose(k: int, torso: list[float], conf: float) -> BodyPose3d:
+        return BodyPose3d(header=Header(seq=k, stamp_ns=round(k * 1e9 / 30)), root=None, members=[
+            MemberPose3d(name=n, direction=tuple(torso) if n in ("torso", "head") else None,
+                         conf=conf if n == "torso" else 0.5 * conf) for n in BODY.order])
+
+    filled = filled_directions(BODY, [pose(0, _arc(90), 0.9), pose(1, [0, 0, 1.0], 0.2), pose(2, _arc(0), 0.9)])
+    assert filled[1]["torso"] == pytest.approx(_arc(45)) and filled[1]["head"] == filled[1]["torso"]
+    assert filled[0]["head"] == pytest.approx(_arc(90)) and filled[1]["forearm_left"] is None
+
+
+class _Fed:
+    """A pose3d node (cameras' poses only) fed exact sightings of a clip, forearm_right hidden from both views
+    in `gap` frame sets: unsure there (its forecast)."""
+
+    def __init__(self, out, gap: range, frames: int = 20) -> None:
+        self.node = Pose3dNode({"name": "pose3d", "params": {"out": str(out), "learn_frames": 5, "fill_gaps": True},
+                                "inputs": {"cam0": {}, "cam1": {}}})
+        self.node.setup()
+        self.published: list = []
+        self.node.publish = lambda output, msg: self.published.append(msg)
+        self.node.log = lambda line: None
+        self.node.ended = lambda stream: False
+        for k, world in enumerate(_clip_world("mocap:jump", frames)):
+            poses = _exact_poses(world, {0: {"forearm_right"}, 1: {"forearm_right"}} if k in gap else None)
+            for v, pose in enumerate(poses):
+                self.node.topic = f"/cam{v}/body/pose"
+                self.node.on_message(BodyPose(header=Header(seq=k, stamp_ns=round(k * 1e9 / 30), frame_id=f"cam{v}"),
+                                              root=pose.root, members=pose.members))
+
+
+def test_an_offline_runs_motion3d_csv_and_bvh_have_the_gaps_filled_and_a_stopped_one_keeps_them_as_solved(tmp_path):
+    fed = _Fed(tmp_path / "run", range(8, 13))
+    fed.node.on_end()
+    rows = _read_rows(tmp_path / "run" / "motion3d.csv")
+    said = [{m.name: m for m in msg.members} for msg in fed.published]
+    assert len(rows) == len(said) == 20 and not (tmp_path / "run" / ".fill_gaps").exists()
+    assert [said[k]["forearm_right"].conf < 0.5 for k in range(7, 14)] == [False] + [True] * 5 + [False]
+    moved = 0.0
+    for k, (row, msg, filled) in enumerate(zip(rows, said, filled_directions(BODY, fed.published), strict=True)):
+        for name, m in msg.items():
+            assert float(row[f"conf_{name}"]) == pytest.approx(m.conf, abs=1e-3)  # conf as solved
+            got = np.array([float(row[f"d{a}_{name}"]) for a in "xyz"])
+            assert got == pytest.approx(filled[name], abs=1e-5), (k, name)
+            if name != "forearm_right" or k not in range(8, 13):
+                assert got == pytest.approx(m.direction, abs=1e-5), (k, name)  # only the gap is drawn anew
+            else:
+                moved = max(moved, angle_deg(got, m.direction))
+    ends = said[7]["forearm_right"].direction, said[13]["forearm_right"].direction
+    assert angle_deg(np.array([float(rows[10][f"d{a}_forearm_right"]) for a in "xyz"]),
+                     np.add(*ends)) < 0.5  # halfway between the sure ends (a short turn: the chord's middle)
+    assert moved > 0.1 and read_bvh(tmp_path / "run" / "motion.bvh").motion.shape[0] == 20
+    stopped = _Fed(tmp_path / "stopped", range(8, 13))
+    stopped.node._stopping = True
+    stopped.node.on_end()
+    rows = _read_rows(tmp_path / "stopped" / "motion3d.csv")
+    assert [r["dx_forearm_right"] for r in rows] == [f"{m.members[BODY.order.index('forearm_right')].direction[0]:.5f}"
+                                                     for m in stopped.published]
+
+
 # -- the node, through the launch file ---------------------------------------------------------------------------
 def test_two_cameras_launch_writes_motion3d_and_pairs_every_frame(tmp_path):
     out = tmp_path / "run"
@@ -513,6 +605,34 @@ def test_replaying_a_two_camera_log_gives_identical_motion3d_csv(run3d, tmp_path
     assert r.returncode == 0, r.stdout[-1500:] + r.stderr[-1500:]
     for name in ("motion3d.csv", "motion.bvh"):
         assert (tmp_path / name).read_bytes() == (run3d / name).read_bytes(), name
+
+
+@pytest.mark.slow
+def test_an_offline_two_camera_runs_motion3d_csv_has_the_gaps_of_what_pose3d_said_filled(run3d):
+    """/body/pose3d (the log) carries the sets as solved; motion3d.csv is them with the gaps filled (this spin's
+    torso, unsure for a few sets while it turns, and the head with it), conf as solved; a live run does not."""
+    from nodes.record.mcap_io import read_all
+
+    msgs, problem = read_all(run3d / "session.mcap", ["/body/pose3d"])
+    assert problem is None
+    poses = [m.message for m in msgs]
+    rows = _read_rows(run3d / "motion3d.csv")
+    moved = set()
+    for k, (row, pose, filled) in enumerate(zip(rows, poses, filled_directions(BODY, poses), strict=True)):
+        for m in pose.members:
+            assert float(row[f"conf_{m.name}"]) == pytest.approx(m.conf, abs=1e-3)
+            if m.direction is None:
+                assert row[f"dx_{m.name}"] == "" and filled[m.name] is None
+                continue
+            got = np.array([float(row[f"d{a}_{m.name}"]) for a in "xyz"])
+            assert got == pytest.approx(filled[m.name], abs=1e-5), (k, m.name)
+            if angle_deg(got, m.direction) > 1.0:
+                moved.add(m.name)
+    assert {"torso", "head"} <= moved and not (run3d / ".fill_gaps").exists()
+    live = launch("--print", "two_cameras", "realtime:=true")
+    assert live.returncode == 0 and "fill_gaps = True" not in live.stdout and "fill_gaps = False" in live.stdout
+    offline = launch("--print", "two_cameras")
+    assert offline.stdout.count("fill_gaps = True") == 2  # pose3d's files and render's motion.glb
 
 
 def _turned_out_of_view(world: dict, name: str, camera: int, deg: float) -> dict:

@@ -5,6 +5,7 @@ import dataclasses
 import pytest
 
 from body.accuracy import AccuracyTracker
+from body.gaps import GAP_S
 from body.model import load_body, wrap
 from nodes.capture.sources import SyntheticSource
 from nodes.capture.synthetic import PRESETS, Realism
@@ -12,7 +13,7 @@ from nodes.components.core import extract_markers
 from nodes.components.node import make_finder
 from nodes.segment.core import LabelLut, RoomModel, load_table
 from nodes.skeleton import bothways
-from nodes.skeleton.bothways import CLEARLY_BETTER, GAP_S, fill_gaps, merge
+from nodes.skeleton.bothways import CLEARLY_BETTER, fill_gaps, merge
 from nodes.skeleton.core import BODY_FIT_GOOD, BODY_FIT_POOR, OneEuro, SkeletonSolver, Solution
 
 TABLE = load_table("seed")

@@ -5,7 +5,12 @@ motion.bvh in `out`.
         name: pose3d
         module: nodes.pose3d
         params: {views: [cam0, cam1], cameras: cameras.yaml, body: full_body, out: runs/demo, fps: 30,
-                 actor_height: 1.75, skeleton: members}
+                 actor_height: 1.75, skeleton: members, fill_gaps: false}
+
+`fill_gaps` (offline runs: `two_cameras.yaml` sets it when not `realtime`): `/body/pose3d` and the files are
+the sets as solved until the end of the take; then motion3d.csv and motion.bvh are written anew with each
+member's short unsure gaps drawn between their sure ends (body/gaps.py). The rewrite replaces whole
+files, so a run stopped before it keeps the files as solved.
 
 motion.bvh (body.rig, as the 2-D run's: `skeleton`'s joint names, the T-pose at rest) carries each member's
 real 3-D rotation in all three channels, the hips at their place in the world of `cameras.yaml`, so its joint
@@ -34,6 +39,8 @@ with one error line and exit status 2, a take with a camera missing not being th
 
 from __future__ import annotations
 
+import os
+import shutil
 import time
 from collections import deque
 from pathlib import Path
@@ -43,6 +50,7 @@ import numpy as np
 from pydantic import Field
 
 from body.bvh import BvhWriter
+from body.gaps import fill_members, vec3
 from body.model import BodyError, load_body
 from body.motion_csv import Motion3dCsvWriter
 from body.rig import Attachments, Rig, RigError, Take3d
@@ -52,6 +60,7 @@ from cameras.fake import FAKE_RIG, load_rig
 from graph import Node, NodeError, NodeParams, Port
 from graph.join import StampJoin
 from messages import BodyPose, BodyPose3d, MarkerSet, MemberPose3d
+from messages.schemas import Vec3
 from nodes.pose3d.core import Pose3dSolver, Solution3d
 
 LEARN_WAIT_S = 6.0  # of frame sets at `fps`: motion.bvh's bones are those learned by then (a member never seen whole)
@@ -59,6 +68,7 @@ OFFLINE_WAIT_S = 10.0  # offline, what a camera's chain may lag behind another's
 END_SLACK_S = 0.5  # source time: another camera's frames this far past an ended one's last: it stopped early
 RECENT = 30  # live: each camera's last blobs kept for their poses (a pose comes its skeleton's latency after them)
 START_GRACE_S = 5.0  # live: a camera heard nothing from since the first frame this long has stopped
+FILL_MAX_SETS = 54_000  # 30 min at 30 fps kept for `fill_gaps` (~1 KB a set); longer: the files as solved
 _clock = time.monotonic  # live only: how long a camera has been silent (tests replace it)
 
 
@@ -72,6 +82,8 @@ class Pose3dParams(NodeParams):
     actor_height: float = Field(1.75, gt=0)  # metres: motion.bvh's scale
     skeleton: Literal["members", "mixamo"] = "members"  # motion.bvh's joint names
     stall_s: float = Field(2.0, gt=0)  # live: a camera silent this long while the others deliver has stopped
+    fill_gaps: bool = Field(False, description="offline: at the end, write motion3d.csv and motion.bvh anew with "
+                                               "each member's short unsure gaps drawn between its sure ends")
 
 
 def pose3d_message(pose: BodyPose | MarkerSet, sol: Solution3d, stamps: dict[str, int]) -> BodyPose3d:
@@ -133,6 +145,8 @@ class Pose3dNode(Node):
         self.attach = Attachments(self.model, p.learn_frames)
         self.held: list[tuple[np.ndarray, np.ndarray]] = []  # motion.bvh's frames until the bones are learned
         self.first_stamp = 0
+        # for `fill_gaps`: each set's seq, stamp, root and (members, 7): direction, conf, joint (NaN: none)
+        self.clip: list[tuple[int, int, Vec3 | None, np.ndarray]] | None = [] if p.fill_gaps and p.out else None
 
     def _join(self, old: StampJoin[BodyPose | MarkerSet] | None, live: bool = False
               ) -> tuple[StampJoin[BodyPose | MarkerSet], list[list[BodyPose | MarkerSet]]]:
@@ -254,13 +268,12 @@ class Pose3dNode(Node):
                     self.csv = Motion3dCsvWriter(Path(self.params.out) / "motion3d.csv", self.body,
                                                  flush_every=max(1, int(self.params.fps)))
                     self.first_stamp = header.stamp_ns
-                directions = {m.name: m.direction for m in out.members}
-                self.csv.write(header.seq, (header.stamp_ns - self.first_stamp) / 1e9, out.root,
-                               directions, {m.name: m.conf for m in out.members})
+                conf = {m.name: m.conf for m in out.members}
                 joints = {m.name: m.joint for m in out.members}
-                root, world = self.take.frame(out.root, directions, joints)
+                root, world = self._write_set(self.csv, self.take, header.seq, header.stamp_ns, out.root,
+                                              {m.name: m.direction for m in out.members}, conf, joints)
                 if self.bvh is None:
-                    self.attach.update(world[self.body.root], joints, {m.name: m.conf for m in out.members})
+                    self.attach.update(world[self.body.root], joints, conf)
                 self.held.append((root, self.take.rig.local_rotations(world)))
                 if self.bvh is None and ((self.solver.learned and self.attach.learned)
                                          or len(self.held) >= LEARN_WAIT_S * self.params.fps):
@@ -273,6 +286,61 @@ class Pose3dNode(Node):
                         self.bvh.flush()
             except OSError as exc:
                 raise NodeError(f"pose3d: cannot write into {self.params.out}: {exc.strerror}") from None
+            self._keep(out)
+
+    def _write_set(self, csv: Motion3dCsvWriter, take: Take3d, seq: int, stamp_ns: int, root: Vec3 | None,
+                   directions: dict[str, Vec3 | None], conf: dict[str, float], joints: dict[str, Vec3 | None]
+                   ) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+        """A frame set's motion3d.csv row; its hips' place and members' world rotations on `take`'s rig, for
+        motion.bvh (the streamed files and `fill_gaps`' alike)."""
+        csv.write(seq, (stamp_ns - self.first_stamp) / 1e9, root, directions, conf)
+        return take.frame(root, directions, joints)
+
+    def _keep(self, out: BodyPose3d) -> None:
+        """The set, for `fill_gaps` at the end, as arrays (a message is ~17 KB in memory; none past
+        FILL_MAX_SETS: the files as solved)."""
+        if self.clip is None:
+            return
+        nan = (np.nan,) * 3
+        self.clip.append((out.header.seq, out.header.stamp_ns, out.root, np.array(
+            [(*(m.direction or nan), m.conf, *(m.joint or nan)) for m in out.members], dtype=np.float64)))
+        if len(self.clip) > FILL_MAX_SETS:
+            self.clip = None
+            self.log(f"warning: over {FILL_MAX_SETS} frame sets: motion3d.csv and motion.bvh stay as solved "
+                     "(fill_gaps needs the whole take in memory)")
+
+    def _rewrite_filled(self) -> bool:
+        """motion3d.csv and motion.bvh again with the gaps filled (body/gaps.py): written beside them,
+        then each moved over its streamed one; a run stopped keeps the streamed files (False)."""
+        if self.stopping:
+            self.log("stopped: motion3d.csv and motion.bvh stay as solved (fill_gaps needs the take's end)")
+            return False
+        assert self.clip is not None and self.csv is not None and self.bvh is not None
+        names = list(self.body.order)  # the members of each set, as `pose3d_message` lists them
+        sets = np.stack([a for *_, a in self.clip])
+        filled = fill_members(self.body, names, sets[..., :3], sets[..., 3], [stamp for _, stamp, _, _ in self.clip])
+        out = Path(self.params.out)
+        side = out / ".fill_gaps"
+        try:
+            side.mkdir(exist_ok=True)
+            csv = Motion3dCsvWriter(side / "motion3d.csv", self.body, flush_every=max(1, len(self.clip)))
+            bvh = BvhWriter(side / "motion.bvh", self.body, 1.0 / self.params.fps, 0.0, self.bvh.rig)
+            take = Take3d(self.bvh.rig)
+            for (seq, stamp, root, kept), d in zip(self.clip, filled, strict=True):
+                root, world = self._write_set(
+                    csv, take, seq, stamp, root, {n: vec3(v) for n, v in zip(names, d, strict=True)},
+                    {n: float(c) for n, c in zip(names, kept[:, 3], strict=True)},
+                    {n: vec3(j) for n, j in zip(names, kept[:, 4:], strict=True)})
+                bvh.write_pose(root, take.rig.local_rotations(world))
+            csv.close()
+            bvh.close()
+            for name in ("motion3d.csv", "motion.bvh"):
+                os.replace(side / name, out / name)
+        except OSError as exc:
+            raise NodeError(f"pose3d: cannot write into {out}: {exc.strerror}") from None
+        finally:
+            shutil.rmtree(side, ignore_errors=True)
+        return True
 
     def _open_bvh(self) -> None:
         """motion.bvh with the actor's own bones (what the solver and `attach` have learned by now); the frames
@@ -319,10 +387,13 @@ class Pose3dNode(Node):
                 raise NodeError(f"pose3d: cannot write into {self.params.out}: {exc.strerror}") from None
         if self.csv is not None:
             self.csv.close()
-            self.log(f"wrote {self.csv.rows} frame sets to {self.params.out}/motion3d.csv")
         if self.bvh is not None:
             self.bvh.close()
-            self.log(f"wrote {self.bvh.frames} frames to {self.params.out}/motion.bvh")
+        how = " (gaps filled)" if self.clip and self._rewrite_filled() else ""
+        if self.csv is not None:
+            self.log(f"wrote {self.csv.rows} frame sets{how} to {self.params.out}/motion3d.csv")
+        if self.bvh is not None:
+            self.log(f"wrote {self.bvh.frames} frames{how} to {self.params.out}/motion.bvh")
         s = self.join.stats
         self.log(f"paired {s.sets} frame sets; unpaired {s.unpaired}, late {s.late}")
         early = [v for v in self.params.views if self.without[v] and self._behind(v)]

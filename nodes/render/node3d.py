@@ -12,11 +12,11 @@ pinhole, the first camera by default) or `orbit` (a virtual camera circling the 
 starting on the first camera's side). overlay_NAME.mp4 per camera of `views` whose images reach the node: its
 frames with the 3-D skeleton projected back through that camera's calibration (lens included), each paired
 with its pose by the set's source stamps (`BodyPose3d.stamps_ns`). motion.glb: the character skinned to the
-rig (`skeleton`'s names), keyed with the 3-D rotations motion.bvh carries. The character's bones are the
-actor's own, as pose3d learned them (each message's joint to free end; `actor_height` metres tall until
-then, and for a member without a marker at the others' scale): render.mp4's from each frame's message,
-motion.glb's from the last, its mesh refitted to them (each vertex carried by its members' scales about their
-joints, as the render does).
+rig (`skeleton`'s names), keyed with the 3-D rotations motion.bvh carries (`fill_gaps`, offline: the gaps
+filled as pose3d fills motion.bvh's). The character's bones are the actor's own, as pose3d learned them (each
+message's joint to free end; `actor_height` metres tall until then, and for a member without a marker at the
+others' scale): render.mp4's from each frame's message, motion.glb's from the last, its mesh refitted to them
+(each vertex carried by its members' scales about their joints, as the render does).
 """
 
 from __future__ import annotations
@@ -30,6 +30,7 @@ import cv2
 import numpy as np
 from pydantic import Field
 
+from body.gaps import filled_directions
 from body.gltf import SkinData, write_glb
 from body.model import BodyError, load_body
 from body.rig import Attachments, Rig, RigError, Take3d
@@ -81,6 +82,8 @@ class Render3dParams(NodeParams):
     snapshot_every: int = Field(0, ge=0)  # write render_<seq>.png every N frames (0 = never)
     actor_height: float = Field(1.75, gt=0)  # metres: the character's and motion.glb's scale
     skeleton: Literal["members", "mixamo"] = "members"  # motion.glb's joint names
+    fill_gaps: bool = Field(False, description="offline: motion.glb with each member's short unsure gaps drawn "
+                                               "between its sure ends, as pose3d's `fill_gaps` files")
 
 
 class Render3dNode(RenderNode):
@@ -198,9 +201,11 @@ class Render3dNode(RenderNode):
         take = Take3d(rig)
         start = self.motion[0].header.stamp_ns
         times, rotations, roots = [], [], []
-        for msg in self.motion:
-            root, world = take.frame(msg.root, {m.name: m.direction for m in msg.members},
-                                     {m.name: m.joint for m in msg.members})
+        filled = self.params.fill_gaps and not self.stopping  # a run stopped: pose3d's files stay as solved
+        said = filled_directions(self.body, self.motion) if filled else [
+            {m.name: m.direction for m in msg.members} for msg in self.motion]
+        for msg, directions in zip(self.motion, said, strict=True):
+            root, world = take.frame(msg.root, directions, {m.name: m.joint for m in msg.members})
             times.append((msg.header.stamp_ns - start) / 1e9)
             rotations.append(rig.local_rotations(world))
             roots.append(root)

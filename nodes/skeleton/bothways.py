@@ -22,6 +22,7 @@ from collections.abc import Callable, Sequence
 
 import numpy as np
 
+from body.gaps import GAP_S, fill_angles
 from body.model import wrap
 from messages import MarkerBox
 from nodes.skeleton.core import SkeletonSolver, Solution
@@ -30,8 +31,6 @@ WINDOW = 5  # frames either side whose body costs choose a frame's pass (measure
 APART_DEG = 45.0  # a member the passes put this far apart ...
 APART_CONF = 0.4  # ... is this sure at most where both passes fit alike ...
 CLEARLY_BETTER = 4.0  # ... and fully sure only where the pass taken costs this much less around the frame
-SURE = 0.5  # a member's conf from which its angle is an end of a gap (what a user reads as sure)
-GAP_S = 2.0  # the longest gap between sure frames drawn across (corpus: 0.7 s worse, 5 s within 0.1 deg)
 
 
 PROGRESS_EVERY = 1000  # frames of the backward pass between calls of its `going_on`
@@ -76,21 +75,15 @@ def merge(forward: Sequence[Solution], backward: Sequence[Solution]) -> list[Sol
 
 
 def fill_gaps(sols: Sequence[Solution], stamps: Sequence[int]) -> list[Solution]:
-    """Each member's unsure frames between two sure ones at most GAP_S apart get the angle interpolated between
-    them (the shorter way round); everything else, `conf` included, as it was."""
+    """Each member's unsure frames between two sure ones at most GAP_S apart get the angle drawn between them
+    (body/gaps.py); everything else, `conf` included, as it was."""
     t = np.asarray(stamps, dtype=np.float64) / 1e9
     filled: list[dict[str, float | None]] = [dict(s.abs_deg) for s in sols]
     for name in {n for s in sols for n in s.abs_deg}:
         angle = np.array([np.nan if (a := s.abs_deg.get(name)) is None else a for s in sols])
-        sure = np.flatnonzero(~np.isnan(angle) & (np.array([s.conf.get(name, 0.0) for s in sols]) >= SURE))
-        if len(sure) < 2:
-            continue
-        after = np.searchsorted(sure, np.arange(len(sols)))  # the first sure frame at or after each frame
-        for i in np.flatnonzero((after > 0) & (after < len(sure))):
-            lo, hi = sure[after[i] - 1], sure[after[i]]
-            if lo < i < hi and t[hi] - t[lo] <= GAP_S:
-                turn = wrap(angle[hi] - angle[lo])
-                filled[i][name] = round(wrap(angle[lo] + turn * (t[i] - t[lo]) / (t[hi] - t[lo])), 4)
+        new = fill_angles(angle, np.array([s.conf.get(name, 0.0) for s in sols]), t, GAP_S)
+        for i in np.flatnonzero(np.isfinite(new) & (new != angle)):
+            filled[i][name] = round(float(new[i]), 4)
     return [dataclasses.replace(s, abs_deg=a) for s, a in zip(sols, filled, strict=True)]
 
 
