@@ -7,7 +7,10 @@ way of being found and one form of error: `FILE:LINE: key: what is wrong`.
 from __future__ import annotations
 
 import os
+import shutil
 import tempfile
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
 from pathlib import Path
 from typing import TypeVar
 
@@ -55,3 +58,17 @@ def write_atomic(path: Path, text: str) -> None:
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
+
+
+@contextmanager
+def written_beside(out: Path, names: Sequence[str], side: str) -> Iterator[Path]:
+    """A folder `side` in `out` to write files `names` into; when the block ends well each is moved over its old
+    one in `out` (a reader sees the old file or the new, whole), and the folder goes either way."""
+    folder = out / side
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        yield folder
+        for name in names:
+            os.replace(folder / name, out / name)
+    finally:
+        shutil.rmtree(folder, ignore_errors=True)

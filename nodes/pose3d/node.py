@@ -39,8 +39,6 @@ with one error line and exit status 2, a take with a camera missing not being th
 
 from __future__ import annotations
 
-import os
-import shutil
 import time
 from collections import deque
 from pathlib import Path
@@ -59,6 +57,7 @@ from cameras import RigError as CameraRigError
 from cameras.fake import FAKE_RIG, load_rig
 from graph import Node, NodeError, NodeParams, Port
 from graph.join import StampJoin
+from graph.yamlfile import written_beside
 from messages import BodyPose, BodyPose3d, MarkerSet, MemberPose3d
 from messages.schemas import Vec3
 from nodes.pose3d.core import Pose3dSolver, Solution3d
@@ -320,26 +319,21 @@ class Pose3dNode(Node):
         sets = np.stack([a for *_, a in self.clip])
         filled = fill_members(self.body, names, sets[..., :3], sets[..., 3], [stamp for _, stamp, _, _ in self.clip])
         out = Path(self.params.out)
-        side = out / ".fill_gaps"
         try:
-            side.mkdir(exist_ok=True)
-            csv = Motion3dCsvWriter(side / "motion3d.csv", self.body, flush_every=max(1, len(self.clip)))
-            bvh = BvhWriter(side / "motion.bvh", self.body, 1.0 / self.params.fps, 0.0, self.bvh.rig)
-            take = Take3d(self.bvh.rig)
-            for (seq, stamp, root, kept), d in zip(self.clip, filled, strict=True):
-                root, world = self._write_set(
-                    csv, take, seq, stamp, root, {n: vec3(v) for n, v in zip(names, d, strict=True)},
-                    {n: float(c) for n, c in zip(names, kept[:, 3], strict=True)},
-                    {n: vec3(j) for n, j in zip(names, kept[:, 4:], strict=True)})
-                bvh.write_pose(root, take.rig.local_rotations(world))
-            csv.close()
-            bvh.close()
-            for name in ("motion3d.csv", "motion.bvh"):
-                os.replace(side / name, out / name)
+            with written_beside(out, ("motion3d.csv", "motion.bvh"), ".fill_gaps") as side:
+                csv = Motion3dCsvWriter(side / "motion3d.csv", self.body, flush_every=max(1, len(self.clip)))
+                bvh = BvhWriter(side / "motion.bvh", self.body, 1.0 / self.params.fps, 0.0, self.bvh.rig)
+                take = Take3d(self.bvh.rig)
+                for (seq, stamp, root, kept), d in zip(self.clip, filled, strict=True):
+                    root, world = self._write_set(
+                        csv, take, seq, stamp, root, {n: vec3(v) for n, v in zip(names, d, strict=True)},
+                        {n: float(c) for n, c in zip(names, kept[:, 3], strict=True)},
+                        {n: vec3(j) for n, j in zip(names, kept[:, 4:], strict=True)})
+                    bvh.write_pose(root, take.rig.local_rotations(world))
+                csv.close()
+                bvh.close()
         except OSError as exc:
             raise NodeError(f"pose3d: cannot write into {out}: {exc.strerror}") from None
-        finally:
-            shutil.rmtree(side, ignore_errors=True)
         return True
 
     def _open_bvh(self) -> None:

@@ -16,8 +16,6 @@ pass's files whole.
 from __future__ import annotations
 
 import math
-import os
-import shutil
 import time
 from pathlib import Path
 from typing import Literal
@@ -27,6 +25,7 @@ from pydantic import Field
 from body.model import BodyError, BodyModel, direction, load_body, relative_from_absolute, wrap
 from body.rig import RigError
 from graph import Node, NodeError, NodeParams, Port
+from graph.yamlfile import written_beside
 from messages import BodyPose, MarkerBox, MarkerSet, MemberPose
 from nodes.skeleton.bothways import both_ways
 from nodes.skeleton.core import SkeletonSolver, Solution, side_angles
@@ -143,16 +142,12 @@ class SkeletonNode(Node):
             self.log("stopped: the motion files keep the forward pass")
             return False
         out = Path(self.params.out)
-        side = out / ".both_ways"
-        files = MotionFiles(side, self.body, self.params.actor_height, self.params.skeleton)
         try:
-            for (msg, _), sol in zip(clip, merged, strict=True):
-                self._write(files, msg, sol, relative_from_absolute(self.body, sol.abs_deg))
-            files.close()
-            for name in NAMES:
-                os.replace(side / name, out / name)
+            with written_beside(out, NAMES, ".both_ways") as side:
+                files = MotionFiles(side, self.body, self.params.actor_height, self.params.skeleton)
+                for (msg, _), sol in zip(clip, merged, strict=True):
+                    self._write(files, msg, sol, relative_from_absolute(self.body, sol.abs_deg))
+                files.close()
         except OSError as exc:
             raise NodeError(f"skeleton: cannot write into {out}: {exc.strerror}") from None
-        finally:
-            shutil.rmtree(side, ignore_errors=True)
         return True
