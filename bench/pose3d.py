@@ -37,7 +37,7 @@ from cameras.fake import make_rig
 from messages import BodyPose, Header, MarkerSet
 from nodes.capture.sources import SyntheticSource
 from nodes.capture.synthetic import PRESETS
-from nodes.components.node import make_finder
+from nodes.components.node import ComponentsParams, make_finder
 from nodes.pose3d.core import Pose3dSolver
 from nodes.segment.calibrate import CalibrationError, calibrate
 from nodes.segment.core import ColourTable, LabelLut, load_table
@@ -49,6 +49,7 @@ POINTING_DEG = 25.0
 PLAIN = ("mocap:dance_a", "mocap:punch", "mocap:punch@70", "mocap:kick", "mocap:walk", "mocap:spin",
          "mocap:jump@35")
 HARD = ("mocap:dance_a", "mocap:punch@70", "mocap:spin")
+CAMERA_COMPONENTS = ComponentsParams(spare=6)  # launch/camera.yaml's: each view's candidates, as the rig's graph keeps them
 
 World = dict[str, tuple[tuple[float, float, float], tuple[float, float, float]]]
 
@@ -91,7 +92,7 @@ def film(body: BodyModel, cameras: Sequence[Camera], motion: str, preset: str = 
         poses: list[BodyPose] = []
         sets: list[MarkerSet] = []
         lut = LabelLut(table) if table is not None else None
-        find = make_finder(body, table.colours) if table is not None else None
+        find = make_finder(body, table.colours, CAMERA_COMPONENTS) if table is not None else None
         solver = SkeletonSolver(body)
         i = 0
         while (frames == 0 or i < frames) and (f := src.read()) is not None:

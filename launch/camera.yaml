@@ -32,7 +32,8 @@ launch:
       module: nodes.components
       required: true
       delivery: $(if $(var realtime) latest reliable)
-      params: {body: $(var body), spare: 6}
+      params: {body: $(var body), spare: 6}  # fewer than one camera's 12: the 3-D identification takes every
+      # view's blobs (bench/pose3d.py's hard takes with 12: 11.77 -> 16.98 deg, swaps 5 -> 8; its CAMERA_COMPONENTS)
   - node:
       name: skeleton
       scheduling: $(if $(var realtime) normal batch)

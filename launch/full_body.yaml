@@ -60,7 +60,7 @@ launch:
       max_respawns: 20
       stall_timeout: $(var stall_timeout)
       delivery: $(if $(var realtime) latest reliable)
-      params: {body: $(var body), spare: 6}
+      params: {body: $(var body), spare: 12}
   - node:
       name: skeleton
       scheduling: $(if $(var realtime) normal batch)

@@ -3,7 +3,7 @@
     - node:
         name: components
         module: nodes.components
-        params: {body: full_body, min_area: 40, spare: 6, open_px: 3}
+        params: {body: full_body, min_area: 40, spare: 12, open_px: 3}
 
 Keeps, per colour, as many components as the body model has markers of that
 colour plus `spare` extra candidates, so that the skeleton chooses by the body
@@ -26,7 +26,9 @@ from nodes.components.core import MarkerFinder
 class ComponentsParams(NodeParams):
     body: str = "full_body"
     min_area: int = 40
-    spare: int = Field(6, ge=0, description="candidates kept per colour beyond the body's marker count")
+    # 12 measured on the corpus (session 13): built-in both ways 23.01 -> 20.99 deg, coverage 62.0 -> 66.3 %, the
+    # live pass 32.16 -> 27.77; calibrated 14.28 -> 14.15; confidently gross 2.44 -> 2.88 % built-in; 9 and 16 worse
+    spare: int = Field(12, ge=0, description="candidates kept per colour beyond the body's marker count")
     open_px: int = Field(3, ge=0, description="specks and threads thinner than this are not fabric")
 
 
