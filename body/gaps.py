@@ -6,8 +6,8 @@ live messages go out as solved.
 Used by the 2-D skeleton (`nodes/skeleton/bothways.py`, after the both-ways merge) and, in 3-D, by pose3d's
 files and render's motion.glb, so it lives with the body model rather than in either node. Measured: the 2-D
 corpus both ways 17.65 -> 15.30 deg mean (gaps up to 2 s: the solver's own guesses there were 34-66 deg off); 3-D
-(bench/pose3d.py's clips) plain 3.525 -> 3.520, hard 14.52 -> 13.43 (up to 1 s; 2 s: hard 14.44 and identity
-swaps 3 -> 7, a member hidden 1-2 s while the actor turns more than half round in a spin).
+(bench/pose3d.py's clips, F2 tables) plain 3.525 -> 3.520, hard 11.77 -> 11.28 (up to 1 s; 2 s: hard 11.76 and
+with F1 tables identity swaps 3 -> 7, a member hidden 1-2 s while the actor turns more than half round).
 """
 
 from __future__ import annotations

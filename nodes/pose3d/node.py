@@ -144,7 +144,8 @@ class Pose3dNode(Node):
         self.attach = Attachments(self.model, p.learn_frames)
         self.held: list[tuple[np.ndarray, np.ndarray]] = []  # motion.bvh's frames until the bones are learned
         self.first_stamp = 0
-        # for `fill_gaps`: each set's seq, stamp, root and (members, 7): direction, conf, joint (NaN: none)
+        # for `fill_gaps`: each set's seq, stamp, root and (members in body order, 7): direction, conf, joint
+        # (NaN: none)
         self.clip: list[tuple[int, int, Vec3 | None, np.ndarray]] | None = [] if p.fill_gaps and p.out else None
 
     def _join(self, old: StampJoin[BodyPose | MarkerSet] | None, live: bool = False
@@ -300,9 +301,10 @@ class Pose3dNode(Node):
         FILL_MAX_SETS: the files as solved)."""
         if self.clip is None:
             return
-        nan = (np.nan,) * 3
+        nan, said = (np.nan,) * 3, {m.name: m for m in out.members}
         self.clip.append((out.header.seq, out.header.stamp_ns, out.root, np.array(
-            [(*(m.direction or nan), m.conf, *(m.joint or nan)) for m in out.members], dtype=np.float64)))
+            [(*(m.direction or nan), m.conf, *(m.joint or nan)) if (m := said.get(n)) else (*nan, 0.0, *nan)
+             for n in self.body.order], dtype=np.float64)))
         if len(self.clip) > FILL_MAX_SETS:
             self.clip = None
             self.log(f"warning: over {FILL_MAX_SETS} frame sets: motion3d.csv and motion.bvh stay as solved "
@@ -315,7 +317,7 @@ class Pose3dNode(Node):
             self.log("stopped: motion3d.csv and motion.bvh stay as solved (fill_gaps needs the take's end)")
             return False
         assert self.clip is not None and self.csv is not None and self.bvh is not None
-        names = list(self.body.order)  # the members of each set, as `pose3d_message` lists them
+        names = list(self.body.order)  # the columns `_keep` wrote
         sets = np.stack([a for *_, a in self.clip])
         filled = fill_members(self.body, names, sets[..., :3], sets[..., 3], [stamp for _, stamp, _, _ in self.clip])
         out = Path(self.params.out)

@@ -1275,6 +1275,7 @@ def main(argv: list[str] | None = None) -> int:
     except (CalibrationError, BodyError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
+
     def find(analyse: int) -> tuple[list[Frame], list[str]]:
         return find_fabrics(frames, body, clusters=ns.clusters, min_fraction=ns.min_fraction, analyse=analyse)
 

@@ -271,6 +271,7 @@ class SkeletonSolver:
         self._markers = sum(self.body.marker_counts().values())
         self.chains = self._chains()
         self.layouts = [self._layout(chain) for chain in self.chains]
+        self._fold_weights = {n: self._fold_weight(n) for n in self.body.members}  # the body's: once
 
     def _chains(self) -> list[list[str]]:
         """Marked members grouped into the chains that share reused colours."""
@@ -439,7 +440,7 @@ class SkeletonSolver:
                 ends = (joint, (joint[0] + dx * length, joint[1] + dy * length))
             return (MISSING_COST if idx is None else 2.0), angle, ends, False
         predicted = self._prior(name, father_now)
-        fold = self._fold_weight(name) if father_now is not None else 0.0
+        fold = self._fold_weights[name] if father_now is not None else 0.0
         key = (name, idx, joint, scale, predicted, father_now if fold else None)
         got = self._sightings.get(key)
         if got is None:
