@@ -222,3 +222,17 @@ def test_a_body_in_view_with_a_colour_missing_is_not_taken_for_fabrics_laid_out(
     err = capsys.readouterr().err
     assert len(err.strip().splitlines()) == 1 and "no blue (forearm left, upper arm right) fabric found" in err
     assert not out.exists()
+
+
+@pytest.mark.parametrize("name", ["dance_b_rocket", "dance_b_shop"])
+def test_a_torso_an_arm_lies_across_is_found_as_one_from_its_two_pieces(name):
+    """The corpus's dance_b frame 0: the right upper arm lies across the chest and cuts the green torso in two.
+    Each piece alone is too small a torso for the arms' fabrics (the blue one seemed twice too big) and the old
+    calibrator refused (no blue found); the two pieces taken as one torso give every colour, good filters."""
+    spec = next(s for s in load_corpus() if s.name == name)
+    img = clip_source(spec, BODY).read().image
+    analysed, colours = find_fabrics(img)
+    torso = analysed[0].blobs[analysed[0].found["green"][0]]
+    assert len(torso.joins) == 2  # made of two pieces
+    assert sorted(c for c, ids in analysed[0].found.items() if ids) == COLOURS
+    check_filters([(img, plain_truth(plain_source(BODY, spec.motion, spec.seed), 0))], fit_table(analysed, colours))

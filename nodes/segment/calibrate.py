@@ -14,7 +14,12 @@ the torso's, where each limb joins the torso and which fabric hangs from which
    colour (one fabric in light and shade, compared as groups so that a blend
    cannot chain an orange wall to a yellow fabric). A blob that may hide a
    fabric in front of a thing of a like colour also offers its parts (its two
-   or three colours, or what is left when it is thinned).
+   or three colours, or what is left when it is thinned). Where the body of
+   a single frame (not a clip's) lacks a colour or fits poorly, two like
+   pieces of the torso's colour an arm's width apart are offered as one torso
+   too (an arm across the chest cuts it in two: each piece alone is too small
+   a torso for the arms' fabrics); that body is taken if it finds more
+   colours, or as many for a fabric's MISSING less.
 2. The body. Every solid blob may be the torso, held four ways (up either way
    along its axis, facing the camera or not); per colour the search takes as
    many blobs as the body has fabrics of it, each scored on its size against
@@ -50,7 +55,7 @@ import itertools
 import math
 import sys
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from functools import cached_property
 from pathlib import Path
 
@@ -205,6 +210,7 @@ class Blob:
     outline: np.ndarray = field(default_factory=lambda: np.zeros((0, 2), np.float32))  # points on its edge
     axis: tuple[float, float] = (0.0, 1.0)  # its long axis (a unit vector, either way)
     around: float = 0.0  # median V just outside it
+    joins: tuple[int, ...] = ()  # a torso seen in two pieces (`crossed_torsos`): the families it is made of
 
     @cached_property
     def ends(self) -> tuple[tuple[float, float], tuple[float, float]]:
@@ -503,6 +509,39 @@ def candidates(hsv: tuple[np.ndarray, np.ndarray, np.ndarray], clusters: int = 1
     return blobs
 
 
+CROSSED_RETRY = 2 * MISSING  # a body fitting worse than this is searched again with crossed torsos too
+CROSSED_GAP = 1.0  # two pieces of the torso's colour this close (times the narrower's width: an arm's) may be one torso
+
+
+def crossed_torsos(blobs: list[Blob], colour: str, hsv: tuple[np.ndarray, np.ndarray, np.ndarray],
+                   still: np.ndarray | None) -> list[Blob]:
+    """Torsos an arm lies across: two whole pieces of the torso's colour, alike and nearly touching, taken as
+    one (its pixels theirs, its size and shape their convex hull's: what the arm hides is torso too). Each
+    conflicts with both pieces; only ever a torso candidate."""
+    width = hsv[0].shape[1]
+    whole = [b for b in blobs if not b.split and _hue_prior(colour, b.hue) < 4 and b.solidity >= 0.55]
+    out: list[Blob] = []
+    family = max((b.family for b in blobs), default=0) + 1
+    for a, b in itertools.combinations(whole, 2):
+        if math.hypot(wrap(a.hue - b.hue) / 10, (a.sat - b.sat) / 60) >= 1.0:
+            continue
+        gap = float(np.sqrt(((a.outline[:, None] - b.outline[None]) ** 2).sum(-1).min()))
+        if gap > CROSSED_GAP * min(a.width, b.width) + 4:
+            continue
+        idx = np.union1d(a.index, b.index)
+        ys, xs = np.divmod(idx, width)
+        x0, y0 = int(xs.min()) - 3, int(ys.min()) - 3
+        crop = np.zeros((int(ys.max()) - y0 + 4, int(xs.max()) - x0 + 4), np.uint8)
+        crop[ys - y0, xs - x0] = 1
+        pts = np.stack([xs - x0, ys - y0], 1).astype(np.int32)
+        cv2.fillConvexPoly(crop, cv2.convexHull(pts), 1)
+        hull = _blob(crop, (x0, y0), hsv, still, family)
+        hue, sat, val = _colour_of(*hsv, idx)
+        out.append(replace(hull, index=idx, hue=hue, sat=sat, val=val, joins=(a.family, b.family)))
+        family += 1
+    return out
+
+
 # -- the body search -------------------------------------------------------------------------
 def _hue_prior(colour: str, hue: float) -> float:
     centre, half = NAME_HUE.get(colour, (hue, 180.0))
@@ -694,6 +733,10 @@ class _Pairs:
         self.distinct = np.hypot(dh / 7, ds / 55) >= 1.0  # two colours a filter can tell apart
         self.conflict = (fam[:, None] == fam[None, :]) & ((split[:, None] == 0) | (split[None, :] == 0)
                                                           | (split[:, None] != split[None, :]))
+        for i, b in enumerate(blobs):  # a torso made of two pieces conflicts with each of them and their parts
+            if b.joins:
+                hit = np.isin(fam, b.joins)
+                self.conflict[i, hit] = self.conflict[hit, i] = True
 
 
 def search(blobs: list[Blob], layout: Layout, shape: tuple[int, int], moving_clip: bool = False,
@@ -712,7 +755,8 @@ def search(blobs: list[Blob], layout: Layout, shape: tuple[int, int], moving_cli
     cands.sort(key=lambda i: _root_pen(blobs[i], root) - 0.5 * math.log(blobs[i].area))
     best: Found | None = None
     max_gap = max(p.gap for ps in layout.pieces.values() for p in ps)
-    top = cands[:torsos]
+    # a torso in two pieces is tried besides the best whole ones, never instead of them
+    top = [i for i in cands if not blobs[i].joins][:torsos] + [i for i in cands if blobs[i].joins][:2]
     s_max = max((math.sqrt(blobs[i].area / root.area) for i in top), default=1.0)
     names = list(layout.pieces)
     name_order = _rotate(sorted(layout.colours, key=lambda c: NAME_HUE.get(c, (0.0, 0.0))[0]), root.colour)
@@ -723,7 +767,7 @@ def search(blobs: list[Blob], layout: Layout, shape: tuple[int, int], moving_cli
         scale = math.sqrt(torso.area / root.area)
         moving_body = min(1.0, 2 * torso.moving) if moving_clip else 0.0
         far = max_reach * scale * 1.4 + 20
-        near = [i for i, b in enumerate(blobs) if not pairs.conflict[ti, i] and pairs.distinct[ti, i]
+        near = [i for i, b in enumerate(blobs) if not b.joins and not pairs.conflict[ti, i] and pairs.distinct[ti, i]
                 and 0.03 * torso.area <= b.area <= 1.3 * torso.area and b.solidity >= 0.35
                 and math.dist(b.centre, torso.centre) <= far]
         # what it costs as each piece, wherever it is: a blob that fits no piece better than MISSING is no fabric
@@ -1033,12 +1077,23 @@ def find_fabrics(frames: np.ndarray | Sequence[np.ndarray], body: BodyModel | st
     shape = small[0].shape[:2]
     min_px = max(20, int(min_fraction * shape[0] * shape[1]))
     analysed: list[Frame] = []
+    one = len(set(pick.tolist())) == 1
     for i in sorted(set(pick.tolist())):
         hsv = seed_hsv(small[i])
         still = _still_mask(small[i], background) if background is not None else None
         blobs = candidates(hsv, clusters, min_px, still, seed)
+        found = search(blobs, layout, shape, background is not None, partial=True)
+        if one and (found is None or len(found.groups) < len(layout.pieces) or found.score > CROSSED_RETRY):
+            # a colour missing, or a poor fit: perhaps an arm across the torso cut it in two (one frame only: in
+            # a clip such a frame is left to the others; measured on the corpus's clips, taking it there made the
+            # tables worse, 16.03 -> 17.11 deg)
+            crossed = crossed_torsos(blobs, layout.root.colour, hsv, still)
+            again = search(blobs + crossed, layout, shape, background is not None, partial=True) if crossed else None
+            if again is not None and (found is None or len(again.groups) > len(found.groups) or (
+                    len(again.groups) == len(found.groups) and again.score < found.score - MISSING)):
+                blobs, found = blobs + crossed, again
         fr = Frame(*seed_hsv(frames[i]), blobs, small=None if factor == 1.0 else shape)
-        _take(fr, search(blobs, layout, shape, background is not None, partial=True), layout)
+        _take(fr, found, layout)
         analysed.append(fr)
     colours = layout.colours
     _agree(analysed, colours)
