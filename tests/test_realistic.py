@@ -65,6 +65,20 @@ def test_a_green_sofa_bigger_than_the_torso_does_not_take_its_place():
         assert abs(sol.root[0] - f.truth.root[0]) < 15 and abs(sol.root[1] - f.truth.root[1]) < 15
 
 
+def test_a_sofa_many_times_the_torsos_size_is_never_taken_for_it_at_its_own_scale():
+    """The corpus's kick_cat (built-in filters) in the first two seconds, before the room is learned: the actor
+    kicks, the body fits poorly, and a torso-colour blob taken at its own scale (to recover a track that had
+    the torso wrong) was once the green sofa, 12x the torso's area: the whole body blown up 3.1x and held there
+    for the clip (torso 110-136 deg off). A blob at most TRUST_BIGGER times the torso so far may be."""
+    spec = next(s for s in load_corpus() if s.name == "kick_cat")
+    find, room, solver = make_finder(BODY, TABLE.colours), RoomModel(), SkeletonSolver(BODY)
+    for i, (img, truth) in enumerate(frames_of(spec, BODY)):
+        sol = solver.solve(find(LUT(img), room.update(img)), int(i * 1e9 / 30))
+        assert solver._scale(None) < 1.5, i  # the actor's own is 0.85-1.15
+        if i >= 32:  # the kick over, the torso found again
+            assert abs(wrap(sol.abs_deg["torso"] - truth.abs_deg["torso"])) < 10, i
+
+
 def test_a_fabric_held_still_stays_a_candidate_among_flickering_specks_once_the_room_is_learned():
     """Legs still while the arms wave: the thigh's fabric is as still as the room, so ranked by moving area it
     would lose its place to any speck that flickers in the room's shadows; the biggest by whole area stay."""

@@ -58,6 +58,11 @@ FIT_GOOD, FIT_POOR = 0.35, 0.9  # a sighting's cost: below FIT_GOOD it is sure, 
 SHORTLIST_SPARE = 3  # candidates searched per colour beyond its marker count
 TORSO_CANDIDATES = 3  # (each way: by the motion so far, and by size) torso-colour blobs each tried with the limbs around it
 RETRY_COST = 2.5  # a body costing more is tried with each side of its torso blob as the torso's direction
+# a torso-colour blob taken at its own scale (`trust`) is at most this many times the torso so far: a green sofa
+# 12x the torso once took its place and blew the body up 3x for the rest of a clip. Measured on the corpus both
+# ways against none: built-in 20.99 -> 20.10 deg, confidently gross 2.88 -> 2.36 %, swaps 232 -> 250, live 27.77
+# -> 26.80; calibrated 14.15 -> 14.11; 3: built-in 21.60, 5: 20.49, 12: as none
+TRUST_BIGGER = 8.0
 REDETECT_JUMP = 0.75  # hips further than this (torso lengths) from the last frame's: a body found anew
 REDETECT_COST = 2.5  # for a body found anew (its limbs then pay no continuity with the motion so far)
 CHALLENGE_MARGIN = 0.5  # by which a body found elsewhere must fit better than the tracked one, before its price
@@ -488,7 +493,8 @@ class SkeletonSolver:
         tried = sorted((self._hypothesis(i, boxes, by_colour) for i in candidates or [None]), key=lambda h: h.cost)
         if tried[0].cost > RETRY_COST:  # a poor fit: perhaps the torso so far was not the torso
             for h in list(tried):
-                if (h.partial or h.bigger) and h.candidate is not None:
+                if (h.partial or h.bigger) and h.candidate is not None \
+                        and boxes[h.candidate].area <= TRUST_BIGGER * max(self.torso_area, 1.0):
                     tried.append(self._hypothesis(h.candidate, boxes, by_colour, trust=True))
             tried.sort(key=lambda h: h.cost)
         best = tried[0]
