@@ -8,7 +8,8 @@ import cv2
 import numpy as np
 import pytest
 
-from bench.corpus import frames_of, load_corpus
+from bench.accuracy import decode
+from bench.corpus import build_clip, frames_of, load_corpus, read_truth
 from body.accuracy import AccuracyTracker
 from body.model import load_body, wrap
 from nodes.capture.sources import SyntheticSource
@@ -77,6 +78,23 @@ def test_a_sofa_many_times_the_torsos_size_is_never_taken_for_it_at_its_own_scal
         assert solver._scale(None) < 1.5, i  # the actor's own is 0.85-1.15
         if i >= 32:  # the kick over, the torso found again
             assert abs(wrap(sol.abs_deg["torso"] - truth.abs_deg["torso"])) < 10, i
+
+
+def test_a_whole_torso_in_view_is_not_left_for_a_torso_kept_as_predicted(tmp_path):
+    """The corpus's spinkick_cat as its MJPG clip (built-in filters): the arms pass in front of the torso, whose
+    blob shrinks, so the body kept the torso as predicted, its forecast ran on, and once the torso blob was whole
+    again a body built around a small green scrap (the torso still "as predicted") beat it: 90-105 deg off for
+    the rest of the clip. A body keeping the torso as predicted now pays for a whole torso blob it leaves
+    unexplained, and that blob is judged afresh against it."""
+    spec = next(s for s in load_corpus() if s.name == "spinkick_cat")
+    frames = decode(build_clip(spec, tmp_path, BODY))
+    truth = read_truth(tmp_path / spec.name / "truth.csv")
+    find, room, solver = make_finder(BODY, TABLE.colours), RoomModel(), SkeletonSolver(BODY)
+    errors = []
+    for i, (image, (true_abs, _visible)) in enumerate(zip(frames, truth, strict=True)):
+        sol = solver.solve(find(LUT(image), room.update(image)), int(i * 1e9 / 30))
+        errors.append(abs(wrap(sol.abs_deg["torso"] - true_abs["torso"])))
+    assert len(errors) == 39 and max(errors) < 20, [round(e) for e in errors]
 
 
 def test_a_fabric_held_still_stays_a_candidate_among_flickering_specks_once_the_room_is_learned():

@@ -47,6 +47,14 @@ MISSING_COST = 0.9
 REACH = 1.25  # half-lengths along its member a blob's centroid may lie before it costs (and 0.15 short of)
 LOST_COST = 2.0  # a body costing more is also tried afresh on its own torso blob, each side (may be tracked wrong)
 LOST_CLUTTER = 3  # ...where the frame has at most this many candidate blobs per marker
+# a torso-colour blob this size against the torso so far is the torso whole, which a body keeping the torso as
+# predicted pays for leaving unexplained (and which is judged afresh against it). Measured on the corpus both ways
+# against neither: calibrated 14.11 -> 13.64 deg, coverage 71.5 -> 72.4 %, confidently gross 1.17 -> 1.22 %, swaps
+# 220 -> 237, live 22.51 -> 22.23; built-in 20.10 -> 19.80, 66.4 -> 67.5 %, 2.36 -> 2.28 %, swaps 250 -> 220, live
+# 26.80 -> 24.41; the afresh judgement alone: calibrated 13.82, built-in unchanged; a cost of 0.5: 13.59 / 20.92,
+# 1.5: 13.73 / 20.01, 2.5: 13.90 / 19.40
+WHOLE_TORSO = (0.75, 2.0)
+UNEXPLAINED_TORSO_COST = 1.0
 BODY_FIT_GOOD, BODY_FIT_POOR = 4.0, 6.0  # the torso's conf: 1 for a body costing up to the first, 0.3 from the second
 HISTORY = 150  # frames of each member's angle kept for forecasting a gap (5 s at 30 fps)
 MAX_GAP = 15  # frames a gap is forecast from the member's past
@@ -512,13 +520,19 @@ class SkeletonSolver:
         if best.cost > FACING_RETRY_COST and best.torso is not None:  # a poor fit: perhaps the actor turned round
             turned = self._hypothesis(best.candidate, boxes, by_colour, best.side, best.trusted, -best.facing)
             best = turned if turned.cost + TURN_ROUND_COST < best.cost else best
-        if best.cost > LOST_COST and best.torso is not None and len(boxes) <= LOST_CLUTTER * self._markers:
+        lost, blob, trusted = best.torso, best.candidate, best.trusted
+        if lost is None:  # the torso kept as predicted: is a whole one in view?
+            whole = [i for i in candidates if i is not None and self._whole_torso(boxes[i], self.torso_area)]
+            lost = blob = max(whole, key=lambda i: boxes[i].area) if whole else None
+            trusted = False
+        if best.cost > LOST_COST and lost is not None and len(boxes) <= LOST_CLUTTER * self._markers:
             # a body fitting this badly may be the actor tracked wrong (a torso taken across, held by the motion
-            # so far): the same blob judged afresh, each side, challenges it as a body found elsewhere does.
-            # Not in a room full of the markers' colours, where a body found afresh is mostly found wrong
-            # (measured on the corpus: built-in filters over photos keep 30-39 candidates a frame)
-            tried += [self._hypothesis(best.candidate, boxes, by_colour, side, best.trusted, afresh=True)
-                      for side in self._sides_of(boxes[best.torso])[0]]
+            # so far, or kept as predicted beside a whole torso blob): that blob judged afresh, each side,
+            # challenges it as a body found elsewhere does. Not in a room full of the markers' colours, where a
+            # body found afresh is mostly found wrong (measured on the corpus: built-in filters over photos
+            # keep 30-39 candidates a frame)
+            tried += [self._hypothesis(blob, boxes, by_colour, side, trusted, afresh=True)
+                      for side in self._sides_of(boxes[lost])[0]]
         best = self._challenged(best, tried)
         self.facing = self._facing = best.facing  # the frame's joints (_finish) hang as the chosen body's do
         if best.torso is not None:
@@ -603,6 +617,11 @@ class SkeletonSolver:
         other = _other_end(boxes[h.assigned[father]], direction(angle), joint, length)
         return None if other is None else self._hang(name, angle, (joint, other), h.scale)
 
+    @staticmethod
+    def _whole_torso(box: MarkerBox, area_ref: float) -> bool:
+        """A torso-colour blob the size the torso has had: not a scrap of it (or of the room), nor a sofa."""
+        return bool(area_ref) and WHOLE_TORSO[0] <= box.area / area_ref <= WHOLE_TORSO[1]
+
     def _fabric_area(self, name: str, scale: float) -> float:
         """Pixels of member `name`'s fabric, whole and facing the camera, at `scale`."""
         m = self.body.members[name]
@@ -666,6 +685,9 @@ class SkeletonSolver:
                 partial = ratio < 0.75
                 if partial:  # the torso kept as predicted: seeing it is better, the more so the longer unseen
                     cost += PARTIAL_COST * (1 + min(10, self.states[root].missing) / 2)
+                    if any(self._whole_torso(boxes[i], area_ref)
+                           for i in by_colour.get(body.members[root].colour, []) if i != torso_idx):
+                        cost += UNEXPLAINED_TORSO_COST  # ...beside a whole torso blob it leaves unexplained
         raw: dict[str, float | None] = {}
         assigned: dict[str, int] = {}
         use_box = torso_box if not partial else None  # mostly hidden (arms in front): keep the predicted torso
