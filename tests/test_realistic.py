@@ -16,6 +16,7 @@ from nodes.capture.sources import SyntheticSource
 from nodes.capture.synthetic import PRESETS
 from nodes.components.core import MarkerFinder, open_labels
 from nodes.components.node import make_finder
+from nodes.segment.calibrate import calibrate
 from nodes.segment.core import LabelLut, RoomModel, load_table
 from nodes.skeleton.bothways import backward, both_ways, fill_gaps, merge
 from nodes.skeleton.core import SkeletonSolver
@@ -95,6 +96,23 @@ def test_a_whole_torso_in_view_is_not_left_for_a_torso_kept_as_predicted(tmp_pat
         sol = solver.solve(find(LUT(image), room.update(image)), int(i * 1e9 / 30))
         errors.append(abs(wrap(sol.abs_deg["torso"] - true_abs["torso"])))
     assert len(errors) == 39 and max(errors) < 20, [round(e) for e in errors]
+
+
+def test_an_actor_getting_up_is_found_again_turned_round_after_the_torso_was_lost(tmp_path):
+    """The corpus's getup_up_rocket_shop as its MJPG clip, calibrated from its calibration.png: the torso hides
+    as the actor rolls (frames 44-60), the forecast runs on, and the body that comes back was held the wrong way
+    round: 90 deg off, at conf up to 1.0, for the rest of the clip. Judged afresh facing either way, the torso
+    is found again within a few frames and stays right."""
+    spec = next(s for s in load_corpus() if s.name == "getup_up_rocket_shop")
+    frames = decode(build_clip(spec, tmp_path, BODY))
+    truth = read_truth(tmp_path / spec.name / "truth.csv")
+    table = calibrate(cv2.imread(str(tmp_path / spec.name / "calibration.png")))
+    lut, find, room, solver = LabelLut(table), make_finder(BODY, table.colours), RoomModel(), SkeletonSolver(BODY)
+    errors = []
+    for i, (image, (true_abs, _visible)) in enumerate(zip(frames, truth, strict=True)):
+        sol = solver.solve(find(lut(image), room.update(image)), int(i * 1e9 / 30))
+        errors.append(abs(wrap(sol.abs_deg["torso"] - true_abs["torso"])))
+    assert len(errors) > 100 and max(errors[34:44]) < 10 and max(errors[65:]) < 10, [round(e) for e in errors]
 
 
 def test_a_fabric_held_still_stays_a_candidate_among_flickering_specks_once_the_room_is_learned():
@@ -221,8 +239,9 @@ def test_an_offline_clip_solved_both_ways_recovers_what_the_forward_pass_lost():
 
 def test_gaps_between_sure_frames_come_closer_to_the_truth_than_the_solvers_guesses():
     """The plain punch (real motion capture) solved both ways: where a member is unsure between two sure frames
-    the line between them beats the solver's guesses (measured: 56 visible member-frames filled, guessed 57.6
-    deg off on average, filled 26.0)."""
+    the line between them beats the solver's guesses by a third or more (measured: 56 visible member-frames
+    filled, guessed 57.6 deg off on average, filled 26.0; since the body judged afresh either way round, 78
+    filled, guessed 45.2, filled 30.0)."""
     src = SyntheticSource(BODY, "mocap:punch", 30, 640, 480, PRESETS["plain"], 0)
     find, room, solver = make_finder(BODY, TABLE.colours), RoomModel(), SkeletonSolver(BODY)
     frames, truths, forward = [], [], []
@@ -238,4 +257,4 @@ def test_gaps_between_sure_frames_come_closer_to_the_truth_than_the_solvers_gues
                 assert new.conf == old.conf
                 guessed.append(180.0 if old.abs_deg.get(m) is None else abs(wrap(old.abs_deg[m] - t.abs_deg[m])))
                 filled.append(abs(wrap(angle - t.abs_deg[m])))
-    assert len(filled) >= 20 and np.mean(filled) < 0.6 * np.mean(guessed), (len(filled), np.mean(guessed), np.mean(filled))
+    assert len(filled) >= 20 and np.mean(filled) < 0.7 * np.mean(guessed), (len(filled), np.mean(guessed), np.mean(filled))

@@ -527,12 +527,14 @@ class SkeletonSolver:
             trusted = False
         if best.cost > LOST_COST and lost is not None and len(boxes) <= LOST_CLUTTER * self._markers:
             # a body fitting this badly may be the actor tracked wrong (a torso taken across, held by the motion
-            # so far, or kept as predicted beside a whole torso blob): that blob judged afresh, each side,
-            # challenges it as a body found elsewhere does. Not in a room full of the markers' colours, where a
-            # body found afresh is mostly found wrong (measured on the corpus: built-in filters over photos
-            # keep 30-39 candidates a frame)
-            tried += [self._hypothesis(blob, boxes, by_colour, side, trusted, afresh=True)
-                      for side in self._sides_of(boxes[lost])[0]]
+            # so far, or kept as predicted beside a whole torso blob): that blob judged afresh, each side, either
+            # facing (a body tracked the wrong way round fits its limbs only turned: calibrated 13.64 -> 13.00 deg,
+            # live 22.23 -> 20.78, confidently gross 2.96 -> 2.25 %, swaps 237 -> 256), challenges it as a body
+            # found elsewhere does. Not in a room full of the markers' colours, where a body found afresh is
+            # mostly found wrong (measured on the corpus: built-in filters over photos keep 30-39 candidates a
+            # frame)
+            tried += [self._hypothesis(blob, boxes, by_colour, side, trusted, facing, afresh=True)
+                      for side in self._sides_of(boxes[lost])[0] for facing in (None, -self.facing)]
         best = self._challenged(best, tried)
         self.facing = self._facing = best.facing  # the frame's joints (_finish) hang as the chosen body's do
         if best.torso is not None:
