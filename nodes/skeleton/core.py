@@ -46,7 +46,8 @@ from nodes.skeleton.forecast import forecast_gap, kept_velocity
 MISSING_COST = 0.9
 REACH = 1.25  # half-lengths along its member a blob's centroid may lie before it costs (and 0.15 short of)
 LOST_COST = 2.0  # a body costing more is also tried afresh on its own torso blob, each side (may be tracked wrong)
-LOST_CLUTTER = 3  # ...where the frame has at most this many candidate blobs per marker
+LOST_CLUTTER = 4  # ...where the frame has at most this many candidate blobs per marker (calibrated both ways:
+# 3: 13.00 deg, 4: 12.75, 5: 13.09; built-in 19.80 for 3-5, 23.97 for 8)
 # a torso-colour blob this size against the torso so far is the torso whole, which a body keeping the torso as
 # predicted pays for leaving unexplained (and which is judged afresh against it). Measured on the corpus both ways
 # against neither: calibrated 14.11 -> 13.64 deg, coverage 71.5 -> 72.4 %, confidently gross 1.17 -> 1.22 %, swaps
