@@ -260,6 +260,10 @@ class SkeletonSolver:
     beta: float = 0.5
     d_cutoff: float = 2.0
     smoothing: bool = True
+    # a whole torso blob left unexplained costs, and is judged afresh (WHOLE_TORSO): off for a rig's views, whose
+    # 3-D identification did worse with it (bench.pose3d hard 11.77 -> 12.32 deg; a plain jump's shin at 0.85, 115
+    # deg off, where both views' 2-D chains were sure and right)
+    whole_torso: bool = True
     states: dict[str, MemberState] = field(default_factory=dict)
     filters: dict[str, OneEuro] = field(default_factory=dict)
     scale_history: list[float] = field(default_factory=list)
@@ -522,7 +526,7 @@ class SkeletonSolver:
             turned = self._hypothesis(best.candidate, boxes, by_colour, best.side, best.trusted, -best.facing)
             best = turned if turned.cost + TURN_ROUND_COST < best.cost else best
         lost, blob, trusted = best.torso, best.candidate, best.trusted
-        if lost is None:  # the torso kept as predicted: is a whole one in view?
+        if lost is None and self.whole_torso:  # the torso kept as predicted: is a whole one in view?
             whole = [i for i in candidates if i is not None and self._whole_torso(boxes[i], self.torso_area)]
             lost = blob = max(whole, key=lambda i: boxes[i].area) if whole else None
             trusted = False
@@ -688,7 +692,7 @@ class SkeletonSolver:
                 partial = ratio < 0.75
                 if partial:  # the torso kept as predicted: seeing it is better, the more so the longer unseen
                     cost += PARTIAL_COST * (1 + min(10, self.states[root].missing) / 2)
-                    if any(self._whole_torso(boxes[i], area_ref)
+                    if self.whole_torso and any(self._whole_torso(boxes[i], area_ref)
                            for i in by_colour.get(body.members[root].colour, []) if i != torso_idx):
                         cost += UNEXPLAINED_TORSO_COST  # ...beside a whole torso blob it leaves unexplained
         raw: dict[str, float | None] = {}

@@ -43,6 +43,8 @@ class SkeletonParams(NodeParams):
     smoothing: bool = True
     both_ways: bool = Field(False, description="offline: at the end, solve the clip again from its end and write "
                                                "the motion files from the better pass around each frame")
+    whole_torso: bool = Field(True, description="a whole torso blob the body leaves unexplained costs, and is judged "
+                                                "afresh (off in a rig's views: camera.yaml)")
 
 
 BOTH_WAYS_MAX_FRAMES = 54_000  # 30 min at 30 fps kept for the backward pass (~1 KB a frame); longer: forward only
@@ -94,7 +96,7 @@ class SkeletonNode(Node):
 
     def _solver(self) -> SkeletonSolver:
         p = self.params
-        return SkeletonSolver(self.body, p.min_cutoff, p.beta, p.d_cutoff, p.smoothing)
+        return SkeletonSolver(self.body, p.min_cutoff, p.beta, p.d_cutoff, p.smoothing, whole_torso=p.whole_torso)
 
     def on_markers(self, msg: MarkerSet) -> None:
         sol = self.solver.solve(msg.boxes, msg.header.stamp_ns)
