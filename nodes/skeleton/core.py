@@ -261,8 +261,8 @@ class SkeletonSolver:
     d_cutoff: float = 2.0
     smoothing: bool = True
     # a whole torso blob left unexplained costs, and is judged afresh (WHOLE_TORSO): off for a rig's views, whose
-    # 3-D identification did worse with it (bench.pose3d hard 11.77 -> 12.32 deg; a plain jump's shin at 0.85, 115
-    # deg off, where both views' 2-D chains were sure and right)
+    # 3-D identification did worse with it (tests/test_pose3d.py's plain jump: a shin 115 deg off at conf 0.85
+    # where both views' 2-D chains were sure and right; bench.pose3d's takes 12.32 deg hard either way)
     whole_torso: bool = True
     states: dict[str, MemberState] = field(default_factory=dict)
     filters: dict[str, OneEuro] = field(default_factory=dict)

@@ -4,7 +4,7 @@
         name: skeleton
         module: nodes.skeleton
         params: {body: full_body, out: runs/demo, actor_height: 1.75, skeleton: members, min_cutoff: 1.5, beta: 0.5,
-                 both_ways: false}
+                 both_ways: false, whole_torso: true}
 
 `both_ways` (offline runs: `full_body.yaml` sets it when not `realtime`): `/body/pose` is the forward pass as
 it streams, and so are the motion files until the end of the stream; then the clip is solved again from its
