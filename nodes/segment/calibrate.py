@@ -368,6 +368,15 @@ def _parts(crop: np.ndarray, origin: tuple[int, int], hsv: tuple[np.ndarray, np.
     return out
 
 
+def _crop(idx: np.ndarray, width: int) -> tuple[np.ndarray, tuple[int, int]]:
+    """Flat pixel indices as a 0/1 mask in their bounding box widened by 3 px each side, and its origin."""
+    ys, xs = np.divmod(idx, width)
+    x0, y0 = int(xs.min()) - 3, int(ys.min()) - 3
+    crop = np.zeros((int(ys.max()) - y0 + 4, int(xs.max()) - x0 + 4), np.uint8)
+    crop[ys - y0, xs - x0] = 1
+    return crop, (x0, y0)
+
+
 def _saturated(h: np.ndarray, s: np.ndarray, v: np.ndarray) -> np.ndarray:
     chroma = v.astype(np.uint16) * s // 255
     return (s >= 60) & (chroma >= 22)
@@ -498,10 +507,7 @@ def candidates(hsv: tuple[np.ndarray, np.ndarray, np.ndarray], clusters: int = 1
     starts = np.searchsorted(group[order], keep)
     for g, st in zip(keep.tolist(), starts.tolist(), strict=True):
         idx = order[st: st + gcount[g]]
-        ys, xs = np.divmod(idx, width)
-        x0, y0 = int(xs.min()) - 3, int(ys.min()) - 3
-        crop = np.zeros((int(ys.max()) - y0 + 4, int(xs.max()) - x0 + 4), np.uint8)
-        crop[ys - y0, xs - x0] = 1
+        crop, (x0, y0) = _crop(idx, width)
         if len(idx) <= 0.3 * height * width:  # no fabric is a third of the view (only its parts may be)
             blobs.append(_blob(crop, (x0, y0), hsv, still, g))
         if len(idx) >= 3 * min_px:
@@ -523,19 +529,15 @@ def crossed_torsos(blobs: list[Blob], colour: str, hsv: tuple[np.ndarray, np.nda
     out: list[Blob] = []
     family = max((b.family for b in blobs), default=0) + 1
     for a, b in itertools.combinations(whole, 2):
-        if math.hypot(wrap(a.hue - b.hue) / 10, (a.sat - b.sat) / 60) >= 1.0:
+        if _alike(a, b) >= 1.0:
             continue
         gap = float(np.sqrt(((a.outline[:, None] - b.outline[None]) ** 2).sum(-1).min()))
         if gap > CROSSED_GAP * min(a.width, b.width) + 4:
             continue
         idx = np.union1d(a.index, b.index)
-        ys, xs = np.divmod(idx, width)
-        x0, y0 = int(xs.min()) - 3, int(ys.min()) - 3
-        crop = np.zeros((int(ys.max()) - y0 + 4, int(xs.max()) - x0 + 4), np.uint8)
-        crop[ys - y0, xs - x0] = 1
-        pts = np.stack([xs - x0, ys - y0], 1).astype(np.int32)
-        cv2.fillConvexPoly(crop, cv2.convexHull(pts), 1)
-        hull = _blob(crop, (x0, y0), hsv, still, family)
+        crop, origin = _crop(idx, width)
+        cv2.fillConvexPoly(crop, cv2.convexHull(cv2.findNonZero(crop)), 1)
+        hull = _blob(crop, origin, hsv, still, family)
         hue, sat, val = _colour_of(*hsv, idx)
         out.append(replace(hull, index=idx, hue=hue, sat=sat, val=val, joins=(a.family, b.family)))
         family += 1

@@ -526,7 +526,7 @@ class SkeletonSolver:
             turned = self._hypothesis(best.candidate, boxes, by_colour, best.side, best.trusted, -best.facing)
             best = turned if turned.cost + TURN_ROUND_COST < best.cost else best
         lost, blob, trusted = best.torso, best.candidate, best.trusted
-        if lost is None and self.whole_torso:  # the torso kept as predicted: is a whole one in view?
+        if lost is None:  # the torso kept as predicted: is a whole one in view?
             whole = [i for i in candidates if i is not None and self._whole_torso(boxes[i], self.torso_area)]
             lost = blob = max(whole, key=lambda i: boxes[i].area) if whole else None
             trusted = False
@@ -624,10 +624,10 @@ class SkeletonSolver:
         other = _other_end(boxes[h.assigned[father]], direction(angle), joint, length)
         return None if other is None else self._hang(name, angle, (joint, other), h.scale)
 
-    @staticmethod
-    def _whole_torso(box: MarkerBox, area_ref: float) -> bool:
-        """A torso-colour blob the size the torso has had: not a scrap of it (or of the room), nor a sofa."""
-        return bool(area_ref) and WHOLE_TORSO[0] <= box.area / area_ref <= WHOLE_TORSO[1]
+    def _whole_torso(self, box: MarkerBox, area_ref: float) -> bool:
+        """A torso-colour blob the size the torso has had (not a scrap of it or of the room, nor a sofa), where
+        the rule is on (`whole_torso`)."""
+        return self.whole_torso and bool(area_ref) and WHOLE_TORSO[0] <= box.area / area_ref <= WHOLE_TORSO[1]
 
     def _fabric_area(self, name: str, scale: float) -> float:
         """Pixels of member `name`'s fabric, whole and facing the camera, at `scale`."""
@@ -692,7 +692,7 @@ class SkeletonSolver:
                 partial = ratio < 0.75
                 if partial:  # the torso kept as predicted: seeing it is better, the more so the longer unseen
                     cost += PARTIAL_COST * (1 + min(10, self.states[root].missing) / 2)
-                    if self.whole_torso and any(self._whole_torso(boxes[i], area_ref)
+                    if any(self._whole_torso(boxes[i], area_ref)
                            for i in by_colour.get(body.members[root].colour, []) if i != torso_idx):
                         cost += UNEXPLAINED_TORSO_COST  # ...beside a whole torso blob it leaves unexplained
         raw: dict[str, float | None] = {}
