@@ -79,7 +79,7 @@ def current(body: BodyModel, colours: list[str]) -> Run:
         frames = [(find(lab, still), _stamp(i)) for i, (lab, still) in enumerate(zip(labels, stills, strict=True))]
         solver = SkeletonSolver(body)
         forward = [solver.solve(boxes, stamp) for boxes, stamp in frames]
-        merged = both_ways(frames, forward, SkeletonSolver(body))
+        merged = both_ways(frames, forward, solver)
         return {"now": [(s.abs_deg, s.conf) for s in merged], "live": [(s.abs_deg, s.conf) for s in forward]}
     return run
 

@@ -186,7 +186,7 @@ def test_an_offline_runs_motion_files_are_the_clip_solved_both_ways(run, tmp_pat
     forward = [solver.solve(m.boxes, m.header.stamp_ns) for m in markers]
     assert [[p.abs_deg for p in pose.members] for pose in poses] == [[s.abs_deg[n] for n in body.members]
                                                                       for s in forward]
-    merged = both_ways([(m.boxes, m.header.stamp_ns) for m in markers], forward, SkeletonSolver(body))
+    merged = both_ways([(m.boxes, m.header.stamp_ns) for m in markers], forward, solver)
     files = MotionFiles(tmp_path, body)
     for m, sol in zip(markers, merged, strict=True):
         files.write(m.header.seq, m.header.stamp_ns, m.fps, m.height, sol, relative_from_absolute(body, sol.abs_deg))

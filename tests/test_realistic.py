@@ -81,6 +81,24 @@ def test_a_sofa_many_times_the_torsos_size_is_never_taken_for_it_at_its_own_scal
             assert abs(wrap(sol.abs_deg["torso"] - truth.abs_deg["torso"])) < 10, i
 
 
+def test_the_backward_pass_starts_knowing_the_actors_size_and_leaves_the_sofa_alone(tmp_path):
+    """The corpus's kick_cat as its MJPG clip (built-in filters), solved both ways. The backward pass used to
+    start blind at the clip's end and take the green sofa, 8x the actor's torso, for the torso, with conf up to
+    1.0 and the body around it 110-130 deg off, held while the merge took it for a third of the clip. Started
+    from the forward pass's torso area (`afresh`), it begins on the actor."""
+    spec = next(s for s in load_corpus() if s.name == "kick_cat")
+    images = decode(build_clip(spec, tmp_path, BODY))
+    truth = [true_abs["torso"] for true_abs, _visible in read_truth(tmp_path / spec.name / "truth.csv")]
+    find, room, solver = make_finder(BODY, TABLE.colours), RoomModel(), SkeletonSolver(BODY)
+    frames = [(find(LUT(image), room.update(image)), int(i * 1e9 / 30)) for i, image in enumerate(images)]
+    forward = [solver.solve(*f) for f in frames]
+    sofa = min(max(b.area for b in boxes if b.colour == "green") for boxes, _ in frames)
+    back = [abs(wrap(s.abs_deg["torso"] - t)) for s, t in zip(backward(frames, solver.afresh()), truth, strict=True)]
+    both = [abs(wrap(s.abs_deg["torso"] - t)) for s, t in zip(both_ways(frames, forward, solver), truth, strict=True)]
+    assert len(both) == 47 and sofa > 8 * solver.torso_area
+    assert max(back[32:]) < 10 and np.median(both) < 5, ([round(e) for e in back], [round(e) for e in both])
+
+
 def test_a_whole_torso_in_view_is_not_left_for_a_torso_kept_as_predicted(tmp_path):
     """The corpus's spinkick_cat as its MJPG clip (built-in filters): the arms pass in front of the torso, whose
     blob shrinks, so the body kept the torso as predicted, its forecast ran on, and once the torso blob was whole
@@ -226,7 +244,7 @@ def test_an_offline_clip_solved_both_ways_recovers_what_the_forward_pass_lost():
         forward.append(solver.solve(*frames[-1]))
         truths.append(f.truth)
     reports = {}
-    for name, sols in (("forward", forward), ("both", both_ways(frames, forward, SkeletonSolver(BODY)))):
+    for name, sols in (("forward", forward), ("both", both_ways(frames, forward, solver))):
         acc = AccuracyTracker(BODY)
         for t, s in zip(truths, sols, strict=True):
             acc.update(t.abs_deg, s.abs_deg, None, s.conf, t.visible)

@@ -89,8 +89,8 @@ def fill_gaps(sols: Sequence[Solution], stamps: Sequence[int]) -> list[Solution]
 
 def both_ways(frames: Sequence[tuple[list[MarkerBox], int]], forward: Sequence[Solution],
               solver: SkeletonSolver, going_on: Callable[[int], bool] = lambda _done: True) -> list[Solution] | None:
-    """The clip's solutions from both passes: `forward` as the streaming solver gave them for `frames` (boxes,
-    stamp), the backward pass by `solver` (fresh, configured as the forward one), gaps filled; None if
-    `going_on` stopped it."""
-    back = backward(frames, solver, going_on)
+    """The clip's solutions from both passes: `forward` as the streaming `solver` gave them for `frames` (boxes,
+    stamp), the backward pass by a solver as it (`afresh`: knowing the actor's size at the clip's end), gaps
+    filled; None if `going_on` stopped it."""
+    back = backward(frames, solver.afresh(), going_on)
     return None if back is None else fill_gaps(merge(forward, back), [stamp for _, stamp in frames])

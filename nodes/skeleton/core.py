@@ -559,6 +559,16 @@ class SkeletonSolver:
         sol.cost = best.cost
         return sol
 
+    def afresh(self) -> SkeletonSolver:
+        """A solver configured as this one, knowing of the motion so far only the actor's size (its torso blob's
+        area). The backward pass starts from the clip's end so: blind, it took the biggest blob of the torso's
+        colour for the torso (kick_cat's green sofa, 10x the actor's torso, for the whole clip: 40.1 -> 11.4 deg;
+        crawl_astronaut's floor mat, 56.4 -> 37.7; built-in filters 19.80 -> 17.88, calibrated unchanged). The
+        recent scales too made it worse (calibrated 12.75 -> 12.88)."""
+        new = SkeletonSolver(self.body, self.min_cutoff, self.beta, self.d_cutoff, self.smoothing, self.whole_torso)
+        new.torso_area = self.torso_area
+        return new
+
     def _new_frame(self) -> None:
         """Forget what was worked out once per frame (keyed on the frame's boxes and the solver's state)."""
         self._sides, self._terms, self._sightings, self._predicted = {}, {}, {}, {}

@@ -138,7 +138,7 @@ class SkeletonNode(Node):
             self.log(f"  both_ways: {done}/{len(clip)} frames, {(len(clip) - done) / rate:.0f} s to go")
             return not self.stopping
 
-        merged = both_ways([(m.boxes, m.header.stamp_ns) for m, _ in clip], [s for _, s in clip], self._solver(),
+        merged = both_ways([(m.boxes, m.header.stamp_ns) for m, _ in clip], [s for _, s in clip], self.solver,
                            going_on)
         if merged is None:
             self.log("stopped: the motion files keep the forward pass")
