@@ -81,6 +81,8 @@ PARTIAL_ALONG, PARTIAL_TURN = 1.4, 40  # a small torso blob this elongated, this
 SEEN_ELONGATED = 1.5  # a fabric this much longer than wide shows where its member ends...
 SEEN_ALONG = 20  # ...when it lies within this many degrees of the member's direction
 _SEEN_ALONG_SIN = math.sin(math.radians(SEEN_ALONG))
+FABRIC_ACROSS = 0.92  # of its member's width: a fabric's (README's layout)
+STUB_WIDE = 0.8  # a shorter blob at least this share of its fabric's width is a member turned towards the camera
 SEEN_SHORTEST, SEEN_LONGEST = 0.4, 1.3  # of the model's length: the range a member is taken to have from its fabric
 OTHER_END_APART = 0.2  # of its length: a limb's other possible end this far from the one taken, which turns...
 OTHER_END_CONF = 0.4  # ...its child round, leaves the child this sure at most
@@ -192,15 +194,20 @@ def _to_segment(p: tuple[float, float], a: tuple[float, float], b: tuple[float, 
     return math.hypot(p[0] - a[0] - t * ax, p[1] - a[1] - t * ay)
 
 
-def _seen_end(box: MarkerBox, way: tuple[float, float], joint: tuple[float, float], length: float
-              ) -> tuple[float, float] | None:
+def _seen_end(box: MarkerBox, way: tuple[float, float], joint: tuple[float, float], length: float,
+              width: float = 0.0) -> tuple[float, float] | None:
     """Where a member's free end is, by its fabric: the fabric covers MARKER_SPAN of the member, so its far
     end lies beyond the fabric's. Where the member is turned towards the camera, or the joint it hangs from
-    was placed a little off, this puts the next joint where it is, not a model length along. None (the
-    model's length will do) for a square stub, a blob merged with something, a fabric across the member.
-    `way`: the member's direction (`direction` of its angle)."""
+    was placed a little off, this puts the next joint where it is, not a model length along. A short stub
+    (not SEEN_ELONGATED) as wide as its fabric (`width`, STUB_WIDE of it) is a member turned towards the
+    camera: it ends where its fabric's extent says (plain mocap punch: an upper arm pointing forward hung its
+    forearm from a model length on, 49 px past the elbow, and the forearm turned round at conf 1.0; the plain
+    clips 4.95 -> 4.20 deg, the corpus both ways built-in 17.88 -> 16.95, calibrated 12.75 -> 12.65, swaps
+    187 -> 161 and 228 -> 193). None (the model's length will do) for a narrower stub (mostly hidden), a blob
+    merged with something, a fabric across the member. `way`: the member's direction (`direction` of its
+    angle)."""
     if box.length < SEEN_ELONGATED * box.width:
-        return None
+        return _extent_end(box, way, joint, length) if width and box.width >= STUB_WIDE * width else None
     dx, dy = way
     if abs(dx * box.axis[1] - dy * box.axis[0]) > _SEEN_ALONG_SIN:  # not along the fabric's axis, either way
         return None
@@ -218,23 +225,26 @@ def _fabric_end(box: MarkerBox, way: tuple[float, float], joint: tuple[float, fl
     return end, (end[0] - joint[0]) * dx + (end[1] - joint[1]) * dy
 
 
-def _other_end(box: MarkerBox, way: tuple[float, float], joint: tuple[float, float], length: float
-               ) -> tuple[float, float] | None:
+def _extent_end(box: MarkerBox, way: tuple[float, float], joint: tuple[float, float], length: float
+                ) -> tuple[float, float] | None:
+    """Where a member ends by its fabric's extent along `way` (a square stub's: its box across, as much as
+    along), if that is between SEEN_SHORTEST of its length and its length from `joint`."""
+    along = abs(way[0] * box.axis[0] + way[1] * box.axis[1])
+    extent = box.length * along + box.width * math.sqrt(max(0.0, 1.0 - along * along))
+    end, reach = _fabric_end(box, way, joint, extent)
+    return end if SEEN_SHORTEST * length <= reach <= length else None
+
+
+def _other_end(box: MarkerBox, way: tuple[float, float], joint: tuple[float, float], length: float,
+               width: float = 0.0) -> tuple[float, float] | None:
     """The end a member's fabric does not show, where it is OTHER_END_APART from the one taken: the model's
     length along where the fabric shows an end (a folded child may hide the rest), or the fabric's own
     extent where it shows none (a member turned towards the camera looks short, its fabric square)."""
     dx, dy = way
     model_end = (joint[0] + dx * length, joint[1] + dy * length)
-    seen = _seen_end(box, way, joint, length)
-    if seen is not None:
-        other = model_end
-    else:
-        along = abs(dx * box.axis[0] + dy * box.axis[1])
-        extent = box.length * along + box.width * math.sqrt(max(0.0, 1.0 - along * along))
-        other, reach = _fabric_end(box, way, joint, extent)
-        if not SEEN_SHORTEST * length <= reach <= length:
-            return None
-    return other if math.dist(other, seen or model_end) > OTHER_END_APART * length else None
+    seen = _seen_end(box, way, joint, length, width)
+    other = model_end if seen is not None else _extent_end(box, way, joint, length)
+    return other if other is not None and math.dist(other, seen or model_end) > OTHER_END_APART * length else None
 
 
 def _fold(angle: float, father: float) -> float:
@@ -468,7 +478,7 @@ class SkeletonSolver:
                 costs = [(c + fold * _fold(angle, father_now), angle, dx, dy) for c, angle, dx, dy in costs]
             cost, angle, dx, dy = min(costs, key=_first)
             length = self.body.members[name].length * scale
-            end = _seen_end(box, (dx, dy), joint, length)
+            end = _seen_end(box, (dx, dy), joint, length, self._fabric_width(name, scale))
             got = self._sightings[key] = (cost, angle, (joint, end or (joint[0] + dx * length, joint[1] + dy * length)),
                                           True)
         return got
@@ -600,7 +610,10 @@ class SkeletonSolver:
         taken across or upside down fits its limbs badly: measured on the corpus, every wrong torso cost over
         4, most over 6), a limb's by its own blob and no more than the body's: a limb hung on a body that
         fits badly is not sure however well its blob fits (measured on the corpus, built-in filters: a third
-        of the sure limbs of bodies costing over 5 were more than 45 deg off, against 1-7 % below)."""
+        of the sure limbs of bodies costing over 5 were more than 45 deg off, against 1-7 % below). A body
+        found anew rivals the torso without its price: fitting better than the tracked body, it makes the
+        tracked torso unsure while the challenge runs (kick_cat: a torso read across its square blob, 90 deg
+        off, had conf 1.0 for frames on end)."""
         out = {}
         body_fit = _fit_conf(h.cost, BODY_FIT_GOOD, BODY_FIT_POOR)
         if h.raw.get(self.body.root) is not None:  # its own blob, or a small one giving only its lean
@@ -615,7 +628,8 @@ class SkeletonSolver:
             angle = h.abs_now.get(name)
             if angle is None:
                 continue
-            rival = min((r.cost for r in self._bodies if r.abs_now is not h.abs_now
+            price = REDETECT_COST if name == self.body.root else 0.0
+            rival = min((r.cost - (price if r.fresh else 0.0) for r in self._bodies if r.abs_now is not h.abs_now
                          and r.abs_now.get(name) is not None and abs(wrap(r.abs_now[name] - angle)) > 45),
                         default=math.inf)
             out[name] = min(out[name], 0.3 + 0.7 * min(1.0, max(0.0, rival - h.cost) / RIVAL_MARGIN))
@@ -631,7 +645,8 @@ class SkeletonSolver:
         if angle is None:
             return None
         length = self.body.members[father].length * h.scale
-        other = _other_end(boxes[h.assigned[father]], direction(angle), joint, length)
+        other = _other_end(boxes[h.assigned[father]], direction(angle), joint, length,
+                           self._fabric_width(father, h.scale))
         return None if other is None else self._hang(name, angle, (joint, other), h.scale)
 
     def _whole_torso(self, box: MarkerBox, area_ref: float) -> bool:
@@ -639,10 +654,14 @@ class SkeletonSolver:
         the rule is on (`whole_torso`)."""
         return self.whole_torso and bool(area_ref) and WHOLE_TORSO[0] <= box.area / area_ref <= WHOLE_TORSO[1]
 
+    def _fabric_width(self, name: str, scale: float) -> float:
+        """Pixels across member `name`'s fabric, facing the camera, at `scale`."""
+        return FABRIC_ACROSS * self.body.members[name].width * scale
+
     def _fabric_area(self, name: str, scale: float) -> float:
         """Pixels of member `name`'s fabric, whole and facing the camera, at `scale`."""
         m = self.body.members[name]
-        return (MARKER_SPAN[1] - MARKER_SPAN[0]) * (m.length * scale) * 0.92 * m.width * scale
+        return (MARKER_SPAN[1] - MARKER_SPAN[0]) * (m.length * scale) * FABRIC_ACROSS * m.width * scale
 
     def _shortlist(self, boxes: list[MarkerBox]) -> dict[str, list[int]]:
         """Per colour, the candidate blobs worth a place in the search, best first: near where that colour's
