@@ -81,10 +81,12 @@ def _refine(cams: list[Camera], log: Path) -> rf.Refined:
 
 
 def test_a_bumped_camera_comes_back_to_its_place(takes, log):
-    """Camera 1 knocked by 2 deg and 5 cm: refined from the actor's fabrics back within 0.25 deg and 1.5 cm of
-    the truth (measured: 0.04 deg, 0.05 cm; the bumped pose fails both), and the 3-D member directions the
-    solver gives with it are those of the true rig, not of the bumped one."""
-    bumped = [RIG[0], bump(RIG[1], 2.0, 5.0)]
+    """Camera 1 knocked by 3 deg and 8 cm: refined from the actor's fabrics back within 0.25 deg and 1.5 cm of
+    the truth (measured: 0.04 deg, 0.11 cm; the bumped pose fails both), and the 3-D member directions the
+    solver gives with it are those of the true rig, not of the bumped one. (Knocked by 2 deg and 5 cm, as this
+    test was first written, the directions had come to lose only 0.03 deg: too little to tell refined from
+    bumped.)"""
+    bumped = [RIG[0], bump(RIG[1], 3.0, 8.0)]
     res = _refine(bumped, log)
     deg, cm = errors(res.cameras[1], RIG[1])
     assert deg < 0.25 and cm < 1.5, (deg, cm)
@@ -99,8 +101,8 @@ def test_a_bumped_camera_comes_back_to_its_place(takes, log):
     for name, cams in (("true", RIG), ("bumped", bumped), ("refined", res.cameras)):
         acc = [solve_take(BODY, cams, t)[0].report() for t in takes]
         mean[name] = sum(a["mean_deg"] * a["frames"] for a in acc) / sum(a["frames"] for a in acc)
-    # (measured: true 3.889, bumped 4.066, refined 3.890: the rest is the solver's own error on this take; the
-    # solver copes with a bumped rig better than it did, 5.30 / 5.83 / 5.30 before, so the margin is relative)
+    # (measured: true 3.674, bumped 5.504, refined 3.628: the rest is the solver's own error on this take; knocked
+    # 2 deg / 5 cm before: 3.889 / 4.066 / 3.890, and earlier 5.30 / 5.83 / 5.30, so the margin is relative)
     lost = mean["bumped"] - mean["true"]
     assert lost > 0.05 and mean["refined"] - mean["true"] < 0.2 * lost, mean
 
