@@ -16,9 +16,11 @@ def test_the_same_seed_tells_the_same_story():
 
 
 def test_a_chaos_run_loses_nothing_silently_and_leaves_nothing_behind(tmp_path):
-    seed, duration = 3, 20.0
-    o: Outcome = run(seed, 700, duration, tmp_path, timeout_s=240)
+    # 1400 frames: the run outlasts the story's third action (7.35 s in) with room to spare (offline, 110-150
+    # frames/s and a respawn); 700 ended before it once, when the graph ran quicker
+    seed, duration, frames = 3, 20.0, 1400
+    o: Outcome = run(seed, frames, duration, tmp_path, timeout_s=240)
     assert not o.problems(), "\n".join(o.problems()) + "\n" + o.output[-4000:]
     assert o.done == story(seed, duration)[:len(o.done)] and len(o.done) >= 3, o.done
     assert any(a.kind == "kill" and a.node in KILLABLE for a in o.done), o.done  # a restart was exercised
-    assert len(o.rows) + len(o.lost) == 700
+    assert len(o.rows) + len(o.lost) == frames
