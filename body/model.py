@@ -23,6 +23,7 @@ from graph.yamlfile import find_builtin_or_file, load_model
 BODY_DIR = Path(__file__).resolve().parent
 COLOURS = ("blue", "red", "pink", "yellow", "green")
 MARKER_SPAN = (0.14, 0.86)  # a marker's fabric covers this part of its member's length (README's layout)
+MARKER_WIDTH = 0.92  # ... and this share of its width
 # how each marker colour is drawn where a person looks (overlay.mp4, Foxglove's views): vivid, told apart at a glance
 DISPLAY_BGR = {"blue": (255, 200, 0), "red": (0, 0, 255), "pink": (180, 60, 255), "yellow": (0, 230, 255),
                "green": (0, 255, 0)}

@@ -20,7 +20,7 @@ import cv2
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
-from body.model import COLOURS, MARKER_SPAN, BodyModel, Segment, forward_kinematics, wrap
+from body.model import COLOURS, MARKER_SPAN, MARKER_WIDTH, BodyModel, Segment, forward_kinematics, wrap
 from nodes.capture import scene
 from nodes.capture.motions import Pose
 
@@ -315,7 +315,7 @@ class ActorRenderer:
                 if m.colour:
                     self._swatches[name] = _Swatch(self.fabric_bgr[m.colour],
                                                    m.length * self.scale * (MARKER_SPAN[1] - MARKER_SPAN[0]),
-                                                   m.width * self.scale * 0.92, r, swatch_rng, self.scale)
+                                                   m.width * self.scale * MARKER_WIDTH, r, swatch_rng, self.scale)
         self._prev: tuple[int, dict[str, Segment]] | None = None
         self._blur_k = 0
         self._paints: dict[tuple[float, tuple[int, int, int]], tuple[int, int, int]] = {}
@@ -499,15 +499,15 @@ class ActorRenderer:
             if not m.colour:
                 continue
             if name in lit and flat and name in flat:
-                cv2.fillConvexPoly(img, _quad16(seg, *MARKER_SPAN, width * 0.92, ox, oy), lit[name].mean, cv2.LINE_AA, 4)
+                cv2.fillConvexPoly(img, _quad16(seg, *MARKER_SPAN, width * MARKER_WIDTH, ox, oy), lit[name].mean, cv2.LINE_AA, 4)
                 continue
             if ox or oy:
                 seg = Segment((seg.joint[0] - ox, seg.joint[1] - oy), (seg.end[0] - ox, seg.end[1] - oy),
                               seg.abs_deg, seg.length)
             if name in lit:
-                self._swatches[name].place(img, lit[name], seg, width * 0.92, fine is None or name in fine)
+                self._swatches[name].place(img, lit[name], seg, width * MARKER_WIDTH, fine is None or name in fine)
             else:
-                fabric = _ragged(_quad(seg, *MARKER_SPAN, width * 0.92), r.ragged * self.scale, rng)
+                fabric = _ragged(_quad(seg, *MARKER_SPAN, width * MARKER_WIDTH), r.ragged * self.scale, rng)
                 self._fabric(img, fabric, FABRIC_BGR[m.colour], rng)
 
     def _draw_mover(self, img: np.ndarray, mover: scene.Mover, frame: int) -> tuple[float, float, float, float]:

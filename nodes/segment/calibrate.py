@@ -63,7 +63,7 @@ import cv2
 import numpy as np
 import yaml
 
-from body.model import BodyError, BodyModel, load_body, wrap, wrap_array
+from body.model import MARKER_SPAN, MARKER_WIDTH, BodyError, BodyModel, load_body, wrap, wrap_array
 from graph.yamlfile import write_atomic
 from nodes.segment.core import ColourTable, Filter, label_counts, method2, seed_hsv
 
@@ -72,9 +72,6 @@ from nodes.segment.core import ColourTable, Filter, label_counts, method2, seed_
 NAME_HUE = {"red": (0.0, 20.0), "yellow": (50.0, 20.0), "green": (122.0, 50.0), "blue": (210.0, 42.0),
             "pink": (318.0, 34.0)}
 DRAW = {"blue": 200, "red": 160, "pink": 120, "yellow": 80, "green": 40}
-# The README's layout: each fabric covers the middle of its member (not the joints), nearly its full width.
-FABRIC_SPAN = (0.14, 0.86)
-FABRIC_WIDTH = 0.92
 IMAGE_EXTENSIONS = {".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".webp", ".ppm"}
 ANALYSE_SIDE = 400  # blobs are found on the frame shrunk to this (longest side): 4x quicker at VGA; the filters
 # are fitted on the full frame
@@ -132,11 +129,11 @@ class Layout:
 def body_layout(body: BodyModel) -> Layout:
     """Expected fabric sizes, reaches and gaps from the body model's members."""
     members = body.members
-    a, b = FABRIC_SPAN
+    a, b = MARKER_SPAN
 
     def fabric(name: str) -> tuple[float, float]:
         m = members[name]
-        return m.length * (b - a), m.width * FABRIC_WIDTH
+        return m.length * (b - a), m.width * MARKER_WIDTH
 
     root_name = body.root
     root = members[root_name]
@@ -173,7 +170,7 @@ def body_layout(body: BodyModel) -> Layout:
         if father is not None and father == members[name].father:
             f = members[father]
             along = max(0.0, m.fixation - f.length * b, f.length * a - m.fixation)
-            across = max(0.0, abs(m.offset) - f.width * FABRIC_WIDTH / 2)
+            across = max(0.0, abs(m.offset) - f.width * MARKER_WIDTH / 2)
             gap = math.hypot(along, across) + m.length * a
         elif father is not None:
             gap = reach  # an unmarked member between: only the reach bounds it

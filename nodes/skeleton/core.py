@@ -39,7 +39,7 @@ from operator import itemgetter
 import cv2
 import numpy as np
 
-from body.model import MARKER_SPAN, BodyModel, abs_angle, direction, wrap
+from body.model import MARKER_SPAN, MARKER_WIDTH, BodyModel, abs_angle, direction, wrap
 from messages import MarkerBox
 from nodes.skeleton.forecast import forecast_gap, kept_velocity
 
@@ -81,7 +81,6 @@ PARTIAL_ALONG, PARTIAL_TURN = 1.4, 40  # a small torso blob this elongated, this
 SEEN_ELONGATED = 1.5  # a fabric this much longer than wide shows where its member ends...
 SEEN_ALONG = 20  # ...when it lies within this many degrees of the member's direction
 _SEEN_ALONG_SIN = math.sin(math.radians(SEEN_ALONG))
-FABRIC_ACROSS = 0.92  # of its member's width: a fabric's (README's layout)
 STUB_WIDE = 0.8  # a shorter blob at least this share of its fabric's width is a member turned towards the camera
 SEEN_SHORTEST, SEEN_LONGEST = 0.4, 1.3  # of the model's length: the range a member is taken to have from its fabric
 OTHER_END_APART = 0.2  # of its length: a limb's other possible end this far from the one taken, which turns...
@@ -656,12 +655,12 @@ class SkeletonSolver:
 
     def _fabric_width(self, name: str, scale: float) -> float:
         """Pixels across member `name`'s fabric, facing the camera, at `scale`."""
-        return FABRIC_ACROSS * self.body.members[name].width * scale
+        return MARKER_WIDTH * self.body.members[name].width * scale
 
     def _fabric_area(self, name: str, scale: float) -> float:
         """Pixels of member `name`'s fabric, whole and facing the camera, at `scale`."""
         m = self.body.members[name]
-        return (MARKER_SPAN[1] - MARKER_SPAN[0]) * (m.length * scale) * FABRIC_ACROSS * m.width * scale
+        return (MARKER_SPAN[1] - MARKER_SPAN[0]) * (m.length * scale) * MARKER_WIDTH * m.width * scale
 
     def _shortlist(self, boxes: list[MarkerBox]) -> dict[str, list[int]]:
         """Per colour, the candidate blobs worth a place in the search, best first: near where that colour's
