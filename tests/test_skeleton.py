@@ -13,7 +13,7 @@ from nodes.components.core import extract_markers
 from nodes.components.node import make_finder
 from nodes.segment.core import LabelLut, RoomModel, load_table
 from nodes.skeleton import bothways
-from nodes.skeleton.bothways import CLEARLY_BETTER, fill_gaps, merge
+from nodes.skeleton.bothways import APART_CONF, CLEARLY_BETTER, TORSO_AGREE_DEG, fill_gaps, limbs, merge, surer_limbs
 from nodes.skeleton.core import BODY_FIT_GOOD, BODY_FIT_POOR, OneEuro, SkeletonSolver, Solution
 
 TABLE = load_table("seed")
@@ -208,6 +208,33 @@ def test_both_ways_leaves_a_member_the_passes_disagree_on_unsure_unless_one_fits
     assert close[1].abs_deg["forearm_left"] == 170.0 and close[1].conf["forearm_left"] < 0.5
     assert close[1].conf["torso"] == 1.0  # where they agree, the pass's own confidence
     assert clear[1].conf["forearm_left"] == 1.0 and agree[1].conf["forearm_left"] == 1.0
+
+
+def _body_solution(torso: float, arm: tuple[float, float], arm_conf: float, box: int) -> Solution:
+    """Every member at 0 deg and sure, but the torso at `torso` and the left arm (upper arm, forearm) at `arm`,
+    `arm_conf` sure, on blobs `box` and `box + 1`."""
+    body = load_body("full_body")
+    deg = {n: 0.0 for n in body.members} | {"torso": torso, "upper_arm_left": arm[0], "forearm_left": arm[1]}
+    conf = {n: 1.0 for n in body.members} | {"upper_arm_left": arm_conf, "forearm_left": arm_conf}
+    joints = {n: ((float(box), 0.0), (0.0, 0.0)) for n in deg}
+    return Solution(deg, conf, joints, (0.0, 0.0), {"upper_arm_left": box, "forearm_left": box + 1}, 1.0)
+
+
+def test_a_limb_comes_from_the_pass_surer_of_it_where_both_passes_hold_the_same_torso():
+    """The frame's pass (forward) lost the left arm (unsure); the backward pass, on the same torso, is sure of it:
+    the arm, its joints and blobs come from the backward pass. Where the backward pass puts it far from the
+    forward's guess, it comes no surer than APART_CONF; on another torso, nothing is taken."""
+    body = load_body("full_body")
+    assert ["upper_arm_left", "forearm_left"] in limbs(body) and len(limbs(body)) == len(body.children(body.root))
+    lost = _body_solution(0.0, (90.0, 100.0), 0.2, 0)
+    near = surer_limbs([lost], [lost], [_body_solution(5.0, (95.0, 110.0), 1.0, 7)], body)[0]
+    assert [near.abs_deg[n] for n in ("upper_arm_left", "forearm_left", "torso")] == [95.0, 110.0, 0.0]
+    assert near.conf["forearm_left"] == 1.0 and near.assigned["forearm_left"] == 8
+    assert near.joints["forearm_left"][0] == (7.0, 0.0) and near.joints["torso"][0] == (0.0, 0.0)
+    far = surer_limbs([lost], [lost], [_body_solution(5.0, (-90.0, -80.0), 1.0, 7)], body)[0]
+    assert far.abs_deg["upper_arm_left"] == -90.0 and far.conf["upper_arm_left"] == APART_CONF
+    turned = _body_solution(TORSO_AGREE_DEG + 1.0, (95.0, 110.0), 1.0, 7)
+    assert surer_limbs([lost], [lost], [turned], body)[0] == lost
 
 
 def test_a_member_unsure_between_two_sure_frames_is_drawn_between_them_the_shorter_way_round():

@@ -6,7 +6,10 @@ square blob it can hold a wrong body for a second or more, until the fabrics sho
 clip's end, those same frames come after the plain ones instead. Each pass's body cost (`Solution.cost`),
 averaged over a few frames either side (one frame's is noisy), says which pass to take. Where the two passes put
 a member far apart, the member is not sure unless the pass taken fitted clearly better: the passes disagreeing is
-a rival that fits about as well, and a wrong answer must not read as sure.
+a rival that fits about as well, and a wrong answer must not read as sure. Where both passes hold the same
+torso, each limb may still come from the pass surer of it (`surer_limbs`): one pass often keeps an arm through
+frames where the other, taken for the body as a whole, lost it (corpus both ways: calibrated 12.65 -> 12.32 deg,
+coverage 73.7 -> 75.1 %; built-in 16.96 -> 16.81, 69.2 -> 70.0 %).
 
 A member still unsure between two sure frames at most GAP_S apart (hidden, or lost to a rival blob) is then
 drawn between them, as a mocap tool fills a gap: the guesses the solver makes alone there are 34-66 deg off on
@@ -23,7 +26,7 @@ from collections.abc import Callable, Sequence
 import numpy as np
 
 from body.gaps import GAP_S, fill_angles
-from body.model import wrap
+from body.model import BodyModel, wrap
 from messages import MarkerBox
 from nodes.skeleton.core import SkeletonSolver, Solution
 
@@ -31,6 +34,8 @@ WINDOW = 5  # frames either side whose body costs choose a frame's pass (measure
 APART_DEG = 45.0  # a member the passes put this far apart ...
 APART_CONF = 0.4  # ... is this sure at most where both passes fit alike ...
 CLEARLY_BETTER = 4.0  # ... and fully sure only where the pass taken costs this much less around the frame
+TORSO_AGREE_DEG = 20.0  # passes whose torsos lie this close may give a frame's limbs each ...
+SURER_BY = 0.3  # ... from the pass surer of it by this much (its members' conf summed)
 
 
 PROGRESS_EVERY = 1000  # frames of the backward pass between calls of its `going_on`
@@ -74,6 +79,50 @@ def merge(forward: Sequence[Solution], backward: Sequence[Solution]) -> list[Sol
     return out
 
 
+def limbs(body: BodyModel) -> list[list[str]]:
+    """Each limb hanging off the root: a root child and everything below it (an arm: upper arm, forearm)."""
+    def below(name: str) -> list[str]:
+        return [name, *(n for child in body.children(name) for n in below(child))]
+    return [below(child) for child in body.children(body.root)]
+
+
+def surer_limbs(merged: Sequence[Solution], forward: Sequence[Solution], backward: Sequence[Solution],
+                body: BodyModel) -> list[Solution]:
+    """Each frame's limbs taken from the pass surer of them, where both passes hold the same torso: one pass can
+    keep an arm right through a frame where the other, chosen for the body as a whole, lost it. A member so
+    taken that the other pass puts elsewhere is no surer than APART_CONF (a rival that fitted, as in `merge`)."""
+    out = []
+    for sol, fwd, back in zip(merged, forward, backward, strict=True):
+        a, b = fwd.abs_deg.get(body.root), back.abs_deg.get(body.root)
+        if a is None or b is None or abs(wrap(a - b)) > TORSO_AGREE_DEG:
+            out.append(sol)
+            continue
+        abs_deg, conf, joints, assigned = dict(sol.abs_deg), dict(sol.conf), dict(sol.joints), dict(sol.assigned)
+        for limb in limbs(body):
+            best, rival = (fwd, back) if _sureness(fwd, limb) >= _sureness(back, limb) else (back, fwd)
+            if _sureness(best, limb) - _sureness(rival, limb) < SURER_BY:
+                continue
+            capped = {n: best.conf.get(n, 0.0) for n in limb}
+            for n in limb:
+                angle, elsewhere = best.abs_deg.get(n), rival.abs_deg.get(n)
+                if angle is not None and elsewhere is not None and abs(wrap(angle - elsewhere)) > APART_DEG:
+                    capped[n] = min(capped[n], APART_CONF)
+            if sum(capped.values()) <= _sureness(sol, limb):
+                continue
+            for n in limb:
+                abs_deg[n], conf[n] = best.abs_deg.get(n), capped[n]
+                for mine, theirs in ((joints, best.joints), (assigned, best.assigned)):
+                    mine.pop(n, None)
+                    if n in theirs:
+                        mine[n] = theirs[n]
+        out.append(dataclasses.replace(sol, abs_deg=abs_deg, conf=conf, joints=joints, assigned=assigned))
+    return out
+
+
+def _sureness(sol: Solution, members: Sequence[str]) -> float:
+    return sum(sol.conf.get(n, 0.0) for n in members)
+
+
 def fill_gaps(sols: Sequence[Solution], stamps: Sequence[int]) -> list[Solution]:
     """Each member's unsure frames between two sure ones at most GAP_S apart get the angle drawn between them
     (body/gaps.py); everything else, `conf` included, as it was."""
@@ -93,4 +142,6 @@ def both_ways(frames: Sequence[tuple[list[MarkerBox], int]], forward: Sequence[S
     stamp), the backward pass by a solver as it (`afresh`: knowing the actor's size at the clip's end), gaps
     filled; None if `going_on` stopped it."""
     back = backward(frames, solver.afresh(), going_on)
-    return None if back is None else fill_gaps(merge(forward, back), [stamp for _, stamp in frames])
+    if back is None:
+        return None
+    return fill_gaps(surer_limbs(merge(forward, back), forward, back, solver.body), [stamp for _, stamp in frames])
