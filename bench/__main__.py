@@ -413,7 +413,34 @@ SECTIONS = {"transport": bench_transport, "vision": bench_vision, "render": benc
 EXTRA = {name: _module(name) for name in ("chaos", "longrun", "hosts")}  # hosts: as root (network namespaces)
 
 
+ABOUT = {  # what each section measures, for --help
+    "transport": "one hop of our Publisher/Subscriber: latency and throughput, ipc and tcp",
+    "vision": "segment and components on fake-camera frames: ms per frame, per method",
+    "render": "the moderngl character and overlay on Mesa: ms per frame",
+    "pipeline": "the graph offline and live: frames/s, latency per node, CPU and memory",
+    "accuracy": "the corpus (real motion capture over photographs), then the fake camera's presets",
+    "cameras": "camera calibration on the fake rig's board images: RMS, position and rotation errors",
+    "pose3d": "3-D member directions on the fake rig, plain and realistic takes",
+    "foxglove": "the Foxglove views and the live bridge",
+    "dora": "the anchor: one hop of ours against dora-rs 1.1, side by side",
+    "chaos": "(by name only) SIGSTOP/SIGKILL told to a lossless run, then its checks",
+    "longrun": "(by name only) resident memory at 1 000, 10 000 and 100 000 frames",
+    "hosts": "(by name only, as root) graphs across hosts in network namespaces",
+}
+
+
+def usage() -> str:
+    width = max(map(len, ABOUT))
+    lines = [f"  {name:<{width}}  {text}" for name, text in ABOUT.items()]
+    return ("usage: python -m bench [SECTION ...]   (make bench ARGS=\"SECTION ...\"; none: every section but "
+            "the last three)\n\nsections:\n" + "\n".join(lines) + "\n\nTables go to stdout, measured side by "
+            "side in one run; `make bench-accuracy` is `python -m bench accuracy`.")
+
+
 def main(argv: list[str]) -> int:
+    if any(a in ("-h", "--help", "help") for a in argv):
+        print(usage())
+        return 0
     names = argv or list(SECTIONS)
     every = {**SECTIONS, **EXTRA}
     unknown = [n for n in names if n not in every]

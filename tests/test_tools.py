@@ -59,3 +59,12 @@ def test_tools_watch_a_running_graph(tmp_path):
     finally:
         proc.send_signal(signal.SIGINT)
         proc.communicate(timeout=30)
+
+
+def test_bench_help_names_every_section_and_an_unknown_one_is_one_line_and_exit_2():
+    from bench.__main__ import ABOUT, EXTRA, SECTIONS
+    assert set(ABOUT) == set(SECTIONS) | set(EXTRA)
+    ok = subprocess.run([sys.executable, "-m", "bench", "--help"], cwd=ROOT, capture_output=True, text=True, timeout=60)
+    assert ok.returncode == 0 and all(f"  {name} " in ok.stdout for name in ABOUT), ok.stdout
+    bad = subprocess.run([sys.executable, "-m", "bench", "nope"], cwd=ROOT, capture_output=True, text=True, timeout=60)
+    assert bad.returncode == 2 and bad.stderr.count("\n") == 1 and "nope" in bad.stderr and not bad.stdout
