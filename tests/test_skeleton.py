@@ -6,7 +6,8 @@ import pytest
 
 from body.accuracy import AccuracyTracker
 from body.gaps import GAP_S
-from body.model import load_body, wrap
+from body.model import MARKER_SPAN, MARKER_WIDTH, load_body, wrap
+from messages import MarkerBox
 from nodes.capture.sources import SyntheticSource
 from nodes.capture.synthetic import PRESETS, Realism
 from nodes.components.core import extract_markers
@@ -264,3 +265,22 @@ def test_the_backward_pass_reports_progress_and_stops_when_asked(monkeypatch):
     assert calls == [2, 4]
     done = bothways.backward(frames, SkeletonSolver(load_body("full_body")), lambda d: calls.append(d) or True)
     assert done is not None and len(done) == 7 and calls[2:] == [2, 4, 6]
+
+
+def _torso_box(length: float, width: float, axis: tuple[float, float]) -> MarkerBox:
+    return MarkerBox(colour="green", rank=0, area=int(length * width), centroid=(320.0, 240.0), center=(320.0, 240.0),
+                     size=(width, length), angle_deg=0.0, axis=axis, length=length, width=width)
+
+
+def test_a_torso_leaning_towards_the_camera_is_scaled_by_its_width_not_its_short_length():
+    """Upright, a torso blob's scale is its length's. Leaning towards the camera (at scale 2, a quarter of its
+    length on screen, as wide as ever), the scale its width gives, where the torso's direction is known; not
+    known, its length's. Turned sideways (narrow), its length's."""
+    solver = SkeletonSolver(load_body("full_body"))
+    torso = solver.body.members["torso"]
+    span, wide = (MARKER_SPAN[1] - MARKER_SPAN[0]) * torso.length, MARKER_WIDTH * torso.width
+    assert solver._torso_scale(_torso_box(span, wide, (0.0, -1.0)), 0.0) == pytest.approx(1.0)
+    leaning = _torso_box(2 * wide, 0.5 * span, (1.0, 0.0))  # the principal axis across the torso
+    assert solver._torso_scale(leaning, 0.0) == pytest.approx(2.0)
+    assert solver._torso_scale(leaning, None) == pytest.approx(2 * wide / span)
+    assert solver._torso_scale(_torso_box(span, 0.4 * wide, (0.0, -1.0)), 0.0) == pytest.approx(1.0)

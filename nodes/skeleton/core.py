@@ -91,6 +91,12 @@ RIVAL_MARGIN = 0.5  # by which every body putting a member elsewhere must fit wo
 TORSO_TURN_COST = 1.0  # for turning the torso 90 degrees or more within a frame
 TURN_ROUND_COST = 0.5  # for the actor turning its back (or front) to the camera
 FACING_RETRY_COST = 2.5  # a body costing more is tried turned round
+# a torso blob whose extent along the torso gives less than this share of the scale its extent across gives is
+# foreshortened (leaning towards the camera, lying along the view): the scale is then its width's. Measured on
+# the corpus both ways, at clip starts 0, 1-5 and 2-7 frames in (one start's verdicts are chaotic): calibrated
+# 12.32 / 13.93 / 13.95 -> 11.98 / 11.72 / 11.88 deg, built-in 16.81 / 20.81 / 18.98 -> 15.84 / 17.94 / 16.83;
+# 0.5 and 0.7 gain less, 0.4 and 0.8 lose
+FORESHORTENED = 0.6
 _first = itemgetter(0)  # a (cost, ...) tuple's cost
 
 
@@ -273,6 +279,9 @@ class SkeletonSolver:
     # 3-D identification did worse with it (tests/test_pose3d.py's plain jump: a shin 115 deg off at conf 0.85
     # where both views' 2-D chains were sure and right; bench.pose3d's takes 12.32 deg hard either way)
     whole_torso: bool = True
+    # a foreshortened torso blob is scaled by its width (FORESHORTENED): off for a rig's views too, for the same
+    # reason (the same jump, 2.5 -> 7.2 deg, the shin again; bench.pose3d's hard spin 13.13 -> 18.53)
+    foreshortened: bool = True
     states: dict[str, MemberState] = field(default_factory=dict)
     filters: dict[str, OneEuro] = field(default_factory=dict)
     scale_history: list[float] = field(default_factory=list)
@@ -340,17 +349,17 @@ class SkeletonSolver:
         return m[a].father == b or m[b].father == a
 
     # -- geometry helpers ----------------------------------------------------------
-    def _scale(self, torso_box: MarkerBox | None, commit: bool = False, own: bool = False) -> float:
-        """The body's scale (pixels per model unit) from the torso blob's recent lengths (`own`: its own)."""
-        torso = self.body.members[self.body.root]
+    def _scale(self, torso_box: MarkerBox | None, commit: bool = False, own: bool = False,
+               angle: float | None = None) -> float:
+        """The body's scale (pixels per model unit) from the torso blob's recent sizes (`own`: its own)."""
         history = self.scale_history
         if torso_box is not None:
-            span = (MARKER_SPAN[1] - MARKER_SPAN[0]) * torso.length
+            seen = self._torso_scale(torso_box, angle)
             if own:
                 if commit:
-                    self.scale_history = [torso_box.length / span]
-                return torso_box.length / span
-            history = [*history, torso_box.length / span][-60:]
+                    self.scale_history = [seen]
+                return seen
+            history = [*history, seen][-60:]
             if commit:
                 self.scale_history = history
         if not history:
@@ -360,6 +369,20 @@ class SkeletonSolver:
         if torso_box is not None and not commit and abs(math.log(history[-1] / kept)) > math.log(1.4):
             return history[-1]  # a blob of another size than the torso so far: judged at its own scale
         return kept
+
+    def _torso_scale(self, box: MarkerBox, angle: float | None) -> float:
+        """One torso blob's scale: its length over the fabric's, unless, the torso's direction known, its
+        extent along that is under FORESHORTENED of what its extent across gives over the fabric's width:
+        then the latter (a torso leaning towards the camera is short on screen but as wide as ever)."""
+        torso = self.body.members[self.body.root]
+        by_length = box.length / ((MARKER_SPAN[1] - MARKER_SPAN[0]) * torso.length)
+        if angle is None or not self.foreshortened:
+            return by_length
+        d = math.radians(angle - abs_angle(*box.axis))  # length and width lie along and across the principal axis
+        c, s = abs(math.cos(d)), abs(math.sin(d))
+        along, across = box.length * c + box.width * s, box.length * s + box.width * c
+        by_width = across / (MARKER_WIDTH * torso.width)
+        return by_width if along / box.length * by_length < FORESHORTENED * by_width else by_length
 
     def _sides_of(self, box: MarkerBox) -> tuple[list[float], list[tuple[float, float, float]]]:
         """`side_angles(box)`, and each with its direction: worked out once a frame for all its hypotheses."""
@@ -557,7 +580,7 @@ class SkeletonSolver:
                 self.torso_area = box.area
             elif not best.partial:
                 self.torso_area = max(self.torso_area * 0.98, box.area)
-            self._scale(box, commit=True, own=best.trusted)
+            self._scale(box, commit=True, own=best.trusted, angle=best.raw.get(self.body.root))
         self.last_hips = best.hips
         if best.assigned:  # an actor standing still is as static as the room: only more static than it is suspect
             seen = [boxes[i].static for i in best.assigned.values()]
@@ -574,7 +597,8 @@ class SkeletonSolver:
         colour for the torso (kick_cat's green sofa, 10x the actor's torso, for the whole clip: 40.1 -> 11.4 deg;
         crawl_astronaut's floor mat, 56.4 -> 37.7; built-in filters 19.80 -> 17.88, calibrated unchanged). The
         recent scales too made it worse (calibrated 12.75 -> 12.88)."""
-        new = SkeletonSolver(self.body, self.min_cutoff, self.beta, self.d_cutoff, self.smoothing, self.whole_torso)
+        new = SkeletonSolver(self.body, self.min_cutoff, self.beta, self.d_cutoff, self.smoothing, self.whole_torso,
+                             self.foreshortened)
         new.torso_area = self.torso_area
         return new
 
@@ -726,7 +750,6 @@ class SkeletonSolver:
         raw: dict[str, float | None] = {}
         assigned: dict[str, int] = {}
         use_box = torso_box if not partial else None  # mostly hidden (arms in front): keep the predicted torso
-        scale = self._scale(use_box, own=trust)
         if use_box is not None:
             prior = self.states[root].angle if not afresh else None
             raw[root] = self._root_angle(use_box, prior) if side is None else side
@@ -748,6 +771,7 @@ class SkeletonSolver:
             seen = self._root_angle(torso_box, torso_angle)
             if abs(wrap(seen - torso_angle)) < PARTIAL_TURN:
                 torso_angle = raw[root] = seen
+        scale = self._scale(use_box, own=trust, angle=raw.get(root))
         torso_len = body.members[root].length * scale
         half_hidden = torso_box is not None and area_ref and torso_box.area < 0.92 * area_ref
         torso_end = None
