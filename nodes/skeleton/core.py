@@ -375,14 +375,15 @@ class SkeletonSolver:
         extent along that is under FORESHORTENED of what its extent across gives over the fabric's width:
         then the latter (a torso leaning towards the camera is short on screen but as wide as ever)."""
         torso = self.body.members[self.body.root]
-        by_length = box.length / ((MARKER_SPAN[1] - MARKER_SPAN[0]) * torso.length)
+        span = (MARKER_SPAN[1] - MARKER_SPAN[0]) * torso.length
+        by_length = box.length / span
         if angle is None or not self.foreshortened:
             return by_length
         d = math.radians(angle - abs_angle(*box.axis))  # length and width lie along and across the principal axis
         c, s = abs(math.cos(d)), abs(math.sin(d))
         along, across = box.length * c + box.width * s, box.length * s + box.width * c
         by_width = across / (MARKER_WIDTH * torso.width)
-        return by_width if along / box.length * by_length < FORESHORTENED * by_width else by_length
+        return by_width if along / span < FORESHORTENED * by_width else by_length
 
     def _sides_of(self, box: MarkerBox) -> tuple[list[float], list[tuple[float, float, float]]]:
         """`side_angles(box)`, and each with its direction: worked out once a frame for all its hypotheses."""
