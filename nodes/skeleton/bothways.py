@@ -71,9 +71,8 @@ def merge(forward: Sequence[Solution], backward: Sequence[Solution]) -> list[Sol
         taken, other = (forward[i], backward[i]) if f_cost <= b_cost else (backward[i], forward[i])
         sure_of_pass = APART_CONF + (1.0 - APART_CONF) * min(1.0, abs(f_cost - b_cost) / CLEARLY_BETTER)
         conf = dict(taken.conf)
-        for name, angle in taken.abs_deg.items():
-            elsewhere = other.abs_deg.get(name)
-            if angle is not None and elsewhere is not None and abs(wrap(angle - elsewhere)) > APART_DEG:
+        for name in taken.abs_deg:
+            if _apart(taken, other, name):
                 conf[name] = round(min(conf.get(name, 0.0), sure_of_pass), 4)
         out.append(dataclasses.replace(taken, conf=conf))
     return out
@@ -91,6 +90,7 @@ def surer_limbs(merged: Sequence[Solution], forward: Sequence[Solution], backwar
     """Each frame's limbs taken from the pass surer of them, where both passes hold the same torso: one pass can
     keep an arm right through a frame where the other, chosen for the body as a whole, lost it. A member so
     taken that the other pass puts elsewhere is no surer than APART_CONF (a rival that fitted, as in `merge`)."""
+    body_limbs = limbs(body)
     out = []
     for sol, fwd, back in zip(merged, forward, backward, strict=True):
         a, b = fwd.abs_deg.get(body.root), back.abs_deg.get(body.root)
@@ -98,15 +98,13 @@ def surer_limbs(merged: Sequence[Solution], forward: Sequence[Solution], backwar
             out.append(sol)
             continue
         abs_deg, conf, joints, assigned = dict(sol.abs_deg), dict(sol.conf), dict(sol.joints), dict(sol.assigned)
-        for limb in limbs(body):
-            best, rival = (fwd, back) if _sureness(fwd, limb) >= _sureness(back, limb) else (back, fwd)
-            if _sureness(best, limb) - _sureness(rival, limb) < SURER_BY:
+        for limb in body_limbs:
+            f_sure, b_sure = _sureness(fwd, limb), _sureness(back, limb)
+            if abs(f_sure - b_sure) < SURER_BY:
                 continue
-            capped = {n: best.conf.get(n, 0.0) for n in limb}
-            for n in limb:
-                angle, elsewhere = best.abs_deg.get(n), rival.abs_deg.get(n)
-                if angle is not None and elsewhere is not None and abs(wrap(angle - elsewhere)) > APART_DEG:
-                    capped[n] = min(capped[n], APART_CONF)
+            best, rival = (fwd, back) if f_sure > b_sure else (back, fwd)
+            capped = {n: min(best.conf.get(n, 0.0), APART_CONF) if _apart(best, rival, n) else best.conf.get(n, 0.0)
+                      for n in limb}
             if sum(capped.values()) <= _sureness(sol, limb):
                 continue
             for n in limb:
@@ -117,6 +115,12 @@ def surer_limbs(merged: Sequence[Solution], forward: Sequence[Solution], backwar
                         mine[n] = theirs[n]
         out.append(dataclasses.replace(sol, abs_deg=abs_deg, conf=conf, joints=joints, assigned=assigned))
     return out
+
+
+def _apart(sol: Solution, other: Solution, name: str) -> bool:
+    """Whether the two solutions put member `name` more than APART_DEG apart (a rival, where both fit)."""
+    a, b = sol.abs_deg.get(name), other.abs_deg.get(name)
+    return a is not None and b is not None and abs(wrap(a - b)) > APART_DEG
 
 
 def _sureness(sol: Solution, members: Sequence[str]) -> float:

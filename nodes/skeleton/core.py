@@ -382,7 +382,7 @@ class SkeletonSolver:
         d = math.radians(angle - abs_angle(*box.axis))  # length and width lie along and across the principal axis
         c, s = abs(math.cos(d)), abs(math.sin(d))
         along, across = box.length * c + box.width * s, box.length * s + box.width * c
-        by_width = across / (MARKER_WIDTH * torso.width)
+        by_width = across / self._fabric_width(self.body.root, 1.0)
         return by_width if along / span < FORESHORTENED * by_width else by_length
 
     def _sides_of(self, box: MarkerBox) -> tuple[list[float], list[tuple[float, float, float]]]:
