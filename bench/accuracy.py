@@ -17,15 +17,18 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
+import cv2
 import numpy as np
 
-from bench.corpus import DEFAULT_OUT, ClipSpec, build, clip_path, read_truth
+from bench.corpus import DEFAULT_OUT, ClipSpec, build, clip_path, plain_fabrics, plain_source, read_truth
 from body.accuracy import AccuracyTracker
 from body.model import BodyModel, load_body
 from messages import MarkerBox
 from nodes.capture.sources import VideoSource
+from nodes.capture.synthetic import FABRIC_BGR
 from nodes.components.core import extract_markers
 from nodes.components.node import make_finder
+from nodes.segment.calibrate import CalibrationError, find_fabrics
 from nodes.segment.core import LabelLut, RoomModel, TableError, load_table
 from nodes.skeleton.bothways import both_ways
 from nodes.skeleton.core import SkeletonSolver
@@ -116,6 +119,29 @@ def calibrate(folder: Path) -> tuple[Path | None, str]:
     return out, ""
 
 
+NAMED_RIGHT = 0.8  # of what calibration took for a colour, at least this share on that colour's fabrics
+
+
+def named(spec: ClipSpec, folder: Path, body: BodyModel) -> dict[str, tuple[int, float, float]] | str:
+    """What calibration named on the clip's calibration.png, per colour: (fabrics taken, the share of their
+    pixels on that colour's true fabrics, the share of those fabrics taken); or why it found nothing."""
+    image = cv2.imread(str(folder / spec.name / "calibration.png"))
+    try:
+        analysed, colours = find_fabrics(image, body)
+    except CalibrationError as exc:
+        return str(exc)
+    frame, masks, out = analysed[0], plain_fabrics(plain_source(body, "still", spec.seed, spec.preset), 0), {}
+    for c in colours:
+        truth = masks[c].ravel()
+        near = cv2.dilate(masks[c].astype(np.uint8), np.ones((7, 7), np.uint8)).ravel() > 0
+        taken = np.zeros(truth.size, bool)
+        for i in frame.found.get(c, []):
+            taken[frame.pixels(i)] = True
+        out[c] = (len(frame.found.get(c, [])), float((taken & near).sum() / max(taken.sum(), 1)),
+                  float((taken & truth).sum() / max(truth.sum(), 1)))
+    return out
+
+
 def evaluate(spec: ClipSpec, folder: Path, pipelines: list[Pipeline], body: BodyModel
              ) -> dict[str, tuple[AccuracyTracker, str]]:
     """A tracker (and a note) per 'filters/pipeline'; a calibration that failed leaves every visible member
@@ -167,7 +193,7 @@ def bench_corpus(table: Callable[[str, list[str], list[list[object]]], None], cl
         print(f"  (the session-4 solver is left out: {s4})")
     else:
         pipelines.append(Pipeline("s4", baseline(s4)))
-    rows, pooled, clip_count = [], {}, {}
+    rows, pooled, clip_count, crows, right = [], {}, {}, [], 0
     for k, spec in enumerate(specs, 1):
         trackers = evaluate(spec, folder, pipelines, body)
         for key, (acc, note) in trackers.items():
@@ -177,6 +203,15 @@ def bench_corpus(table: Callable[[str, list[str], list[list[object]]], None], cl
                 continue  # shop fabrics are not meant for the built-in filters: reported, not targeted
             pooled.setdefault(key, AccuracyTracker(body)).merge(acc)
             clip_count[key] = clip_count.get(key, 0) + 1
+        got = named(spec, folder, body)
+        if isinstance(got, str):
+            crows.append([spec.name, *["-"] * len(FABRIC_BGR), "no: " + got[:60]])
+        else:
+            wrong = [c for c, (_n, share, _cover) in got.items() if share < NAMED_RIGHT]
+            right += not wrong
+            crows.append([spec.name, *(f"{got[c][0]}: {_f(100 * got[c][1], 0)} / {_f(100 * got[c][2], 0)}"
+                                       if c in got else "-" for c in FABRIC_BGR),
+                          "yes" if not wrong else "no: " + ", ".join(wrong)])
         now = trackers["calibrated/now"][0].report()
         print(f"  evaluated [{k}/{len(specs)}] {spec.name}: calibrated now mean {_f(now['mean_deg'])} deg, "
               f"coverage {_f(100 * now['coverage'], 1)} %", flush=True)
@@ -188,6 +223,10 @@ def bench_corpus(table: Callable[[str, list[str], list[list[object]]], None], cl
           "mean <= 2, p95 <= 6, gross <= 0.5 %, coverage >= 97 %, 0 swaps)",
           ["filters/solver", "clips", "frames", "mean", "p95", "gross %", "conf-gross %", "coverage %", "swaps"],
           [[key, clip_count[key], *_row(acc.report())] for key, acc in pooled.items()])
+    table(f"what calibration named on each clip's calibration.png, per colour: fabrics taken: share of their "
+          f"pixels on that colour's fabrics / share of those fabrics taken, %; right where every colour's share "
+          f">= {100 * NAMED_RIGHT:.0f} % (target: every clip). Right on {right} of {len(specs)} clips",
+          ["clip", *FABRIC_BGR, "right"], crows)
     mrows = []
     for key, acc in pooled.items():
         for m, r in sorted(acc.report()["members"].items()):

@@ -29,7 +29,7 @@ from pydantic import BaseModel, ConfigDict, Field
 from body.model import BodyModel, load_body
 from graph.yamlfile import load_model
 from nodes.capture.sources import SourceError, SyntheticSource, Truth
-from nodes.capture.synthetic import PRESETS
+from nodes.capture.synthetic import FABRIC_BGR, PRESETS, Realism
 
 CORPUS_FILE = Path(__file__).with_name("corpus.yaml")
 DEFAULT_OUT = Path("runs/corpus")
@@ -83,6 +83,19 @@ def clip_source(spec: ClipSpec, body: BodyModel, width: int = 640, height: int =
         return SyntheticSource(body, spec.motion, 30.0, width, height, realism, spec.seed)
     except SourceError as exc:
         raise CorpusError(f"clip {spec.name}: {exc}") from None
+
+
+def plain_source(body: BodyModel, motion: str, seed: int, preset: str = "hard") -> SyntheticSource:
+    """The poses a clip of this motion and seed draws, drawn plain: the fake camera's flat fabric colours and
+    nothing else (no room, light, shades or noise), so each colour's fabric is found by its value."""
+    p = PRESETS[preset]
+    return SyntheticSource(body, motion, 30, 640, 480, Realism(foreshorten=p.foreshorten, occlusion=p.occlusion), seed)
+
+
+def plain_fabrics(plain: SyntheticSource, i: int) -> dict[str, np.ndarray]:
+    """Frame i's fabric pixels per colour (`plain_source`): the truth of where each colour's fabrics are."""
+    flat = plain.renderer.draw(plain.motion.pose(i / plain.fps), i)[0].astype(np.int16)
+    return {c: np.abs(flat - np.array(bgr)).max(axis=2) < 40 for c, bgr in FABRIC_BGR.items()}
 
 
 def frames_of(spec: ClipSpec, body: BodyModel) -> Iterator[tuple[np.ndarray, Truth]]:

@@ -9,10 +9,10 @@ import numpy as np
 import pytest
 import yaml
 
-from bench.corpus import clip_source, load_corpus
+from bench.corpus import clip_source, load_corpus, plain_fabrics, plain_source
 from body.model import load_body
 from nodes.capture.sources import SyntheticSource
-from nodes.capture.synthetic import FABRIC_BGR, PRESETS, Realism
+from nodes.capture.synthetic import PRESETS
 from nodes.segment.calibrate import RECALL_WEIGHT, Blob, Frame, calibrate, find_fabrics, fit_table, main
 from nodes.segment.core import ColourTable, load_table, method2, seed_hsv
 
@@ -31,20 +31,7 @@ def room(background: str, seed: int, motion: str = "wave", frames: int = 1, body
     realism = PRESETS["hard"].model_copy(update={"background": f"photo:{background}", "jpeg": jpeg})
     cam = SyntheticSource(body, motion, 30, 640, 480, realism, seed)
     plain = plain_source(body, motion, seed)
-    return [(cam.read().image, plain_truth(plain, i) if i in truth_at else {}) for i in range(frames)]
-
-
-def plain_source(body, motion: str, seed: int) -> SyntheticSource:
-    """The same poses drawn plain: the seed's flat fabric colours and nothing else."""
-    hard = PRESETS["hard"]
-    return SyntheticSource(body, motion, 30, 640, 480, Realism(foreshorten=hard.foreshorten, occlusion=hard.occlusion),
-                           seed)
-
-
-def plain_truth(plain: SyntheticSource, i: int) -> dict[str, np.ndarray]:
-    """Frame i's fabric pixels per colour, each found by its flat value."""
-    flat = plain.renderer.draw(plain.motion.pose(i / plain.fps), i)[0].astype(np.int16)
-    return {c: np.abs(flat - FABRIC_BGR[c]).max(axis=2) < 40 for c in FABRIC_BGR}
+    return [(cam.read().image, plain_fabrics(plain, i) if i in truth_at else {}) for i in range(frames)]
 
 
 def measure(img: np.ndarray, truth: dict[str, np.ndarray], table: ColourTable) -> dict[str, dict[str, float]]:
@@ -202,7 +189,7 @@ def test_frame_0_of_a_run_with_a_fabric_out_of_view_gives_the_colour_from_its_tw
                                                                                                  "yellow"))
     table = fit_table(analysed, colours)
     assert sorted(table.colours) == COLOURS
-    check_filters([(img, plain_truth(plain_source(BODY, spec.motion, spec.seed), 0))], table)
+    check_filters([(img, plain_fabrics(plain_source(BODY, spec.motion, spec.seed), 0))], table)
     frame = tmp_path / "frame0.png"
     cv2.imwrite(str(frame), img)
     assert main([str(frame)]) == 0
@@ -235,4 +222,20 @@ def test_a_torso_an_arm_lies_across_is_found_as_one_from_its_two_pieces(name):
     torso = analysed[0].blobs[analysed[0].found["green"][0]]
     assert len(torso.joins) == 2  # made of two pieces
     assert sorted(c for c, ids in analysed[0].found.items() if ids) == COLOURS
-    check_filters([(img, plain_truth(plain_source(BODY, spec.motion, spec.seed), 0))], fit_table(analysed, colours))
+    check_filters([(img, plain_fabrics(plain_source(BODY, spec.motion, spec.seed), 0))], fit_table(analysed, colours))
+
+
+def test_the_accuracy_bench_tells_which_fabrics_calibration_named(tmp_path):
+    """`make bench-accuracy`'s calibration table: on a clip whose room leaves the fabrics apart, what the tool
+    took for each colour is that colour's fabrics (the still pose drawn plain gives where they are), one torso
+    and both fabrics of every other colour."""
+    from bench.accuracy import named
+    from bench.corpus import build_clip
+
+    spec = next(s for s in load_corpus() if s.name == "walk_cat").model_copy(update={"frames": 1})
+    build_clip(spec, tmp_path, BODY)
+    got = named(spec, tmp_path, BODY)
+    assert not isinstance(got, str) and sorted(got) == COLOURS
+    assert {c: n for c, (n, _share, _cover) in got.items()} == {"blue": 2, "green": 1, "pink": 2, "red": 2,
+                                                               "yellow": 2}
+    assert all(share >= 0.95 and cover >= 0.9 for _n, share, cover in got.values()), got
