@@ -225,17 +225,21 @@ def test_a_torso_an_arm_lies_across_is_found_as_one_from_its_two_pieces(name):
     check_filters([(img, plain_fabrics(plain_source(BODY, spec.motion, spec.seed), 0))], fit_table(analysed, colours))
 
 
-def test_the_accuracy_bench_tells_which_fabrics_calibration_named(tmp_path):
-    """`make bench-accuracy`'s calibration table: on a clip whose room leaves the fabrics apart, what the tool
-    took for each colour is that colour's fabrics (the still pose drawn plain gives where they are), one torso
-    and both fabrics of every other colour."""
-    from bench.accuracy import named
+@pytest.mark.parametrize("clip, colour", [("walk_cat", None), ("spinkick_cat", "red"), ("spin_coffee_shop", "red")])
+def test_calibration_names_the_fabrics_not_a_stripe_of_their_colour(tmp_path, clip, colour):
+    """`make bench-accuracy`'s calibration table, on corpus clips' calibration.png: what the tool took for each
+    colour is that colour's fabrics (the still pose drawn plain gives where they are), one torso and both fabrics
+    of every other colour. On spinkick_cat a poster's red stripes, on spin_coffee_shop a saucer's rim, were taken
+    for the red fabrics, thin as no fabric is (`_narrow_pen`): red was lost for the whole clip."""
+    from bench.accuracy import NAMED_RIGHT, named
     from bench.corpus import build_clip
 
-    spec = next(s for s in load_corpus() if s.name == "walk_cat").model_copy(update={"frames": 1})
+    spec = next(s for s in load_corpus() if s.name == clip).model_copy(update={"frames": 1})
     build_clip(spec, tmp_path, BODY)
     got = named(spec, tmp_path, BODY)
     assert not isinstance(got, str) and sorted(got) == COLOURS
     assert {c: n for c, (n, _share, _cover) in got.items()} == {"blue": 2, "green": 1, "pink": 2, "red": 2,
                                                                "yellow": 2}
-    assert all(share >= 0.95 and cover >= 0.9 for _n, share, cover in got.values()), got
+    assert all(share >= NAMED_RIGHT and cover >= 0.9 for _n, share, cover in got.values()), got
+    if colour:
+        assert got[colour][1] >= 0.85, got

@@ -557,10 +557,28 @@ def _distinct(a: Blob, b: Blob) -> bool:
     return math.hypot(wrap(a.hue - b.hue) / 7, (a.sat - b.sat) / 55) >= 1.0
 
 
+def _width(piece: Piece) -> float:
+    return math.sqrt(piece.area / piece.aspect)
+
+
 def _size_pen(blob: Blob, piece: Piece, scale: float) -> float:
     e = math.log(blob.area / (piece.area * scale * scale))
     # smaller than the model: turned away, foreshortened, folded; larger: only a little (merged edges)
     return 3 * max(0.0, e - math.log(1.9)) ** 2 + 3 * max(0.0, math.log(0.22) - e) ** 2
+
+
+# a fabric narrower than this share of what the torso fabric's width gives costs NARROW_PEN per unit short. The
+# corpus's fabrics are 0.97-1.54 of it on their calibration.png; a poster's stripe (spinkick_cat: 0.43 and 0.66)
+# and a saucer's rim (spin_coffee_shop) had been taken for the red fabrics. Calibration named every colour right
+# on 36 -> 38 of the 42 clips, the corpus calibrated both ways 11.98 -> 11.54 deg (spinkick_cat 38.39 -> 6.64);
+# NARROW_PEN 6: the same 38, 11.59 deg
+NARROW, NARROW_PEN = 0.8, 3.0
+
+
+def _narrow_pen(blob: Blob, piece: Piece, width_scale: float) -> float:
+    """A fabric wraps its limb: seen from any side it is about as wide as the limb (against the torso fabric's
+    width), however short it looks. A thin line of its colour (a poster's stripe, a seam) is not one."""
+    return NARROW_PEN * max(0.0, NARROW - blob.width / (_width(piece) * width_scale))
 
 
 def _look_pen(blob: Blob) -> float:
@@ -610,9 +628,9 @@ def torso_frames(torso: Blob, root: Piece) -> list[TorsoFrame]:
     return out
 
 
-def _static_pen(blob: Blob, piece: Piece, scale: float, moving_body: float) -> float:
-    """What does not depend on which way the torso is held: size, shape, look, motion."""
-    p = _size_pen(blob, piece, scale) + _shape_pen(blob, piece)
+def _static_pen(blob: Blob, piece: Piece, scale: float, moving_body: float, width_scale: float) -> float:
+    """What does not depend on which way the torso is held: size, width, shape, look, motion."""
+    p = _size_pen(blob, piece, scale) + _narrow_pen(blob, piece, width_scale) + _shape_pen(blob, piece)
     # when the torso moves (a walk, a turn), its limbs move too; a thing that stays put is the room's
     p += 4 * moving_body * max(0.0, 0.5 - blob.moving)
     return p + (PART if blob.split else 0.0)
@@ -770,7 +788,8 @@ def search(blobs: list[Blob], layout: Layout, shape: tuple[int, int], moving_cli
                 and 0.03 * torso.area <= b.area <= 1.3 * torso.area and b.solidity >= 0.35
                 and math.dist(b.centre, torso.centre) <= far]
         # what it costs as each piece, wherever it is: a blob that fits no piece better than MISSING is no fabric
-        static = {(i, p.member): _static_pen(blobs[i], p, scale, moving_body)
+        width_scale = max(scale, torso.width / _width(root))
+        static = {(i, p.member): _static_pen(blobs[i], p, scale, moving_body, width_scale)
                   for c in names for p in layout.pieces[c] for i in near if _hue_prior(c, blobs[i].hue) < 4}
         nears[ti] = [i for i in near if min((v for (j, _), v in static.items() if j == i), default=MISSING) < MISSING]
         statics[ti] = static
