@@ -120,17 +120,20 @@ def calibrate(folder: Path) -> tuple[Path | None, str]:
 
 
 NAMED_RIGHT = 0.8  # of what calibration took for a colour, at least this share on that colour's fabrics
+CALIBRATION_FRAMES = ("calibration.png", "frame0.png")
 
 
-def named(spec: ClipSpec, folder: Path, body: BodyModel) -> dict[str, tuple[int, float, float]] | str:
-    """What calibration named on the clip's calibration.png, per colour: (fabrics taken, the share of their
-    pixels on that colour's true fabrics, the share of those fabrics taken); or why it found nothing."""
-    image = cv2.imread(str(folder / spec.name / "calibration.png"))
+def named(spec: ClipSpec, folder: Path, body: BodyModel, image: str = "calibration.png"
+          ) -> dict[str, tuple[int, float, float]] | str:
+    """What calibration named on one of the clip's frames (`calibration.png`: the actor standing; `frame0.png`:
+    the take's first frame, as a user calibrating from the clip does), per colour: (fabrics taken, the share of
+    their pixels on that colour's true fabrics, the share of those fabrics taken); or why it found nothing."""
     try:
-        analysed, colours = find_fabrics(image, body)
+        analysed, colours = find_fabrics(cv2.imread(str(folder / spec.name / image)), body)
     except CalibrationError as exc:
         return str(exc)
-    frame, masks, out = analysed[0], plain_fabrics(plain_source(body, "still", spec.seed, spec.preset), 0), {}
+    pose = plain_source(body, "still" if image == "calibration.png" else spec.motion, spec.seed, spec.preset)
+    frame, masks, out = analysed[0], plain_fabrics(pose, 0), {}
     for c in colours:
         truth = masks[c].ravel()
         near = cv2.dilate(masks[c].astype(np.uint8), np.ones((7, 7), np.uint8)).ravel() > 0
@@ -140,6 +143,15 @@ def named(spec: ClipSpec, folder: Path, body: BodyModel) -> dict[str, tuple[int,
         out[c] = (len(frame.found.get(c, [])), float((taken & near).sum() / max(taken.sum(), 1)),
                   float((taken & truth).sum() / max(truth.sum(), 1)))
     return out
+
+
+def _named_row(got: dict[str, tuple[int, float, float]] | str) -> tuple[list[str], bool]:
+    """One frame's cells of the calibration table (per colour, then the verdict), and whether it is right."""
+    if isinstance(got, str):
+        return [*["-"] * len(FABRIC_BGR), "none: " + got[:50]], False
+    wrong = [c for c, (_n, share, _cover) in got.items() if share < NAMED_RIGHT]
+    return [*(f"{got[c][0]}: {_f(100 * got[c][1], 0)} / {_f(100 * got[c][2], 0)}" if c in got else "-"
+              for c in FABRIC_BGR), "yes" if not wrong else "no: " + ", ".join(wrong)], not wrong
 
 
 def evaluate(spec: ClipSpec, folder: Path, pipelines: list[Pipeline], body: BodyModel
@@ -193,7 +205,7 @@ def bench_corpus(table: Callable[[str, list[str], list[list[object]]], None], cl
         print(f"  (the session-4 solver is left out: {s4})")
     else:
         pipelines.append(Pipeline("s4", baseline(s4)))
-    rows, pooled, clip_count, crows, right = [], {}, {}, [], 0
+    rows, pooled, clip_count, crows, right = [], {}, {}, [], dict.fromkeys(CALIBRATION_FRAMES, 0)
     for k, spec in enumerate(specs, 1):
         trackers = evaluate(spec, folder, pipelines, body)
         for key, (acc, note) in trackers.items():
@@ -203,15 +215,10 @@ def bench_corpus(table: Callable[[str, list[str], list[list[object]]], None], cl
                 continue  # shop fabrics are not meant for the built-in filters: reported, not targeted
             pooled.setdefault(key, AccuracyTracker(body)).merge(acc)
             clip_count[key] = clip_count.get(key, 0) + 1
-        got = named(spec, folder, body)
-        if isinstance(got, str):
-            crows.append([spec.name, *["-"] * len(FABRIC_BGR), "no: " + got[:60]])
-        else:
-            wrong = [c for c, (_n, share, _cover) in got.items() if share < NAMED_RIGHT]
-            right += not wrong
-            crows.append([spec.name, *(f"{got[c][0]}: {_f(100 * got[c][1], 0)} / {_f(100 * got[c][2], 0)}"
-                                       if c in got else "-" for c in FABRIC_BGR),
-                          "yes" if not wrong else "no: " + ", ".join(wrong)])
+        for image in CALIBRATION_FRAMES:
+            cells, ok = _named_row(named(spec, folder, body, image))
+            crows.append([spec.name, image, *cells])
+            right[image] += ok
         now = trackers["calibrated/now"][0].report()
         print(f"  evaluated [{k}/{len(specs)}] {spec.name}: calibrated now mean {_f(now['mean_deg'])} deg, "
               f"coverage {_f(100 * now['coverage'], 1)} %", flush=True)
@@ -223,10 +230,11 @@ def bench_corpus(table: Callable[[str, list[str], list[list[object]]], None], cl
           "mean <= 2, p95 <= 6, gross <= 0.5 %, coverage >= 97 %, 0 swaps)",
           ["filters/solver", "clips", "frames", "mean", "p95", "gross %", "conf-gross %", "coverage %", "swaps"],
           [[key, clip_count[key], *_row(acc.report())] for key, acc in pooled.items()])
-    table(f"what calibration named on each clip's calibration.png, per colour: fabrics taken: share of their "
-          f"pixels on that colour's fabrics / share of those fabrics taken, %; right where every colour's share "
-          f">= {100 * NAMED_RIGHT:.0f} % (target: every clip). Right on {right} of {len(specs)} clips",
-          ["clip", *FABRIC_BGR, "right"], crows)
+    table(f"what calibration named on each clip's calibration.png (the actor standing, every fabric in view) and "
+          f"frame0.png (the take's first frame), per colour: fabrics taken: share of their pixels on that colour's "
+          f"fabrics / share of those fabrics taken, %; right where every colour's share >= {100 * NAMED_RIGHT:.0f} % "
+          f"(target: every clip). Right on " + ", ".join(f"{n} of {len(specs)} ({image})" for image, n in right.items()),
+          ["clip", "frame", *FABRIC_BGR, "right"], crows)
     mrows = []
     for key, acc in pooled.items():
         for m, r in sorted(acc.report()["members"].items()):
