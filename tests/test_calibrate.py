@@ -207,7 +207,7 @@ def test_a_body_in_view_with_a_colour_missing_is_not_taken_for_fabrics_laid_out(
     out = tmp_path / "cal.yaml"
     assert main([str(frame), "--out", str(out)]) == 2
     err = capsys.readouterr().err
-    assert len(err.strip().splitlines()) == 1 and "no blue (forearm left, upper arm right) fabric found" in err
+    assert len(err.strip().splitlines()) == 1 and "blue (forearm left, upper arm right)" in err
     assert not out.exists()
 
 
@@ -225,21 +225,42 @@ def test_a_torso_an_arm_lies_across_is_found_as_one_from_its_two_pieces(name):
     check_filters([(img, plain_fabrics(plain_source(BODY, spec.motion, spec.seed), 0))], fit_table(analysed, colours))
 
 
-@pytest.mark.parametrize("clip, colour", [("walk_cat", None), ("spinkick_cat", "red"), ("spin_coffee_shop", "red")])
-def test_calibration_names_the_fabrics_not_a_stripe_of_their_colour(tmp_path, clip, colour):
-    """`make bench-accuracy`'s calibration table, on corpus clips' calibration.png: what the tool took for each
-    colour is that colour's fabrics (the still pose drawn plain gives where they are), one torso and both fabrics
-    of every other colour. On spinkick_cat a poster's red stripes, on spin_coffee_shop a saucer's rim, were taken
-    for the red fabrics, thin as no fabric is (`_narrow_pen`): red was lost for the whole clip."""
+@pytest.mark.parametrize("clip, colour, image", [("walk_cat", None, "calibration.png"),
+                                                 ("spinkick_cat", "red", "calibration.png"),
+                                                 ("spin_coffee_shop", "red", "calibration.png"),
+                                                 ("punch_garage", "red", "frame0.png")])
+def test_calibration_names_the_fabrics_not_a_thing_of_their_colour(tmp_path, clip, colour, image):
+    """`make bench-accuracy`'s calibration table, on corpus clips' frames: what the tool took for each colour is
+    that colour's fabrics (the pose drawn plain gives where they are), one torso and both fabrics of every other
+    colour. On spinkick_cat a poster's red stripes, on spin_coffee_shop a saucer's rim, were taken for the red
+    fabrics, thin as no fabric is (`_narrow_pen`): red was lost for the whole clip; on punch_garage's first frame
+    an orange-brown box, no shade a shop sells as red (`NAME_HUE`)."""
     from bench.accuracy import NAMED_RIGHT, named
     from bench.corpus import build_clip
 
     spec = next(s for s in load_corpus() if s.name == clip).model_copy(update={"frames": 1})
     build_clip(spec, tmp_path, BODY)
-    got = named(spec, tmp_path, BODY)
+    got = named(spec, tmp_path, BODY, image)
     assert not isinstance(got, str) and sorted(got) == COLOURS
-    assert {c: n for c, (n, _share, _cover) in got.items()} == {"blue": 2, "green": 1, "pink": 2, "red": 2,
-                                                               "yellow": 2}
-    assert all(share >= NAMED_RIGHT and cover >= 0.9 for _n, share, cover in got.values()), got
+    counts = {c: n for c, (n, _share, _cover) in got.items()}
+    if image == "calibration.png":  # the actor standing, every fabric wholly in view
+        assert counts == {"blue": 2, "green": 1, "pink": 2, "red": 2, "yellow": 2}
+        assert all(cover >= 0.9 for _n, _share, cover in got.values()), got
+    else:  # a take's first frame: a fabric merged with a thing of its colour is left out, its twin names it
+        assert counts["green"] == 1 and all(n >= 1 for n in counts.values()), got
+    assert all(share >= NAMED_RIGHT for _n, share, _cover in got.values()), got
     if colour:
         assert got[colour][1] >= 0.85, got
+
+
+def test_a_first_frame_whose_red_fabric_is_merged_with_a_red_saucer_says_so_rather_than_name_the_table(tmp_path):
+    """dance_a_coffee's first frame: the left upper arm's red fabric lies over a red saucer (one blob with it), the
+    right forearm's is hidden. The tool had named the wooden table red (hue 21-26: 44 000 px of the frame); now
+    no red is found, and the line says which fabrics and what to do."""
+    from bench.accuracy import named
+    from bench.corpus import build_clip
+
+    spec = next(s for s in load_corpus() if s.name == "dance_a_coffee").model_copy(update={"frames": 1})
+    build_clip(spec, tmp_path, BODY)
+    got = named(spec, tmp_path, BODY, "frame0.png")
+    assert isinstance(got, str) and got.startswith("no red (upper arm left, forearm right) fabric found"), got

@@ -68,8 +68,12 @@ from graph.yamlfile import write_atomic
 from nodes.segment.core import ColourTable, Filter, label_counts, method2, seed_hsv
 
 # A colour's name is its place on the hue circle: these centres (seed hue, degrees) fix the cyclic order,
-# and, softly, the half-widths say where a shop's shade of that name can sit.
-NAME_HUE = {"red": (0.0, 20.0), "yellow": (50.0, 20.0), "green": (122.0, 50.0), "blue": (210.0, 42.0),
+# and, softly, the half-widths say where a shop's shade of that name can sit. Red's: the corpus's shop reds lie
+# at 342-16; at 0 +- 20 an orange-brown box (hue 26, punch_garage's first frame) and a wooden table (hue 21,
+# dance_a_coffee's: a "red" of 44 000 px) were named red where the red fabrics were merged with red things.
+# At 2 +- 14: the first frames' tables right on 31 -> 32 clips (dance_a_coffee's now says red is not found),
+# calibrated both ways on them 13.89 -> 13.33 deg (punch_garage 29.28 -> 14.59); calibration.png's unchanged
+NAME_HUE = {"red": (2.0, 14.0), "yellow": (50.0, 20.0), "green": (122.0, 50.0), "blue": (210.0, 42.0),
             "pink": (318.0, 34.0)}
 DRAW = {"blue": 200, "red": 160, "pink": 120, "yellow": 80, "green": 40}
 IMAGE_EXTENSIONS = {".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".webp", ".ppm"}
