@@ -253,14 +253,19 @@ def test_calibration_names_the_fabrics_not_a_thing_of_their_colour(tmp_path, cli
         assert got[colour][1] >= 0.85, got
 
 
-def test_a_first_frame_whose_red_fabric_is_merged_with_a_red_saucer_says_so_rather_than_name_the_table(tmp_path):
+@pytest.mark.parametrize("clip, line", [("dance_a_coffee", "no red (upper arm left, forearm right) fabric found"),
+                                        ("getup_up_coffee", "no green (torso) fabric with")])
+def test_a_first_frame_whose_fabric_is_lost_in_a_thing_of_its_colour_says_so_rather_than_name_the_thing(
+        tmp_path, clip, line):
     """dance_a_coffee's first frame: the left upper arm's red fabric lies over a red saucer (one blob with it), the
-    right forearm's is hidden. The tool had named the wooden table red (hue 21-26: 44 000 px of the frame); now
-    no red is found, and the line says which fabrics and what to do."""
+    right forearm's is hidden; the tool had named the wooden table red (hue 21-26: 44 000 px of the frame).
+    getup_up_coffee's: the actor rises from the floor, its torso small behind its arms; a yellow cushion had been
+    taken for the green torso (a body costing 19, its table 83 deg off on the clip). Now the line says which
+    fabric is not found, and what to do."""
     from bench.accuracy import named
     from bench.corpus import build_clip
 
-    spec = next(s for s in load_corpus() if s.name == "dance_a_coffee").model_copy(update={"frames": 1})
+    spec = next(s for s in load_corpus() if s.name == clip).model_copy(update={"frames": 1})
     build_clip(spec, tmp_path, BODY)
     got = named(spec, tmp_path, BODY, "frame0.png")
-    assert isinstance(got, str) and got.startswith("no red (upper arm left, forearm right) fabric found"), got
+    assert isinstance(got, str) and got.startswith(line), got

@@ -772,7 +772,10 @@ def search(blobs: list[Blob], layout: Layout, shape: tuple[int, int], moving_cli
     if not blobs:
         return None
     pairs = _Pairs(blobs)
-    cands = [i for i, b in enumerate(blobs) if 0.003 * frame_px <= b.area <= 0.3 * frame_px and b.solidity >= 0.55]
+    # of the torso fabric's size, solid, and of its colour's name as the limbs' fabrics must be (a yellow cushion,
+    # getup_up_coffee's first frame, had been the "green" torso of a body costing 19)
+    cands = [i for i, b in enumerate(blobs) if 0.003 * frame_px <= b.area <= 0.3 * frame_px and b.solidity >= 0.55
+             and _hue_prior(root.colour, b.hue) < 4]
     cands.sort(key=lambda i: _root_pen(blobs[i], root) - 0.5 * math.log(blobs[i].area))
     best: Found | None = None
     max_gap = max(p.gap for ps in layout.pieces.values() for p in ps)
