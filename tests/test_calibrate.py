@@ -269,3 +269,21 @@ def test_a_first_frame_whose_fabric_is_lost_in_a_thing_of_its_colour_says_so_rat
     build_clip(spec, tmp_path, BODY)
     got = named(spec, tmp_path, BODY, "frame0.png")
     assert isinstance(got, str) and got.startswith(line), got
+
+
+@pytest.mark.parametrize("clip, warned", [("dance_a_coffee", "blue"), ("walk_cat", None)])
+def test_a_fabric_found_merged_with_a_thing_of_its_colour_is_warned_of(tmp_path, capsys, clip, warned):
+    """dance_a_coffee's calibration.png: the right upper arm's blue fabric is one blob with a blue thing behind
+    it, twice as long as the fabric; taken whole, its filter learns the thing's colour too. The command line
+    says so (the table is still written: the fabric is in it); on walk_cat nothing is."""
+    from bench.corpus import build_clip
+
+    spec = next(s for s in load_corpus() if s.name == clip).model_copy(update={"frames": 1})
+    build_clip(spec, tmp_path, BODY)
+    assert main([str(tmp_path / clip / "calibration.png"), "--out", str(tmp_path / "cal.yaml")]) == 0
+    lines = [line for line in capsys.readouterr().out.splitlines() if "times as long as" in line]
+    assert (tmp_path / "cal.yaml").exists()
+    if warned:
+        assert len(lines) == 1 and lines[0].startswith(f"warning: a {warned} fabric found is 2.0 times"), lines
+    else:
+        assert not lines

@@ -1330,6 +1330,29 @@ def _often_left_out(analysed: list[Frame], body: BodyModel, why: str) -> list[st
                   >= sum(body.members[m].colour in f.found for f in analysed))
 
 
+MERGED_LONG = 1.4  # a fabric found this many times longer than its model's (the corpus's: at most 1.16; merged
+# with a thing of its colour, 1.64-2.21) is merged with the thing: the command line warns
+
+
+def _too_long(analysed: list[Frame], layout: Layout) -> dict[str, float]:
+    """Per colour, how many times longer than its fabric can be (at the body's scale, by its torso fabric's
+    area or width) its longest fabric found is, where over MERGED_LONG."""
+    out: dict[str, float] = {}
+    for f in analysed:
+        torso = f.found.get(layout.root.colour)
+        if not torso:
+            continue
+        t = f.blobs[torso[0]]
+        scale = max(math.sqrt(t.area / layout.root.area), t.width / _width(layout.root))
+        for c, pieces in layout.pieces.items():
+            longest = max(math.sqrt(p.area * p.aspect) for p in pieces) * scale
+            for i in f.found.get(c, []):
+                times = f.blobs[i].length / longest
+                if times > MERGED_LONG:
+                    out[c] = max(out.get(c, 0.0), times)
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m nodes.segment.calibrate", description=__doc__.split("\n\n")[0])
     ap.add_argument("inputs", type=Path, nargs="+", metavar="FRAME|VIDEO|FOLDER",
@@ -1394,6 +1417,9 @@ def main(argv: list[str] | None = None) -> int:
              and np.median([f.pens[c] for f in analysed if c in f.pens] or [0.0]) > LOOSE]
     if loose:  # a fabric of this colour may be missing and a thing of the room taken for it
         print(f"warning: the {' and '.join(loose)} fabrics fit the body loosely: check them with {check}")
+    for c, times in _too_long(analysed, body_layout(body)).items():  # taken whole, the thing's colour is learnt too
+        print(f"warning: a {c} fabric found is {times:.1f} times as long as a {c} fabric can be: merged with a {c} "
+              f"thing of the room? check it with {check}")
     if ns.out:
         text = yaml.safe_dump(table.model_dump(mode="json"), sort_keys=False)
         try:
