@@ -565,24 +565,35 @@ def _width(piece: Piece) -> float:
     return math.sqrt(piece.area / piece.aspect)
 
 
+def _length(piece: Piece) -> float:
+    return math.sqrt(piece.area * piece.aspect)
+
+
+def _body_scale(torso: Blob, root: Piece) -> float:
+    """The body's scale by its torso fabric's area, or its width where that says more (a torso leaning towards
+    the camera, or cut by an arm across it, is short but as wide as ever): what a limb fabric's width and length
+    are judged against."""
+    return max(math.sqrt(torso.area / root.area), torso.width / _width(root))
+
+
 def _size_pen(blob: Blob, piece: Piece, scale: float) -> float:
     e = math.log(blob.area / (piece.area * scale * scale))
     # smaller than the model: turned away, foreshortened, folded; larger: only a little (merged edges)
     return 3 * max(0.0, e - math.log(1.9)) ** 2 + 3 * max(0.0, math.log(0.22) - e) ** 2
 
 
-# a fabric narrower than this share of what the torso fabric's width gives costs NARROW_PEN per unit short. The
-# corpus's fabrics are 0.97-1.54 of it on their calibration.png; a poster's stripe (spinkick_cat: 0.43 and 0.66)
-# and a saucer's rim (spin_coffee_shop) had been taken for the red fabrics. Calibration named every colour right
-# on 36 -> 38 of the 42 clips, the corpus calibrated both ways 11.98 -> 11.54 deg (spinkick_cat 38.39 -> 6.64);
-# NARROW_PEN 6: the same 38, 11.59 deg
+# a fabric narrower than this share of its width at the body's scale (`_body_scale`) costs NARROW_PEN per unit
+# short. The corpus's fabrics are 0.97-1.54 of it on their calibration.png; a poster's stripe (spinkick_cat: 0.43
+# and 0.66) and a saucer's rim (spin_coffee_shop) had been taken for the red fabrics. Calibration named every
+# colour right on 36 -> 38 of the 42 clips, the corpus calibrated both ways 11.98 -> 11.54 deg (spinkick_cat
+# 38.39 -> 6.64); NARROW_PEN 6: the same 38, 11.59 deg
 NARROW, NARROW_PEN = 0.8, 3.0
 
 
-def _narrow_pen(blob: Blob, piece: Piece, width_scale: float) -> float:
-    """A fabric wraps its limb: seen from any side it is about as wide as the limb (against the torso fabric's
-    width), however short it looks. A thin line of its colour (a poster's stripe, a seam) is not one."""
-    return NARROW_PEN * max(0.0, NARROW - blob.width / (_width(piece) * width_scale))
+def _narrow_pen(blob: Blob, piece: Piece, body_scale: float) -> float:
+    """A fabric wraps its limb: seen from any side it is about as wide as the limb (at `_body_scale`), however
+    short it looks. A thin line of its colour (a poster's stripe, a seam) is not one."""
+    return NARROW_PEN * max(0.0, NARROW - blob.width / (_width(piece) * body_scale))
 
 
 def _look_pen(blob: Blob) -> float:
@@ -632,9 +643,9 @@ def torso_frames(torso: Blob, root: Piece) -> list[TorsoFrame]:
     return out
 
 
-def _static_pen(blob: Blob, piece: Piece, scale: float, moving_body: float, width_scale: float) -> float:
+def _static_pen(blob: Blob, piece: Piece, scale: float, moving_body: float, body_scale: float) -> float:
     """What does not depend on which way the torso is held: size, width, shape, look, motion."""
-    p = _size_pen(blob, piece, scale) + _narrow_pen(blob, piece, width_scale) + _shape_pen(blob, piece)
+    p = _size_pen(blob, piece, scale) + _narrow_pen(blob, piece, body_scale) + _shape_pen(blob, piece)
     # when the torso moves (a walk, a turn), its limbs move too; a thing that stays put is the room's
     p += 4 * moving_body * max(0.0, 0.5 - blob.moving)
     return p + (PART if blob.split else 0.0)
@@ -795,8 +806,7 @@ def search(blobs: list[Blob], layout: Layout, shape: tuple[int, int], moving_cli
                 and 0.03 * torso.area <= b.area <= 1.3 * torso.area and b.solidity >= 0.35
                 and math.dist(b.centre, torso.centre) <= far]
         # what it costs as each piece, wherever it is: a blob that fits no piece better than MISSING is no fabric
-        width_scale = max(scale, torso.width / _width(root))
-        static = {(i, p.member): _static_pen(blobs[i], p, scale, moving_body, width_scale)
+        static = {(i, p.member): _static_pen(blobs[i], p, scale, moving_body, _body_scale(torso, root))
                   for c in names for p in layout.pieces[c] for i in near if _hue_prior(c, blobs[i].hue) < 4}
         nears[ti] = [i for i in near if min((v for (j, _), v in static.items() if j == i), default=MISSING) < MISSING]
         statics[ti] = static
@@ -1342,10 +1352,9 @@ def _too_long(analysed: list[Frame], layout: Layout) -> dict[str, float]:
         torso = f.found.get(layout.root.colour)
         if not torso:
             continue
-        t = f.blobs[torso[0]]
-        scale = max(math.sqrt(t.area / layout.root.area), t.width / _width(layout.root))
+        scale = _body_scale(f.blobs[torso[0]], layout.root)
         for c, pieces in layout.pieces.items():
-            longest = max(math.sqrt(p.area * p.aspect) for p in pieces) * scale
+            longest = max(_length(p) for p in pieces) * scale
             for i in f.found.get(c, []):
                 times = f.blobs[i].length / longest
                 if times > MERGED_LONG:
