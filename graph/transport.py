@@ -58,6 +58,10 @@ RELIABLE_HWM = 16
 LATEST_HWM = 100  # deep enough that a burst reaches the subscriber, which keeps only its newest
 SEND_WAIT_MS = 20  # a blocked lossless send wakes this often to see whether the node must stop
 CREDIT_WAIT_S = 0.01  # likewise a writer waiting for a free slot, and to see subscribers come and go
+# a `latest` reader still there this long after end-of-stream is sent its end-of-stream again: ZeroMQ's XPUB
+# skips a pipe that a dropped sample left full until its reader's word that it has room arrives, NODROP or not,
+# so the one end-of-stream could be lost (a reader under a flooding writer then waited for ever: 3 in 6 runs)
+EOS_AGAIN_S = 0.1
 # pyzmq's flags as plain ints: its enum operators cost 8 us a look on the hot path (an EVENTS look 11.7 us
 # with them, 3.4 without)
 _EVENTS, _POLLIN, _NOBLOCK, _SNDMORE = int(zmq.EVENTS), int(zmq.POLLIN), int(zmq.NOBLOCK), int(zmq.SNDMORE)
@@ -102,6 +106,7 @@ class Publisher:
     security: Security | None = None
     guard: Guard | None = None
     _next_poll: float = 0.0
+    _eos_frames: list[Any] | None = None  # the end-of-stream sent, for `latest` readers that may have missed it
 
     def __post_init__(self) -> None:
         local = [ep for key, ep in self.endpoints.items() if "/" not in key]
@@ -158,12 +163,21 @@ class Publisher:
                 sock.poll(20, zmq.POLLIN)
 
     def wait_for_unsubscribed(self, give_up: Callable[[], bool]) -> bool:
+        again = time.monotonic() + EOS_AGAIN_S
         while True:
             self.poll_subscriptions()
             if all(n <= 0 for n in self.subscribers.values()):
                 return True
             if give_up():
                 return False
+            if self._eos_frames is not None and time.monotonic() > again:
+                again = time.monotonic() + EOS_AGAIN_S
+                for key, sock in self.sockets.items():  # a reader closes its socket at the first it reads
+                    if _mode(key) == "latest" and self.subscribers[key]:
+                        try:
+                            _send_frames(sock, self._eos_frames, _NOBLOCK)
+                        except zmq.Again:
+                            pass  # still full: the next round
             for sock in self.sockets.values():
                 sock.poll(10, zmq.POLLIN)
 
@@ -188,8 +202,9 @@ class Publisher:
         for key, sock in self.sockets.items():
             if _mode(key) == "latest":
                 sock.setsockopt(zmq.XPUB_NODROP, 1)
+        self._eos_frames = encode_eos(self.topic)
         try:
-            self._send(encode_eos(self.topic), eos=True)
+            self._send(self._eos_frames, eos=True)
         except Stopped:
             pass
 
