@@ -586,7 +586,7 @@ def _size_pen(blob: Blob, piece: Piece, scale: float) -> float:
 # short. The corpus's fabrics are 0.97-1.54 of it on their calibration.png; a poster's stripe (spinkick_cat: 0.43
 # and 0.66) and a saucer's rim (spin_coffee_shop) had been taken for the red fabrics. Calibration named every
 # colour right on 36 -> 38 of the 42 clips, the corpus calibrated both ways 11.98 -> 11.54 deg (spinkick_cat
-# 38.39 -> 6.64); NARROW_PEN 6: the same 38, 11.59 deg
+# 38.39 -> 6.64); NARROW_PEN 6: the same 38, 11.59 deg; NARROW 0.7 and 0.9: the same 38, 11.60 and 11.59
 NARROW, NARROW_PEN = 0.8, 3.0
 
 
