@@ -4,12 +4,14 @@ H/S/V box can be against the fake camera's truth, a clip through the command lin
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import cv2
 import numpy as np
 import pytest
 import yaml
 
-from bench.corpus import clip_source, load_corpus, plain_fabrics, plain_source
+from bench.corpus import ClipSpec, build_clip, clip_source, load_corpus, plain_fabrics, plain_source
 from body.model import load_body
 from nodes.capture.sources import SyntheticSource
 from nodes.capture.synthetic import PRESETS
@@ -32,6 +34,13 @@ def room(background: str, seed: int, motion: str = "wave", frames: int = 1, body
     cam = SyntheticSource(body, motion, 30, 640, 480, realism, seed)
     plain = plain_source(body, motion, seed)
     return [(cam.read().image, plain_fabrics(plain, i) if i in truth_at else {}) for i in range(frames)]
+
+
+def corpus_frames(folder: Path, clip: str) -> ClipSpec:
+    """A corpus clip's first frame and calibration.png written under `folder/clip/` (its clip one frame long)."""
+    spec = next(s for s in load_corpus() if s.name == clip).model_copy(update={"frames": 1})
+    build_clip(spec, folder, BODY)
+    return spec
 
 
 def measure(img: np.ndarray, truth: dict[str, np.ndarray], table: ColourTable) -> dict[str, dict[str, float]]:
@@ -236,10 +245,8 @@ def test_calibration_names_the_fabrics_not_a_thing_of_their_colour(tmp_path, cli
     fabrics, thin as no fabric is (`_narrow_pen`): red was lost for the whole clip; on punch_garage's first frame
     an orange-brown box, no shade a shop sells as red (`NAME_HUE`)."""
     from bench.accuracy import NAMED_RIGHT, named
-    from bench.corpus import build_clip
 
-    spec = next(s for s in load_corpus() if s.name == clip).model_copy(update={"frames": 1})
-    build_clip(spec, tmp_path, BODY)
+    spec = corpus_frames(tmp_path, clip)
     got = named(spec, tmp_path, BODY, image)
     assert not isinstance(got, str) and sorted(got) == COLOURS
     counts = {c: n for c, (n, _share, _cover) in got.items()}
@@ -263,10 +270,8 @@ def test_a_first_frame_whose_fabric_is_lost_in_a_thing_of_its_colour_says_so_rat
     taken for the green torso (a body costing 19, its table 83 deg off on the clip). Now the line says which
     fabric is not found, and what to do."""
     from bench.accuracy import named
-    from bench.corpus import build_clip
 
-    spec = next(s for s in load_corpus() if s.name == clip).model_copy(update={"frames": 1})
-    build_clip(spec, tmp_path, BODY)
+    spec = corpus_frames(tmp_path, clip)
     got = named(spec, tmp_path, BODY, "frame0.png")
     assert isinstance(got, str) and got.startswith(line), got
 
@@ -276,10 +281,7 @@ def test_a_fabric_found_merged_with_a_thing_of_its_colour_is_warned_of(tmp_path,
     """dance_a_coffee's calibration.png: the right upper arm's blue fabric is one blob with a blue thing behind
     it, twice as long as the fabric; taken whole, its filter learns the thing's colour too. The command line
     says so (the table is still written: the fabric is in it); on walk_cat nothing is."""
-    from bench.corpus import build_clip
-
-    spec = next(s for s in load_corpus() if s.name == clip).model_copy(update={"frames": 1})
-    build_clip(spec, tmp_path, BODY)
+    corpus_frames(tmp_path, clip)
     assert main([str(tmp_path / clip / "calibration.png"), "--out", str(tmp_path / "cal.yaml")]) == 0
     lines = [line for line in capsys.readouterr().out.splitlines() if "times as long as" in line]
     assert (tmp_path / "cal.yaml").exists()

@@ -630,7 +630,7 @@ class TorsoFrame:
 def torso_frames(torso: Blob, root: Piece) -> list[TorsoFrame]:
     """Four ways a torso blob can be held: up either way along its long axis, facing or turned away."""
     scale = math.sqrt(torso.area / root.area)
-    length = math.sqrt(root.area * root.aspect)
+    length = _length(root)
     ax, ay = torso.axis
     out = []
     for sign in (1.0, -1.0):
@@ -806,7 +806,8 @@ def search(blobs: list[Blob], layout: Layout, shape: tuple[int, int], moving_cli
                 and 0.03 * torso.area <= b.area <= 1.3 * torso.area and b.solidity >= 0.35
                 and math.dist(b.centre, torso.centre) <= far]
         # what it costs as each piece, wherever it is: a blob that fits no piece better than MISSING is no fabric
-        static = {(i, p.member): _static_pen(blobs[i], p, scale, moving_body, _body_scale(torso, root))
+        body_scale = _body_scale(torso, root)
+        static = {(i, p.member): _static_pen(blobs[i], p, scale, moving_body, body_scale)
                   for c in names for p in layout.pieces[c] for i in near if _hue_prior(c, blobs[i].hue) < 4}
         nears[ti] = [i for i in near if min((v for (j, _), v in static.items() if j == i), default=MISSING) < MISSING]
         statics[ti] = static
