@@ -20,8 +20,9 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from bench.budget import Budget, bucket, member_pixels
 from bench.corpus import DEFAULT_OUT, ClipSpec, build, clip_path, plain_fabrics, plain_source, read_truth
-from body.accuracy import AccuracyTracker
+from body.accuracy import VISIBLE_SHARE, AccuracyTracker
 from body.model import BodyModel, load_body
 from messages import MarkerBox
 from nodes.capture.sources import VideoSource
@@ -56,6 +57,7 @@ def _baseline_solver_class() -> type | str:
 
 
 Solved = list[tuple[dict, dict]]  # per frame: (abs angles, conf)
+BUDGET = "budget"  # a run's part that is not a solution: per frame, `now`'s assigned blobs and the frame's blobs
 # a clip's label images and the room's still masks -> what each of the pipeline's outputs solved
 Run = Callable[[list[np.ndarray], list[np.ndarray]], dict[str, Solved]]
 
@@ -83,7 +85,8 @@ def current(body: BodyModel, colours: list[str]) -> Run:
         solver = SkeletonSolver(body)
         forward = [solver.solve(boxes, stamp) for boxes, stamp in frames]
         merged = both_ways(frames, forward, solver)
-        return {"now": [(s.abs_deg, s.conf) for s in merged], "live": [(s.abs_deg, s.conf) for s in forward]}
+        return {"now": [(s.abs_deg, s.conf) for s in merged], "live": [(s.abs_deg, s.conf) for s in forward],
+                BUDGET: [(s.assigned, boxes) for s, (boxes, _) in zip(merged, frames, strict=True)]}
     return run
 
 
@@ -154,10 +157,10 @@ def _named_row(got: dict[str, tuple[int, float, float]] | str) -> tuple[list[str
               for c in FABRIC_BGR), "yes" if not wrong else "no: " + ", ".join(wrong)], not wrong
 
 
-def evaluate(spec: ClipSpec, folder: Path, pipelines: list[Pipeline], body: BodyModel
-             ) -> dict[str, tuple[AccuracyTracker, str]]:
+def evaluate(spec: ClipSpec, folder: Path, pipelines: list[Pipeline], body: BodyModel,
+             budgets: dict[str, Budget] | None = None) -> dict[str, tuple[AccuracyTracker, str]]:
     """A tracker (and a note) per 'filters/pipeline'; a calibration that failed leaves every visible member
-    uncovered."""
+    uncovered. `budgets`: each 'filters/now' run's error budget added to the one kept under its key."""
     frames = decode(clip_path(folder, spec))
     truth = read_truth(folder / spec.name / "truth.csv")[: len(frames)]
     room = RoomModel()  # the segment node's: what it learns does not depend on the filters
@@ -182,12 +185,37 @@ def evaluate(spec: ClipSpec, folder: Path, pipelines: list[Pipeline], body: Body
                 for part in p.parts:
                     out[f"{fname}/{part or p.name}"] = (acc, why)
                 continue
-            for part, solved in p.make(body, table.colours)(labels, stills).items():
+            parts = p.make(body, table.colours)(labels, stills)
+            if BUDGET in parts and budgets is not None:
+                budgets.setdefault(fname, Budget()).merge(
+                    _budget(spec, body, table.colours, truth, parts["now"], parts[BUDGET], labels))
+            for part, solved in parts.items():
+                if part == BUDGET:
+                    continue
                 acc = AccuracyTracker(body)
                 for (angles, conf), (absd, vis) in zip(solved, truth, strict=True):
                     acc.update(absd, angles, None, conf, vis)
                 out[f"{fname}/{part or p.name}"] = (acc, "")
     return out
+
+
+def _budget(spec: ClipSpec, body: BodyModel, colours: list[str], truth: list, solved: Solved,
+            found: list[tuple[dict[str, int], list[MarkerBox]]], labels: list[np.ndarray]) -> Budget:
+    """One run's error budget (bench/budget.py); the clip is drawn plain only where a member was not taken."""
+    plain, budget = plain_source(body, spec.motion, spec.seed, spec.preset), Budget()
+    label = {c: k + 1 for k, c in enumerate(colours)}  # LabelLut's labels: the table's filters in order
+    for i, ((angles, conf), (assigned, boxes), (absd, vis)) in enumerate(zip(solved, found, truth, strict=True)):
+        visible = [n for n, m in body.members.items() if m.colour in label and absd.get(n) is not None
+                   and vis.get(n, 1.0) >= VISIBLE_SHARE]
+        own: dict[str, np.ndarray] = {}
+        if any(n not in assigned for n in visible):
+            own = member_pixels(body, plain_fabrics(plain, i), plain.renderer.segments(plain.motion.pose(i / plain.fps), i))
+        for n in visible:
+            colour = body.members[n].colour
+            assert colour is not None
+            budget.add(*bucket(n, label[colour], angles.get(n), absd[n], conf.get(n, 0.0), assigned, boxes, colour,
+                               labels[i], own.get(n, np.zeros((0, 2), np.int64))))
+    return budget
 
 
 def _row(r: dict) -> list[object]:
@@ -206,8 +234,9 @@ def bench_corpus(table: Callable[[str, list[str], list[list[object]]], None], cl
     else:
         pipelines.append(Pipeline("s4", baseline(s4)))
     rows, pooled, clip_count, crows, right = [], {}, {}, [], dict.fromkeys(CALIBRATION_FRAMES, 0)
+    budgets: dict[str, Budget] = {}
     for k, spec in enumerate(specs, 1):
-        trackers = evaluate(spec, folder, pipelines, body)
+        trackers = evaluate(spec, folder, pipelines, body, budgets)
         for key, (acc, note) in trackers.items():
             r = acc.report()
             rows.append([spec.name, spec.fabrics, key, *_row(r), note[:60]])
@@ -240,6 +269,13 @@ def bench_corpus(table: Callable[[str, list[str], list[list[object]]], None], cl
         for m, r in sorted(acc.report()["members"].items()):
             mrows.append([key, m, _f(r["mean"]), _f(r["p95"]), _f(r["gross_pct"]), _f(r["confident_gross_pct"]),
                           _f(100 * (r["coverage"] or 0), 1), r["swaps"]])
+    table("error budget of the `now` solver, every clip's visible member-frames (built-in filters: shop fabrics "
+          "included) by what happened to the member's fabric: taken (a blob assigned to it) sure or not; not taken "
+          "because its fabric was hidden, not segmented (under 70 % of its pixels labelled its colour), or segmented "
+          "and found as a blob the solver left, or segmented but no blob of its own (merged into another); error "
+          "share = the bucket's part of all the error summed (the mean's numerator)",
+          ["filters", "bucket", "member-frames", "share %", "mean deg", "error share %"],
+          [[fname, *row] for fname, b in budgets.items() for row in b.rows()])
     table("per member over the corpus, pooled",
           ["filters/solver", "member", "mean", "p95", "gross %", "conf-gross %", "coverage %", "swaps"], mrows)
 
