@@ -9,6 +9,7 @@ BASELINE: biggest blobs, torso taken as the biggest green one) read from git his
 
 from __future__ import annotations
 
+import functools
 import importlib.util
 import subprocess
 import sys
@@ -173,6 +174,9 @@ def evaluate(spec: ClipSpec, folder: Path, pipelines: list[Pipeline], body: Body
         except TableError as exc:
             why = str(exc)
     out: dict[str, tuple[AccuracyTracker, str]] = {}
+    plain = plain_source(body, spec.motion, spec.seed, spec.preset)
+    own_fabrics = functools.cache(lambda i: member_pixels(  # the error budget's truth: the same for both filters
+        body, plain_fabrics(plain, i), plain.renderer.segments(plain.motion.pose(i / plain.fps), i)))
     for fname in ("builtin", "calibrated"):
         table = tables.get(fname)
         lut = LabelLut(table) if table is not None else None
@@ -188,7 +192,7 @@ def evaluate(spec: ClipSpec, folder: Path, pipelines: list[Pipeline], body: Body
             parts = p.make(body, table.colours)(labels, stills)
             if BUDGET in parts and budgets is not None:
                 budgets.setdefault(fname, Budget()).merge(
-                    _budget(spec, body, table.colours, truth, parts["now"], parts[BUDGET], labels))
+                    _budget(body, table.colours, truth, parts["now"], parts[BUDGET], labels, own_fabrics))
             for part, solved in parts.items():
                 if part == BUDGET:
                     continue
@@ -199,17 +203,17 @@ def evaluate(spec: ClipSpec, folder: Path, pipelines: list[Pipeline], body: Body
     return out
 
 
-def _budget(spec: ClipSpec, body: BodyModel, colours: list[str], truth: list, solved: Solved,
-            found: list[tuple[dict[str, int], list[MarkerBox]]], labels: list[np.ndarray]) -> Budget:
-    """One run's error budget (bench/budget.py); the clip is drawn plain only where a member was not taken."""
-    plain, budget = plain_source(body, spec.motion, spec.seed, spec.preset), Budget()
+def _budget(body: BodyModel, colours: list[str], truth: list, solved: Solved,
+            found: list[tuple[dict[str, int], list[MarkerBox]]], labels: list[np.ndarray],
+            own_fabrics: Callable[[int], dict[str, np.ndarray]]) -> Budget:
+    """One run's error budget (bench/budget.py); `own_fabrics(i)`, frame i's member pixels, asked only where a
+    member was not taken."""
+    budget = Budget()
     label = {c: k + 1 for k, c in enumerate(colours)}  # LabelLut's labels: the table's filters in order
     for i, ((angles, conf), (assigned, boxes), (absd, vis)) in enumerate(zip(solved, found, truth, strict=True)):
         visible = [n for n, m in body.members.items() if m.colour in label and absd.get(n) is not None
                    and vis.get(n, 1.0) >= VISIBLE_SHARE]
-        own: dict[str, np.ndarray] = {}
-        if any(n not in assigned for n in visible):
-            own = member_pixels(body, plain_fabrics(plain, i), plain.renderer.segments(plain.motion.pose(i / plain.fps), i))
+        own = own_fabrics(i) if any(n not in assigned for n in visible) else {}
         for n in visible:
             colour = body.members[n].colour
             assert colour is not None

@@ -94,8 +94,9 @@ def plain_source(body: BodyModel, motion: str, seed: int, preset: str = "hard") 
 
 def plain_fabrics(plain: SyntheticSource, i: int) -> dict[str, np.ndarray]:
     """Frame i's fabric pixels per colour (`plain_source`): the truth of where each colour's fabrics are."""
-    flat = plain.renderer.draw(plain.motion.pose(i / plain.fps), i)[0].astype(np.int16)
-    return {c: np.abs(flat - np.array(bgr)).max(axis=2) < 40 for c, bgr in FABRIC_BGR.items()}
+    flat = plain.renderer.draw(plain.motion.pose(i / plain.fps), i)[0]
+    return {c: cv2.inRange(flat, np.clip(np.array(bgr) - 39, 0, 255), np.clip(np.array(bgr) + 39, 0, 255)) > 0
+            for c, bgr in FABRIC_BGR.items()}  # every channel within 39 of the fabric's
 
 
 def frames_of(spec: ClipSpec, body: BodyModel) -> Iterator[tuple[np.ndarray, Truth]]:
