@@ -34,13 +34,12 @@ def member_pixels(body: BodyModel, masks: dict[str, np.ndarray], segments: dict[
     for colour, mask in masks.items():
         members = [n for n, m in body.members.items() if m.colour == colour and n in segments]
         ys, xs = np.nonzero(mask)
-        pts = np.stack([xs, ys], axis=1).astype(np.float64)
-        if not members:
+        if not members or not len(xs):
+            out.update((n, np.zeros((0, 2), np.int64)) for n in members)
             continue
-        dist = np.stack([_to_segment(pts, segments[n]) for n in members]) if len(pts) else np.zeros((len(members), 0))
-        nearest = dist.argmin(axis=0) if len(pts) else np.zeros(0, int)
-        for k, n in enumerate(members):
-            out[n] = pts[nearest == k].astype(np.int64)
+        pts = np.stack([xs, ys], axis=1)
+        nearest = np.stack([_to_segment(pts.astype(np.float64), segments[n]) for n in members]).argmin(axis=0)
+        out.update((n, pts[nearest == k].astype(np.int64)) for k, n in enumerate(members))
     return out
 
 
@@ -54,9 +53,9 @@ def _to_segment(pts: np.ndarray, seg: Segment) -> np.ndarray:
 def bucket(member: str, label: int, angle: float | None, truth: float, conf: float, assigned: dict[str, int],
            boxes: Sequence[MarkerBox], colour: str, labels: np.ndarray, own: np.ndarray) -> tuple[str, float | None]:
     """What happened to one visible member in one frame, and its error (None: no angle)."""
-    err = None if angle is None else abs(wrap(angle - truth))
     if angle is None:
         return "no angle", None
+    err = abs(wrap(angle - truth))
     if member in assigned:
         if conf < CONFIDENT:
             return "taken, unsure", err
