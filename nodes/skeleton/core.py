@@ -97,6 +97,21 @@ FACING_RETRY_COST = 2.5  # a body costing more is tried turned round
 # 12.32 / 13.93 / 13.95 -> 11.98 / 11.72 / 11.88 deg, built-in 16.81 / 20.81 / 18.98 -> 15.84 / 17.94 / 16.83;
 # 0.5 and 0.7 gain less, 0.4 and 0.8 lose
 FORESHORTENED = 0.6
+# the body's scale is at least this share of the one its limbs' fabric widths give (`limb_scale`): a torso lying
+# along the view or mostly hidden, taken at its own scale, gave a third of it (getup_down's floor frames), losing
+# every limb; a torso candidate taken at its own scale (`trust`) that is smaller than that pays up to STUB_COST (all
+# of it at half the size: a stub of the torso, not the whole one). Measured on the corpus both ways, at clip starts
+# 0, 1-5 and 2-7 frames in, against neither: calibrated 11.54 / 11.22 / 11.40 -> 9.85 / 9.94 / 9.88 deg, p95 70.5 /
+# 66.6 / 68.3 -> 56.3 / 55.6 / 54.9, coverage 75.9 -> 78.2 %, confidently gross 0.96 / 0.92 / 0.97 -> 0.97 / 1.05 /
+# 1.02 %, swaps 193 / 548 / 564 -> 173 / 547 / 489; built-in 15.84 / 17.94 / 16.83 -> 16.04 / 17.01 / 17.57,
+# coverage 71.2 -> 73.8 %, confidently gross 1.96 / 2.51 / 2.58 -> 2.17 / 2.69 / 2.70 %, swaps 162 / 535 / 484 ->
+# 130 / 436 / 426. The floor alone: calibrated 10.40 / 10.50 / 10.51, confidently gross 1.19 %; 0.6: 10.87, 0.8:
+# 10.89; a STUB_COST of 0.75: 10.18, 1.0: 10.48; a stub never trusted: 13.35. A ceiling (1.6 of it) gained little
+# and let limbs thinned by an occluder shrink a whole body
+LIMB_SCALE_FLOOR = 0.7
+STUB_COST = 0.5
+LIMB_SCALE_FRAMES = 30  # frames of the chosen bodies' limb widths it is the median of
+LIMB_SCALE_LIMBS = 3  # limbs a body needs to give one
 _first = itemgetter(0)  # a (cost, ...) tuple's cost
 
 
@@ -282,11 +297,15 @@ class SkeletonSolver:
     # a foreshortened torso blob is scaled by its width (FORESHORTENED): off for a rig's views too, for the same
     # reason (the same jump, 2.5 -> 7.2 deg, the shin again; bench.pose3d's hard spin 13.13 -> 18.53)
     foreshortened: bool = True
+    # the scale is at least a share of what the limbs' fabric widths give (LIMB_SCALE_FLOOR): off for a rig's
+    # views too (bench.pose3d's plain 3.63 -> 3.73 deg, hard 11.55 -> 11.98)
+    limb_scaled: bool = True
     states: dict[str, MemberState] = field(default_factory=dict)
     filters: dict[str, OneEuro] = field(default_factory=dict)
     scale_history: list[float] = field(default_factory=list)
     last_stamp: int | None = None
     torso_area: float = 0.0
+    limb_widths: deque[float] = field(default_factory=lambda: deque(maxlen=LIMB_SCALE_FRAMES))  # `limb_scale`
     last_hips: tuple[float, float] | None = None
     last_joints: dict[str, tuple[tuple[float, float], tuple[float, float]]] = field(default_factory=dict)
     actor_static: float = 0.0  # how static the actor's own blobs have been lately (a still actor: near 1)
@@ -358,17 +377,32 @@ class SkeletonSolver:
             if own:
                 if commit:
                     self.scale_history = [seen]
-                return seen
+                return self._bounded(seen)
             history = [*history, seen][-60:]
             if commit:
                 self.scale_history = history
         if not history:
-            return 1.0
+            return self._bounded(0.0) or 1.0
         ranked = sorted(history)
         kept = ranked[int(0.8 * (len(ranked) - 1))]  # occlusion only shortens the blob
         if torso_box is not None and not commit and abs(math.log(history[-1] / kept)) > math.log(1.4):
-            return history[-1]  # a blob of another size than the torso so far: judged at its own scale
-        return kept
+            return self._bounded(history[-1])  # a blob of another size than the torso so far: judged at its own scale
+        return self._bounded(kept)
+
+    def _bounded(self, scale: float) -> float:
+        """`scale`, at least LIMB_SCALE_FLOOR of `limb_scale`."""
+        return max(scale, LIMB_SCALE_FLOOR * self.limb_scale())
+
+    def limb_scale(self) -> float:
+        """The scale the recent chosen bodies' limb fabrics give by their widths (0: none yet, or off): a
+        fabric's width holds however its member turns, where the torso blob's length does not."""
+        return float(np.median(self.limb_widths)) if self.limb_widths and self.limb_scaled else 0.0
+
+    def _note_limb_widths(self, assigned: dict[str, int], boxes: list[MarkerBox]) -> None:
+        widths = [min(boxes[i].size) / self._fabric_width(name, 1.0) for name, i in assigned.items()
+                  if name != self.body.root]
+        if len(widths) >= LIMB_SCALE_LIMBS:
+            self.limb_widths.append(float(np.median(widths)))
 
     def _torso_scale(self, box: MarkerBox, angle: float | None) -> float:
         """One torso blob's scale: its length over the fabric's, unless, the torso's direction known, its
@@ -587,6 +621,7 @@ class SkeletonSolver:
             seen = [boxes[i].static for i in best.assigned.values()]
             self.actor_static = 0.5 * self.actor_static + 0.5 * sum(seen) / len(seen)
         sure = self._sureness(best, boxes)
+        self._note_limb_widths(best.assigned, boxes)
         self._new_frame()  # what was kept holds for the state so far, which _finish moves on
         sol = self._finish(best.raw, sure, best.assigned, best.joints, best.hips, best.scale, dt)
         sol.cost = best.cost
@@ -599,7 +634,7 @@ class SkeletonSolver:
         crawl_astronaut's floor mat, 56.4 -> 37.7; built-in filters 19.80 -> 17.88, calibrated unchanged). The
         recent scales too made it worse (calibrated 12.75 -> 12.88)."""
         new = SkeletonSolver(self.body, self.min_cutoff, self.beta, self.d_cutoff, self.smoothing, self.whole_torso,
-                             self.foreshortened)
+                             self.foreshortened, self.limb_scaled)
         new.torso_area = self.torso_area
         return new
 
@@ -773,6 +808,10 @@ class SkeletonSolver:
             if abs(wrap(seen - torso_angle)) < PARTIAL_TURN:
                 torso_angle = raw[root] = seen
         scale = self._scale(use_box, own=trust, angle=raw.get(root))
+        if trust and use_box is not None:  # smaller than the limbs allow (LIMB_SCALE_FLOOR): perhaps a stub
+            seen = self._torso_scale(use_box, raw.get(root))
+            if seen < scale:
+                cost += STUB_COST * min(1.0, math.log(scale / seen) / math.log(2))
         torso_len = body.members[root].length * scale
         half_hidden = torso_box is not None and area_ref and torso_box.area < 0.92 * area_ref
         torso_end = None
