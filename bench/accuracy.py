@@ -83,9 +83,9 @@ def current(body: BodyModel, colours: list[str]) -> Run:
 
     def run(labels: list[np.ndarray], stills: list[np.ndarray]) -> dict[str, Solved]:
         frames = [(find(lab, still), _stamp(i)) for i, (lab, still) in enumerate(zip(labels, stills, strict=True))]
-        solver = SkeletonSolver(body)
-        forward = [solver.solve(boxes, stamp) for boxes, stamp in frames]
-        merged = both_ways(frames, forward, solver)
+        offline, live = SkeletonSolver(body, limb_scaled=True), SkeletonSolver(body)  # as full_body.yaml sets them
+        merged = both_ways(frames, [offline.solve(boxes, stamp) for boxes, stamp in frames], offline)
+        forward = [live.solve(boxes, stamp) for boxes, stamp in frames]
         return {"now": [(s.abs_deg, s.conf) for s in merged], "live": [(s.abs_deg, s.conf) for s in forward],
                 BUDGET: [(s.assigned, boxes) for s, (boxes, _) in zip(merged, frames, strict=True)]}
     return run

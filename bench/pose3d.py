@@ -93,7 +93,7 @@ def film(body: BodyModel, cameras: Sequence[Camera], motion: str, preset: str = 
         sets: list[MarkerSet] = []
         lut = LabelLut(table) if table is not None else None
         find = make_finder(body, table.colours, CAMERA_COMPONENTS) if table is not None else None
-        solver = SkeletonSolver(body, whole_torso=False, foreshortened=False, limb_scaled=False)  # launch/camera.yaml's
+        solver = SkeletonSolver(body, whole_torso=False, foreshortened=False)  # launch/camera.yaml's
         i = 0
         while (frames == 0 or i < frames) and (f := src.read()) is not None:
             header = Header(seq=i, stamp_ns=round(i * 1e9 / FPS), frame_id=cam.name)

@@ -40,4 +40,4 @@ launch:
       module: nodes.skeleton
       required: true
       delivery: $(if $(var realtime) latest reliable)
-      params: {body: $(var body), whole_torso: false, foreshortened: false, limb_scaled: false}  # each view's 2-D pose: the 3-D prior
+      params: {body: $(var body), whole_torso: false, foreshortened: false}  # each view's 2-D pose: the 3-D prior

@@ -68,7 +68,8 @@ launch:
       required: true
       delivery: $(if $(var realtime) latest reliable)
       params: {body: $(var body), out: $(var out), actor_height: $(var height), skeleton: $(var skeleton),
-               both_ways: $(if $(var realtime) false true)}  # offline: the motion files from both passes
+               both_ways: $(if $(var realtime) false true),  # offline: the motion files from both passes
+               limb_scaled: $(if $(var realtime) false true)}  # ...and the scale held by the limbs' widths
   - node:
       name: evaluate
       scheduling: $(if $(var realtime) normal batch)

@@ -153,16 +153,17 @@ def test_an_actor_getting_up_is_found_again_turned_round_after_the_torso_was_los
 
 
 def test_a_body_upside_down_keeps_the_size_its_limbs_fabrics_show(tmp_path):
-    """The corpus's backflip_rocket as its MJPG clip, calibrated from its calibration.png, forward pass: upside
-    down, the torso lies along the view and its blob, taken at its own scale, made the body a fraction of its
-    size, so the limbs' blobs were too big to be limbs: 26.9 deg mean, p90 130 (still so with `limb_scaled`
-    off). The scale is now at least LIMB_SCALE_FLOOR of what the limbs' fabric widths give: 11.4, p90 24."""
+    """The corpus's backflip_rocket as its MJPG clip, calibrated from its calibration.png, the forward pass of an
+    offline run (`limb_scaled`, which full_body.yaml sets with both ways): upside down, the torso lies along the
+    view and its blob, taken at its own scale, made the body a fraction of its size, so the limbs' blobs were too
+    big to be limbs: 26.9 deg mean, p90 130 (still so with `limb_scaled` off, as live). The scale is now at least
+    LIMB_SCALE_FLOOR of what the limbs' fabric widths give: 11.4, p90 24."""
     spec = next(s for s in load_corpus() if s.name == "backflip_rocket")
     frames = decode(build_clip(spec, tmp_path, BODY))
     truth = read_truth(tmp_path / spec.name / "truth.csv")
     table = calibrate(cv2.imread(str(tmp_path / spec.name / "calibration.png")))
     lut, find, room = LabelLut(table), make_finder(BODY, table.colours), RoomModel()
-    solver = SkeletonSolver(BODY)
+    solver = SkeletonSolver(BODY, limb_scaled=True)
     errors = []
     for i, (image, (true_abs, visible)) in enumerate(zip(frames, truth, strict=True)):
         sol = solver.solve(find(lut(image), room.update(image)), int(i * 1e9 / 30))
@@ -229,10 +230,8 @@ GUARDS = {"jump_garage": (0.75, 8.0), "walk_cat": (0.7, 4.0)}
 # only the solver is judged: measured 9.2 / 1.8, 12.4 / 2.5 and 12.9 / 2.0 when the fabric-end joints, the
 # actor's facing and the lean of a small torso blob came in (19-42 deg / 7-12 % before); the kick 16.0 / 4.5
 # since a limb folded back along its father costs (FOLD_COST: the corpus and the plain clips better as a whole,
-# the kick's forward pass worse); the kick 22.1 / 4.5 since the body's scale is held by its limbs' fabric widths
-# (LIMB_SCALE_FLOOR: the corpus and the plain clips better as a whole, 13.3 -> 12.5 deg over 15 of them, the
-# spin 9.7 -> 7.6, the backflip 28.7 -> 14.5; the kick's forward pass worse again)
-MOCAP_GUARDS = {"mocap:dance_a": (12.0, 3.0), "mocap:kick": (23.0, 5.0), "mocap:spin@30": (16.0, 3.5)}
+# the kick's forward pass worse)
+MOCAP_GUARDS = {"mocap:dance_a": (12.0, 3.0), "mocap:kick": (17.0, 5.0), "mocap:spin@30": (16.0, 3.5)}
 
 
 @pytest.mark.parametrize("motion", list(MOCAP_GUARDS))
@@ -276,8 +275,7 @@ def test_an_offline_clip_solved_both_ways_recovers_what_the_forward_pass_lost():
     """A spin (real motion capture, turned 30 deg) loses members for seconds in the forward pass, a wrong body
     held by the motion so far; solved from the end too, each frame from the pass that fits better around it,
     those frames come right (measured over its 133 frames: forward p95 94.8 deg, confidently gross 1.4 %; both ways
-    31.2 deg, 0.35 %; since the body's scale is held by its limbs' fabric widths, LIMB_SCALE_FLOOR, the forward
-    pass is lost less: forward p95 33.9, mean 7.6, confidently gross 1.4 %; both ways 18.5, 4.9, 0.35 %)."""
+    31.2 deg, 0.35 %)."""
     src = SyntheticSource(BODY, "mocap:spin@30", 30, 640, 480, PRESETS["plain"], 0)
     find, room, solver = make_finder(BODY, TABLE.colours), RoomModel(), SkeletonSolver(BODY)
     frames, truths, forward = [], [], []
@@ -292,8 +290,8 @@ def test_an_offline_clip_solved_both_ways_recovers_what_the_forward_pass_lost():
             acc.update(t.abs_deg, s.abs_deg, None, s.conf, t.visible)
         reports[name] = acc.report()
     fwd, both = reports["forward"], reports["both"]
-    assert len(frames) >= 120 and fwd["p95_deg"] > 25, fwd  # the case: the forward pass is lost for a while
-    assert both["p95_deg"] < 25 and both["mean_deg"] < 0.8 * fwd["mean_deg"], both
+    assert len(frames) >= 120 and fwd["p95_deg"] > 60, fwd  # the case: the forward pass is lost for a while
+    assert both["p95_deg"] < 45 and both["mean_deg"] < 0.8 * fwd["mean_deg"], both
     assert both["confident_gross_pct"] < fwd["confident_gross_pct"] and both["coverage"] >= fwd["coverage"], both
 
 

@@ -297,15 +297,20 @@ class SkeletonSolver:
     # a foreshortened torso blob is scaled by its width (FORESHORTENED): off for a rig's views too, for the same
     # reason (the same jump, 2.5 -> 7.2 deg, the shin again; bench.pose3d's hard spin 13.13 -> 18.53)
     foreshortened: bool = True
-    # the scale is at least a share of what the limbs' fabric widths give (LIMB_SCALE_FLOOR): off for a rig's
-    # views too (bench.pose3d's plain 3.63 -> 3.73 deg, hard 11.55 -> 11.98)
-    limb_scaled: bool = True
+    # the scale is at least a share of what the limbs' fabric widths give (LIMB_SCALE_FLOOR): on for offline runs,
+    # solved both ways, where it gains; off live, whose forward pass it makes more often confidently wrong (corpus,
+    # starts 0 / 1,3,5 / 2,4,7, built-in: 2.70 / 3.79 / 3.71 -> 4.95 / 5.38 / 5.64 %, calibrated 2.04 / 1.98 / 1.95
+    # -> 2.31 / 2.38 / 2.27 %, for a mean of 24.43 / 29.15 / 26.59 -> 25.33 / 27.46 / 26.95 and 18.45 / 18.91 /
+    # 18.71 -> 18.67 / 18.22 / 18.61 deg), and in a rig's views (bench.pose3d's plain 3.63 -> 3.73, hard 11.55 ->
+    # 11.98)
+    limb_scaled: bool = False
     states: dict[str, MemberState] = field(default_factory=dict)
     filters: dict[str, OneEuro] = field(default_factory=dict)
     scale_history: list[float] = field(default_factory=list)
     last_stamp: int | None = None
     torso_area: float = 0.0
     limb_widths: deque[float] = field(default_factory=lambda: deque(maxlen=LIMB_SCALE_FRAMES))  # `limb_scale`
+    _limb_scale: float = 0.0  # their median, worked out once a frame
     last_hips: tuple[float, float] | None = None
     last_joints: dict[str, tuple[tuple[float, float], tuple[float, float]]] = field(default_factory=dict)
     actor_static: float = 0.0  # how static the actor's own blobs have been lately (a still actor: near 1)
@@ -396,13 +401,14 @@ class SkeletonSolver:
     def limb_scale(self) -> float:
         """The scale the recent chosen bodies' limb fabrics give by their widths (0: none yet, or off): a
         fabric's width holds however its member turns, where the torso blob's length does not."""
-        return float(np.median(self.limb_widths)) if self.limb_widths and self.limb_scaled else 0.0
+        return self._limb_scale
 
     def _note_limb_widths(self, assigned: dict[str, int], boxes: list[MarkerBox]) -> None:
         widths = [min(boxes[i].size) / self._fabric_width(name, 1.0) for name, i in assigned.items()
                   if name != self.body.root]
-        if len(widths) >= LIMB_SCALE_LIMBS:
+        if len(widths) >= LIMB_SCALE_LIMBS and self.limb_scaled:
             self.limb_widths.append(float(np.median(widths)))
+            self._limb_scale = float(np.median(self.limb_widths))
 
     def _torso_scale(self, box: MarkerBox, angle: float | None) -> float:
         """One torso blob's scale: its length over the fabric's, unless, the torso's direction known, its

@@ -4,7 +4,7 @@
         name: skeleton
         module: nodes.skeleton
         params: {body: full_body, out: runs/demo, actor_height: 1.75, skeleton: members, min_cutoff: 1.5, beta: 0.5,
-                 both_ways: false, whole_torso: true, foreshortened: true, limb_scaled: true}
+                 both_ways: false, whole_torso: true, foreshortened: true, limb_scaled: false}
 
 `both_ways` (offline runs: `full_body.yaml` sets it when not `realtime`): `/body/pose` is the forward pass as
 it streams, and so are the motion files until the end of the stream; then the clip is solved again from its
@@ -47,8 +47,8 @@ class SkeletonParams(NodeParams):
                                                 "afresh (off in a rig's views: camera.yaml)")
     foreshortened: bool = Field(True, description="a torso blob short along the torso but as wide as ever (leaning "
                                                   "towards the camera) is scaled by its width (off in a rig's views)")
-    limb_scaled: bool = Field(True, description="the body's scale is kept within bounds of what its limbs' fabric "
-                                                "widths give (off in a rig's views)")
+    limb_scaled: bool = Field(False, description="the body's scale is at least 0.7 of what its limbs' fabric widths "
+                                                 "give (offline runs: full_body.yaml sets it with both_ways)")
 
 
 BOTH_WAYS_MAX_FRAMES = 54_000  # 30 min at 30 fps kept for the backward pass (~1 KB a frame); longer: forward only
