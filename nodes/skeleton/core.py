@@ -8,7 +8,8 @@ Per frame:
    fit also tries every side of the torso blob and, where the torso so far may
    not have been the torso, the candidate at its own scale (`_hypothesis`);
 1. the torso from its blob; its 180-degree ambiguity from the
-   previous frame (first frame: pointing up); the body scale from its length;
+   previous frame (first frame: pointing up); the body scale from its length
+   (offline, `limb_scaled`: at least 0.7 of what the limbs' fabric widths give);
 2. each limb chain jointly: every assignment of the candidate blobs of the
    reused colours to members (or to "missing") is scored by how well each
    blob starts at the joint the chain predicts (shoulder, elbow, hip, knee),
@@ -386,7 +387,7 @@ class SkeletonSolver:
             history = [*history, seen][-60:]
             if commit:
                 self.scale_history = history
-        if not history:
+        if not history:  # no torso seen yet: the limbs' floor, if any
             return self._bounded(0.0) or 1.0
         ranked = sorted(history)
         kept = ranked[int(0.8 * (len(ranked) - 1))]  # occlusion only shortens the blob
@@ -404,9 +405,11 @@ class SkeletonSolver:
         return self._limb_scale
 
     def _note_limb_widths(self, assigned: dict[str, int], boxes: list[MarkerBox]) -> None:
+        if not self.limb_scaled:
+            return
         widths = [min(boxes[i].size) / self._fabric_width(name, 1.0) for name, i in assigned.items()
                   if name != self.body.root]
-        if len(widths) >= LIMB_SCALE_LIMBS and self.limb_scaled:
+        if len(widths) >= LIMB_SCALE_LIMBS:
             self.limb_widths.append(float(np.median(widths)))
             self._limb_scale = float(np.median(self.limb_widths))
 
