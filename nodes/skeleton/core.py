@@ -111,8 +111,8 @@ FORESHORTENED = 0.6
 # and let limbs thinned by an occluder shrink a whole body
 LIMB_SCALE_FLOOR = 0.7
 STUB_COST = 0.5
-LIMB_SCALE_FRAMES = 30  # frames of the chosen bodies' limb widths it is the median of
-LIMB_SCALE_LIMBS = 3  # limbs a body needs to give one
+LIMB_SCALE_FRAMES = 30  # frames of the chosen bodies' limb widths it is the median of (10: calibrated 10.23, 90: 10.26)
+LIMB_SCALE_LIMBS = 3  # limbs a body needs to give one (4: 10.69)
 _first = itemgetter(0)  # a (cost, ...) tuple's cost
 
 
