@@ -10,7 +10,7 @@ import pytest
 
 from bench.accuracy import decode
 from bench.corpus import build_clip, frames_of, load_corpus, read_truth
-from body.accuracy import AccuracyTracker
+from body.accuracy import VISIBLE_SHARE, AccuracyTracker
 from body.model import load_body, wrap
 from nodes.capture.sources import SyntheticSource
 from nodes.capture.synthetic import PRESETS
@@ -168,7 +168,7 @@ def test_a_body_upside_down_keeps_the_size_its_limbs_fabrics_show(tmp_path):
     for i, (image, (true_abs, visible)) in enumerate(zip(frames, truth, strict=True)):
         sol = solver.solve(find(lut(image), room.update(image)), int(i * 1e9 / 30))
         errors += [180.0 if sol.abs_deg.get(m) is None else abs(wrap(sol.abs_deg[m] - true_abs[m]))
-                   for m in true_abs if m != "head" and visible.get(m, 1.0) >= 0.45]
+                   for m in true_abs if m != "head" and visible.get(m, 1.0) >= VISIBLE_SHARE]
     mean, p90 = float(np.mean(errors)), float(np.percentile(errors, 90))
     assert mean < 15 and p90 < 40, (round(mean, 1), round(p90, 1))
 
@@ -312,7 +312,7 @@ def test_gaps_between_sure_frames_come_closer_to_the_truth_than_the_solvers_gues
     guessed, filled = [], []
     for t, old, new in zip(truths, merged, fill_gaps(merged, [stamp for _, stamp in frames]), strict=True):
         for m, angle in new.abs_deg.items():
-            if angle != old.abs_deg.get(m) and t.abs_deg.get(m) is not None and t.visible.get(m, 1.0) >= 0.45:
+            if angle != old.abs_deg.get(m) and t.abs_deg.get(m) is not None and t.visible.get(m, 1.0) >= VISIBLE_SHARE:
                 assert new.conf == old.conf
                 guessed.append(180.0 if old.abs_deg.get(m) is None else abs(wrap(old.abs_deg[m] - t.abs_deg[m])))
                 filled.append(abs(wrap(angle - t.abs_deg[m])))
